@@ -1,0 +1,1 @@
+"""Voluntary arm-support model of the patient (paper Sec. II-B): ROS-free core."""

@@ -1,0 +1,1 @@
+"""FES controller core (inverse dynamic model, strategies); ROS node shell in node.py."""

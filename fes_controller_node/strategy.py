@@ -1,0 +1,116 @@
+"""What a stimulation strategy sees and answers, and the baselines `none` and `open_loop`.
+
+A strategy is called once per control tick with a `Measurement` (what the sensors of a real
+neuroprosthesis give: joint angles and rates, the handle/shoulder load) and answers per-channel
+pulse widths [µs] and frequencies [Hz] in `CHANNELS` order.  Angles follow
+fes_plant_node/interface.py (ankle + plantarflexion, knee + flexion, hip + extension).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Protocol
+
+import numpy as np
+
+from fes_plant_node.interface import N_CHANNELS, ShoulderLoad
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Sensor values at tick time t_s [s]: joint angles [rad], rates [rad/s], handle load."""
+
+    t_s: float
+    joint_angle_rad: tuple[float, float, float]
+    joint_rate_rad_s: tuple[float, float, float]
+    handle: ShoulderLoad = ShoulderLoad()
+
+    def __post_init__(self) -> None:
+        for name in ("joint_angle_rad", "joint_rate_rad_s"):
+            values = getattr(self, name)
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise ValueError(f"Measurement.{name} needs 3 finite values, got {values!r}")
+        if not math.isfinite(self.t_s):
+            raise ValueError(f"Measurement.t_s must be finite, got {self.t_s!r}")
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        """Absolute segment angles (shank, thigh, HAT) from the joint angles (phi = T theta)."""
+        a, k, h = self.joint_angle_rad
+        th1 = -a
+        th2 = th1 - k
+        return np.array([th1, th2, th2 - h])
+
+    @property
+    def theta_dot_rad_s(self) -> np.ndarray:
+        a, k, h = self.joint_rate_rad_s
+        w1 = -a
+        w2 = w1 - k
+        return np.array([w1, w2, w2 - h])
+
+
+@dataclass(frozen=True)
+class Stimulation:
+    """A strategy's answer: pulse width [µs] and frequency [Hz] per channel (CHANNELS order)."""
+
+    pulse_width_us: np.ndarray
+    frequency_hz: np.ndarray
+    #: strategy internals for plots and reports (e.g. moment deficits [N m]); not sent
+    debug: dict = field(default_factory=dict)
+
+
+class Strategy(Protocol):
+    name: str
+
+    def command(self, m: Measurement) -> Stimulation: ...
+
+
+class NoStimulation:
+    """`none`: arm support only (paper Figs. 4, 5)."""
+
+    name = "none"
+
+    def command(self, m: Measurement) -> Stimulation:
+        return Stimulation(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS))
+
+
+@dataclass(frozen=True)
+class OpenLoopParams:
+    """`open_loop`: a time-triggered pattern (a baseline; not from the paper, which cites [10]).
+
+    From `start_s` every channel ramps linearly over `ramp_s` to its pulse width and holds it,
+    at `frequency_hz`: gluteal and quadriceps for hip and knee extension, triceps surae for
+    ankle support; hamstrings and tibialis off.
+    """
+
+    start_s: float = 1.0                      # [s] roughly when the trunk lean ends
+    ramp_s: float = 0.8                       # [s]
+    pulse_width_us: tuple[float, ...] = (450.0, 450.0, 0.0, 350.0, 0.0)  # [µs] per channel
+    frequency_hz: float = 30.0                # [Hz], as the paper's inverse model assumes
+
+    def __post_init__(self) -> None:
+        if len(self.pulse_width_us) != N_CHANNELS or any(not (0 <= p <= 500) for p in self.pulse_width_us):
+            raise ValueError(f"OpenLoopParams.pulse_width_us needs {N_CHANNELS} values in [0, 500] us, "
+                             f"got {self.pulse_width_us!r}")
+        for name in ("start_s", "ramp_s", "frequency_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"OpenLoopParams.{name} must be finite and >= 0, got {v!r}")
+
+
+class OpenLoop:
+    """`open_loop`: OpenLoopParams' pattern, independent of every measurement."""
+
+    name = "open_loop"
+
+    def __init__(self, params: OpenLoopParams | None = None) -> None:
+        self.params = params or OpenLoopParams()
+
+    def command(self, m: Measurement) -> Stimulation:
+        p = self.params
+        ramp = 1.0 if p.ramp_s == 0 else min(max((m.t_s - p.start_s) / p.ramp_s, 0.0), 1.0)
+        if m.t_s < p.start_s:
+            ramp = 0.0
+        pw = ramp * np.array(p.pulse_width_us)
+        return Stimulation(pw, np.where(pw > 0, p.frequency_hz, 0.0))
+

@@ -1,0 +1,429 @@
+"""The only place where core values become ROS messages and back (mappings: ``topics``).
+
+``*_msg(...)`` build messages from core values; ``*_from_msg(msg)`` decode and validate them,
+raising ``ValueError`` naming the field and the value (``validate``).  Times are int
+nanoseconds everywhere (``stamp_ns``); :func:`seconds_to_ns` is the one float -> time step
+(``round(t_s * 1e9)``), so a tick time never drifts.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, WrenchStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from fes_plant_node.interface import CHANNELS, JOINTS, ShoulderLoad, ShoulderState
+from fes_stimulator.command import StimulationCommand, structural_problems
+from fes_stimulator.limits import DeviceLimits
+
+from . import validate as v
+from .topics import FRAME_ID
+
+SHOULDER_FRAME_ID = "shoulder"
+NS_PER_S = 1_000_000_000
+
+# ------------------------------------------------------------------------------------ time
+
+
+def seconds_to_ns(t_s: float) -> int:
+    """Sim time [s] -> int ns, exactly ``round(t_s * 1e9)`` (t_s finite, >= 0)."""
+    t = v.finite("t_s", t_s)
+    if t < 0:
+        raise ValueError(f"t_s must be >= 0, got {t!r}")
+    return v.stamp_ns("t_s as ns", round(t * 1e9))
+
+
+def ns_to_seconds(t_ns: int) -> float:
+    return v.stamp_ns("t_ns", t_ns) / 1e9
+
+
+def ns_to_time(t_ns: int) -> Time:
+    """int ns -> builtin_interfaces/Time (sec, nanosec), exact."""
+    t_ns = v.stamp_ns("t_ns", t_ns)
+    sec, nanosec = divmod(t_ns, NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def time_to_ns(msg: Time) -> int:
+    """builtin_interfaces/Time -> int ns, exact; negative or malformed times raise."""
+    if msg.sec < 0:
+        raise ValueError(f"stamp.sec must be >= 0, got {msg.sec!r}")
+    if not 0 <= msg.nanosec < NS_PER_S:
+        raise ValueError(f"stamp.nanosec must be in [0, 1e9), got {msg.nanosec!r}")
+    return int(msg.sec) * NS_PER_S + int(msg.nanosec)
+
+
+def seconds_to_time(t_s: float) -> Time:
+    return ns_to_time(seconds_to_ns(t_s))
+
+
+def time_to_seconds(msg: Time) -> float:
+    return time_to_ns(msg) / 1e9
+
+
+def clock_msg(t_ns: int) -> Clock:
+    return Clock(clock=ns_to_time(t_ns))
+
+
+def clock_from_msg(msg: Clock) -> int:
+    return time_to_ns(msg.clock)
+
+
+# ---------------------------------------------------------------------------------- joints
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """Decoded joint_states: (ankle, knee, hip) in the paper's signs."""
+
+    angles_rad: np.ndarray          # phi [rad], shape (3,)
+    rates_rad_s: np.ndarray         # phi_dot [rad/s], shape (3,)
+    stamp_ns: int
+    moments_nm: np.ndarray | None = None  # joint moments [N m] if the message had effort
+
+
+def joint_state_msg(angles_rad: Sequence[float], rates_rad_s: Sequence[float], stamp_ns: int,
+                    moments_nm: Sequence[float] | None = None) -> JointState:
+    """joint_states message: name JOINTS, position phi [rad], velocity phi_dot [rad/s]."""
+    msg = JointState()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.name = list(JOINTS)
+    msg.position = list(v.array("angles_rad", angles_rad, 3, JOINTS,
+                                lo=-v.JOINT_ANGLE_MAX_RAD, hi=v.JOINT_ANGLE_MAX_RAD, unit="rad"))
+    msg.velocity = list(v.array("rates_rad_s", rates_rad_s, 3, JOINTS,
+                                lo=-v.JOINT_RATE_MAX_RAD_S, hi=v.JOINT_RATE_MAX_RAD_S, unit="rad/s"))
+    if moments_nm is not None:
+        msg.effort = list(v.array("moments_nm", moments_nm, 3, JOINTS,
+                                  lo=-v.JOINT_MOMENT_MAX_NM, hi=v.JOINT_MOMENT_MAX_NM, unit="N m"))
+    return msg
+
+
+def joint_state_from_msg(msg: JointState) -> JointSample:
+    """Decode joint_states; names must be exactly ('ankle', 'knee', 'hip')."""
+    v.names_equal("joint_states.name", msg.name, JOINTS)
+    ang = v.array("joint_states.position", msg.position, 3, JOINTS,
+                  lo=-v.JOINT_ANGLE_MAX_RAD, hi=v.JOINT_ANGLE_MAX_RAD, unit="rad")
+    rate = v.array("joint_states.velocity", msg.velocity, 3, JOINTS,
+                   lo=-v.JOINT_RATE_MAX_RAD_S, hi=v.JOINT_RATE_MAX_RAD_S, unit="rad/s")
+    mom = None
+    if len(msg.effort):
+        mom = np.array(v.array("joint_states.effort", msg.effort, 3, JOINTS,
+                               lo=-v.JOINT_MOMENT_MAX_NM, hi=v.JOINT_MOMENT_MAX_NM, unit="N m"))
+    return JointSample(np.array(ang), np.array(rate), time_to_ns(msg.header.stamp), mom)
+
+
+# -------------------------------------------------------------------------------- shoulder
+
+
+def _wrap_pi(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def shoulder_state_msg(state: ShoulderState, stamp_ns: int) -> Odometry:
+    """shoulder_state: position x,y [m]; orientation yaw = -theta3; angular.z = -theta3_dot.
+
+    frame_id "ankle", child_frame_id "shoulder".  Note: the twist is given in the *ankle*
+    frame's axes (nav_msgs' convention would be the child frame; documented deviation).
+    """
+    msg = Odometry()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = FRAME_ID
+    msg.child_frame_id = SHOULDER_FRAME_ID
+    msg.pose.pose.position.x = v.abs_max("x_m", state.x_m, v.SHOULDER_POSITION_MAX_M, "m")
+    msg.pose.pose.position.y = v.abs_max("y_m", state.y_m, v.SHOULDER_POSITION_MAX_M, "m")
+    yaw = -v.abs_max("trunk_rad", state.trunk_rad, math.pi, "rad")
+    msg.pose.pose.orientation.z = math.sin(yaw / 2.0)
+    msg.pose.pose.orientation.w = math.cos(yaw / 2.0)
+    msg.twist.twist.linear.x = v.abs_max("x_dot_m_s", state.x_dot_m_s, v.SHOULDER_SPEED_MAX_M_S, "m/s")
+    msg.twist.twist.linear.y = v.abs_max("y_dot_m_s", state.y_dot_m_s, v.SHOULDER_SPEED_MAX_M_S, "m/s")
+    msg.twist.twist.angular.z = -v.abs_max("trunk_dot_rad_s", state.trunk_dot_rad_s,
+                                           v.TRUNK_RATE_MAX_RAD_S, "rad/s")
+    return msg
+
+
+def shoulder_state_from_msg(msg: Odometry) -> tuple[ShoulderState, int]:
+    """Decode shoulder_state -> (ShoulderState, stamp_ns); the rotation must be about z only."""
+    p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    qx, qy, qz, qw = (v.finite(f"shoulder_state.pose.orientation.{n}", getattr(q, n)) for n in "xyzw")
+    if abs(qx) > v.QUATERNION_TOL or abs(qy) > v.QUATERNION_TOL:
+        raise ValueError(f"shoulder_state.pose.orientation must be a rotation about z only, "
+                         f"got x={qx!r}, y={qy!r}")
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if abs(norm - 1.0) > v.QUATERNION_TOL:
+        raise ValueError(f"shoulder_state.pose.orientation must be a unit quaternion, got norm {norm!r}")
+    theta3 = _wrap_pi(-2.0 * math.atan2(qz, qw))
+    state = ShoulderState(
+        x_m=v.abs_max("shoulder_state.pose.position.x", p.x, v.SHOULDER_POSITION_MAX_M, "m"),
+        y_m=v.abs_max("shoulder_state.pose.position.y", p.y, v.SHOULDER_POSITION_MAX_M, "m"),
+        trunk_rad=theta3,
+        x_dot_m_s=v.abs_max("shoulder_state.twist.linear.x", tw.linear.x, v.SHOULDER_SPEED_MAX_M_S, "m/s"),
+        y_dot_m_s=v.abs_max("shoulder_state.twist.linear.y", tw.linear.y, v.SHOULDER_SPEED_MAX_M_S, "m/s"),
+        trunk_dot_rad_s=-v.abs_max("shoulder_state.twist.angular.z", tw.angular.z,
+                                   v.TRUNK_RATE_MAX_RAD_S, "rad/s"),
+    )
+    return state, time_to_ns(msg.header.stamp)
+
+
+# --------------------------------------------------------------------------------- wrenches
+
+
+def _wrench(force_x_n: float, force_y_n: float, torque_z_nm: float, stamp_ns: int, frame_id: str,
+            owner: str) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.wrench.force.x = v.abs_max(f"{owner}.force_x_n", force_x_n, v.FORCE_MAX_N, "N")
+    msg.wrench.force.y = v.abs_max(f"{owner}.force_y_n", force_y_n, v.FORCE_MAX_N, "N")
+    msg.wrench.torque.z = v.abs_max(f"{owner}.torque_z_nm", torque_z_nm, v.MOMENT_MAX_NM, "N m")
+    return msg
+
+
+def _wrench_in(msg: WrenchStamped, owner: str) -> tuple[float, float, float, int]:
+    w = msg.wrench
+    for name, val in (("force.z", w.force.z), ("torque.x", w.torque.x), ("torque.y", w.torque.y)):
+        v.finite(f"{owner}.wrench.{name}", val)  # out-of-plane parts: must be finite, are ignored
+    return (v.abs_max(f"{owner}.wrench.force.x", w.force.x, v.FORCE_MAX_N, "N"),
+            v.abs_max(f"{owner}.wrench.force.y", w.force.y, v.FORCE_MAX_N, "N"),
+            v.abs_max(f"{owner}.wrench.torque.z", w.torque.z, v.MOMENT_MAX_NM, "N m"),
+            time_to_ns(msg.header.stamp))
+
+
+def shoulder_load_msg(load: ShoulderLoad, stamp_ns: int) -> WrenchStamped:
+    """handle_wrench: force.x = F_x, force.y = F_y [N], torque.z = -M [N m] (frame 'shoulder')."""
+    return _wrench(load.force_x_n, load.force_y_n, -load.moment_nm, stamp_ns, SHOULDER_FRAME_ID,
+                   "ShoulderLoad")
+
+
+def shoulder_load_from_msg(msg: WrenchStamped) -> tuple[ShoulderLoad, int]:
+    """Decode handle_wrench -> (ShoulderLoad, stamp_ns); out-of-plane parts are ignored."""
+    fx, fy, tz, stamp = _wrench_in(msg, "handle_wrench")
+    return ShoulderLoad(force_x_n=fx, force_y_n=fy, moment_nm=-tz), stamp
+
+
+def reaction_msg(force_x_n: float, force_y_n: float, stamp_ns: int, *,
+                 torque_z_nm: float | None = None, cop_x_m: float | None = None) -> WrenchStamped:
+    """plant/ground_reaction or plant/seat_reaction: force on the body [N] in the ankle frame.
+
+    torque_z_nm: moment about the ankle (frame origin) about +z (counter-clockwise seen with
+    x right, y up) [N m]; or give cop_x_m, the point of application on the floor (y = 0) [m],
+    giving torque_z = cop_x_m * force_y_n.  Exactly one of the two, or neither (torque 0).
+    """
+    if torque_z_nm is not None and cop_x_m is not None:
+        raise ValueError("give torque_z_nm or cop_x_m, not both")
+    if cop_x_m is not None:
+        torque_z_nm = v.finite("cop_x_m", cop_x_m) * v.finite("force_y_n", force_y_n)
+    return _wrench(force_x_n, force_y_n, 0.0 if torque_z_nm is None else torque_z_nm, stamp_ns,
+                   FRAME_ID, "reaction")
+
+
+@dataclass(frozen=True)
+class Reaction:
+    force_x_n: float
+    force_y_n: float
+    torque_z_nm: float   # about the ankle, +z (counter-clockwise)
+    stamp_ns: int
+
+    @property
+    def cop_x_m(self) -> float:
+        """Centre of pressure x [m] for a floor reaction (nan when force_y_n == 0)."""
+        return self.torque_z_nm / self.force_y_n if self.force_y_n != 0.0 else math.nan
+
+
+def reaction_from_msg(msg: WrenchStamped) -> Reaction:
+    return Reaction(*_wrench_in(msg, "reaction"))
+
+
+# ----------------------------------------------------------------------------- stimulation
+
+
+def stim_command_msg(cmd: StimulationCommand) -> JointState:
+    """stimulation/command or /applied: name CHANNELS, position pulse width [us],
+    velocity frequency [Hz], effort current [mA], stamp = the tick answered.
+
+    Raises ValueError if cmd is not well formed (names, lengths, finite, stamp); device limits
+    are the SafetyGate's business, not the message's.
+    """
+    problems = structural_problems(cmd)
+    if problems:
+        raise ValueError("StimulationCommand: " + "; ".join(problems))
+    msg = JointState()
+    msg.header.stamp = ns_to_time(cmd.stamp_ns)
+    msg.name = list(cmd.channels)
+    msg.position = list(cmd.pulse_width_us)
+    msg.velocity = list(cmd.frequency_hz)
+    msg.effort = list(cmd.current_ma)
+    return msg
+
+
+def stim_command_from_msg(msg: JointState, *, check: bool = True,
+                          limits: DeviceLimits | None = None) -> StimulationCommand:
+    """Decode a stimulation JointState.
+
+    check=True: raise ValueError listing every problem (shape; and device limits if given).
+    check=False: return the message's content as is (a malformed stamp becomes -1), for the
+    SafetyGate to judge and count - this never raises for message content.
+    """
+    try:
+        stamp = time_to_ns(msg.header.stamp)
+    except ValueError:
+        if check:
+            raise
+        stamp = -1
+    cmd = StimulationCommand(tuple(msg.position), tuple(msg.velocity), tuple(msg.effort), stamp,
+                             tuple(msg.name))
+    if check:
+        problems = structural_problems(cmd)
+        if limits is not None:
+            from fes_stimulator.safety import limit_problems
+            problems += limit_problems(cmd, limits)
+        if problems:
+            raise ValueError("stimulation command: " + "; ".join(problems))
+    return cmd
+
+
+# --------------------------------------------------------------------------------- muscles
+
+
+@dataclass(frozen=True)
+class MuscleSample:
+    names: tuple[str, ...]
+    activation: np.ndarray   # [0..1]
+    fitness: np.ndarray      # [0..1], 1 = unfatigued
+    force_n: np.ndarray      # [N] >= 0
+    stamp_ns: int
+
+
+def muscles_msg(activation: Sequence[float], fitness: Sequence[float], force_n: Sequence[float],
+                stamp_ns: int, names: Sequence[str] = CHANNELS) -> JointState:
+    """plant/muscles: name = muscle group, position = activation, velocity = fitness, effort = force [N]."""
+    n = len(names)
+    msg = JointState()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.name = list(names)
+    msg.position = list(v.array("activation", activation, n, names, lo=0.0, hi=1.0))
+    msg.velocity = list(v.array("fitness", fitness, n, names, lo=0.0, hi=1.0))
+    msg.effort = list(v.array("force_n", force_n, n, names, lo=0.0, hi=v.MUSCLE_FORCE_MAX_N, unit="N"))
+    return msg
+
+
+def muscles_from_msg(msg: JointState, names: Sequence[str] = CHANNELS) -> MuscleSample:
+    v.names_equal("plant/muscles.name", msg.name, names)
+    n = len(names)
+    return MuscleSample(tuple(names),
+                        np.array(v.array("plant/muscles.position", msg.position, n, names, lo=0.0, hi=1.0)),
+                        np.array(v.array("plant/muscles.velocity", msg.velocity, n, names, lo=0.0, hi=1.0)),
+                        np.array(v.array("plant/muscles.effort", msg.effort, n, names, lo=0.0,
+                                         hi=v.MUSCLE_FORCE_MAX_N, unit="N")),
+                        time_to_ns(msg.header.stamp))
+
+
+# ---------------------------------------------------------------------------- stick figure
+
+STICK_NS = "stick_figure"
+
+
+def stick_figure_msg(points_xy: Iterable[Sequence[float]], stamp_ns: int, *,
+                     line_width_m: float = 0.03, joint_diameter_m: float = 0.06) -> MarkerArray:
+    """plant/stick_figure: marker 0 = LINE_STRIP through the points (ankle, knee, hip,
+    shoulder, ... [m], ankle frame), marker 1 = SPHERE_LIST at the same points."""
+    pts = []
+    for k, p in enumerate(points_xy):
+        p = list(p)
+        if len(p) != 2:
+            raise ValueError(f"points_xy[{k}] must be (x, y), got {p!r}")
+        pts.append(Point(x=v.abs_max(f"points_xy[{k}].x", p[0], v.SHOULDER_POSITION_MAX_M, "m"),
+                         y=v.abs_max(f"points_xy[{k}].y", p[1], v.SHOULDER_POSITION_MAX_M, "m"), z=0.0))
+    stamp = ns_to_time(stamp_ns)
+    markers = []
+    for mid, mtype, scale, color in ((0, Marker.LINE_STRIP, line_width_m, ColorRGBA(r=0.1, g=0.3, b=0.9, a=1.0)),
+                                     (1, Marker.SPHERE_LIST, joint_diameter_m, ColorRGBA(r=0.9, g=0.2, b=0.1, a=1.0))):
+        m = Marker()
+        m.header.stamp = stamp
+        m.header.frame_id = FRAME_ID
+        m.ns = STICK_NS
+        m.id = mid
+        m.type = mtype
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = float(scale)
+        m.color = color
+        m.points = list(pts)
+        markers.append(m)
+    return MarkerArray(markers=markers)
+
+
+def stick_figure_from_msg(msg: MarkerArray) -> tuple[np.ndarray, int]:
+    """Points (N, 2) [m] of the LINE_STRIP marker, and its stamp_ns."""
+    for m in msg.markers:
+        if m.type == Marker.LINE_STRIP:
+            pts = np.array([[v.finite("stick_figure.points.x", p.x), v.finite("stick_figure.points.y", p.y)]
+                            for p in m.points]).reshape(-1, 2)
+            return pts, time_to_ns(m.header.stamp)
+    raise ValueError("plant/stick_figure has no LINE_STRIP marker")
+
+
+# ----------------------------------------------------------------------------- diagnostics
+
+DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
+
+
+def diagnostic_status(name: str, level: int, message: str, values: Mapping[str, object] | None = None,
+                      hardware_id: str = "") -> DiagnosticStatus:
+    """One DiagnosticStatus; level 0 OK, 1 WARN, 2 ERROR, 3 STALE; values become strings."""
+    if level not in (0, 1, 2, 3):
+        raise ValueError(f"level must be 0..3 (OK, WARN, ERROR, STALE), got {level!r}")
+    return DiagnosticStatus(level=bytes([level]), name=str(name), message=str(message),
+                            hardware_id=str(hardware_id),
+                            values=[KeyValue(key=str(k), value=str(x)) for k, x in (values or {}).items()])
+
+
+def health_status(name: str, health, hardware_id: str = "") -> DiagnosticStatus:
+    """DiagnosticStatus from any object with ``level``, ``message``, ``values`` (e.g. Health)."""
+    return diagnostic_status(name, health.level, health.message, health.values, hardware_id)
+
+
+def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    msg = DiagnosticArray()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.status = list(statuses)
+    return msg
+
+
+@dataclass(frozen=True)
+class DiagnosticSummary:
+    name: str
+    level: int
+    message: str
+    values: dict[str, str]
+    hardware_id: str = ""
+
+
+def _level_int(level) -> int:
+    if isinstance(level, (bytes, bytearray)):
+        return level[0] if level else 0
+    return int(level)
+
+
+def diagnostics_from_msg(msg: DiagnosticArray) -> list[DiagnosticSummary]:
+    return [DiagnosticSummary(s.name, _level_int(s.level), s.message, {kv.key: kv.value for kv in s.values},
+                              s.hardware_id) for s in msg.status]
+
+
+# ---------------------------------------------------------------------------------- estop
+
+
+def estop_msg(asserted: bool) -> Bool:
+    return Bool(data=bool(asserted))
+
+
+def estop_from_msg(msg: Bool) -> bool:
+    return bool(msg.data)

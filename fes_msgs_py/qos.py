@@ -1,0 +1,58 @@
+"""QoS profiles of the graph's topics (one place; every node and tool uses these).
+
+* Tick data (joint_states, shoulder_state, handle_wrench, stimulation/*, plant/*):
+  RELIABLE, KEEP_LAST depth 10, VOLATILE.  Lockstep needs every tick delivered; depth 10
+  absorbs short bursts without unbounded memory.
+* ``/clock``: RELIABLE, KEEP_LAST depth 1, VOLATILE - only the newest time matters; reliable
+  so a lockstep graph never misses a step.  (rclpy's own /clock subscription uses the
+  ``qos_profile_clock`` = BEST_EFFORT depth 1, which is compatible with a reliable publisher.)
+* ``fes/estop``: RELIABLE, KEEP_LAST depth 1, TRANSIENT_LOCAL - a latched stop is seen by a
+  driver that (re)starts after it was sent.
+* ``/diagnostics``: RELIABLE, KEEP_LAST depth 10, VOLATILE (as diagnostic_updater).
+* ``plant/stick_figure``: RELIABLE, KEEP_LAST depth 1 (viewers want only the newest).
+"""
+from __future__ import annotations
+
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from . import topics as t
+
+TICK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+_SPECIAL = {
+    t.CLOCK: CLOCK_QOS,
+    t.ESTOP: ESTOP_QOS,
+    t.DIAGNOSTICS: DIAGNOSTICS_QOS,
+    t.STICK_FIGURE: VIEWER_QOS,
+}
+
+
+def qos_for(topic: str) -> QoSProfile:
+    """QoS profile for a graph topic (relative or namespaced name; the last part decides).
+
+    Unknown topics raise ValueError naming the topic.
+    """
+    if topic in _SPECIAL:
+        return _SPECIAL[topic]
+    if topic in t.GRAPH_TOPICS:
+        return TICK_QOS
+    # namespaced form, e.g. '/run1/stimulation/command'
+    for name in sorted(t.GRAPH_TOPICS, key=len, reverse=True):
+        rel = name.lstrip("/")
+        if topic.endswith("/" + rel):
+            return _SPECIAL.get(name, TICK_QOS)
+    raise ValueError(f"topic {topic!r} is not a graph topic (see fes_msgs_py.topics.GRAPH_TOPICS)")

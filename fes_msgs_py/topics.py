@@ -1,0 +1,103 @@
+"""Topic names and message types of the node graph: the contract, written once.
+
+Names are *relative* (except ``/clock`` and ``/diagnostics``, which ROS tools expect at
+the root), so a whole graph can be pushed into a namespace (``--ros-args -r __ns:=/run1``).
+
+Type strings are the ROS 2 form ``pkg/msg/Type``; :func:`msg_type` imports the class.
+
+Mappings (SI units; the paper's sign conventions, see ``fes_plant_node/interface.py``):
+
+``joint_states`` (sensor_msgs/JointState)
+    ``name`` = ("ankle", "knee", "hip") in that order (``JOINTS``); ``position`` = joint
+    angle phi [rad] (ankle + plantarflexion, knee + flexion, hip + extension);
+    ``velocity`` = phi_dot [rad/s]; ``effort`` empty (or joint moments [N m], same signs).
+
+``shoulder_state`` (nav_msgs/Odometry), frame ``header.frame_id = "ankle"``
+    (x anterior, y up, z = x cross y, pointing out of the sagittal plane to the side
+    seen with x right / y up; REP 103 right-handed).
+    ``pose.pose.position.x/y`` = shoulder position [m]; ``z`` = 0.
+    ``pose.pose.orientation`` = rotation about +z by yaw = **-theta3** [rad]:
+    theta3 > 0 (trunk leaning forward) is a clockwise rotation when seen with x right and
+    y up, i.e. a negative rotation about +z.  Quaternion (0, 0, sin(yaw/2), cos(yaw/2)).
+    ``twist.twist.linear.x/y`` = shoulder velocity [m/s];
+    ``twist.twist.angular.z`` = **-theta3_dot** [rad/s].
+
+``handle_wrench`` (geometry_msgs/WrenchStamped), frame ``"shoulder"`` (origin at the
+    shoulder joint, axes parallel to "ankle"): the load the arms apply at the shoulder.
+    ``wrench.force.x`` = F_x [N] (> 0 pushes the shoulder forward),
+    ``wrench.force.y`` = F_y [N] (> 0 lifts it), ``force.z`` = 0;
+    ``wrench.torque.z`` = **-M** [N m]: the paper's M > 0 turns the HAT towards +theta3,
+    which is a negative rotation about +z (same mapping as the yaw above).  torque.x/y = 0.
+    **Rule for every WrenchStamped of the graph: torque.z is the physical moment about +z
+    (REP 103, counter-clockwise seen with x right, y up).**  Out-of-plane parts are ignored
+    on decoding (must be finite).
+
+``stimulation/command``, ``stimulation/applied`` (sensor_msgs/JointState)
+    ``name`` = channels in ``CHANNELS`` order; ``position`` = pulse width [us];
+    ``velocity`` = frequency [Hz]; ``effort`` = current [mA];
+    ``header.stamp`` = the tick t_k the command answers (applied keeps the same stamp).
+
+``plant/ground_reaction``, ``plant/seat_reaction`` (geometry_msgs/WrenchStamped), frame "ankle"
+    ``force.x/y`` = reaction force on the body [N] (x anterior, y up); ``torque.z`` = its moment
+    about the ankle (frame origin) about +z [N m].  For the ground reaction acting at the
+    centre of pressure (x_cop, 0): torque.z = x_cop * force.y, so x_cop = torque.z / force.y
+    (``convert.reaction_msg(..., cop_x_m=...)``, ``Reaction.cop_x_m``).
+
+``plant/muscles`` (sensor_msgs/JointState)
+    ``name`` = muscle group (``CHANNELS``); ``position`` = activation [0..1];
+    ``velocity`` = fitness [0..1] (1 = unfatigued); ``effort`` = muscle force [N].
+
+``plant/stick_figure`` (visualization_msgs/MarkerArray): a LINE_STRIP of the points
+    ankle(0,0), knee, hip, shoulder, head... in the ankle frame [m].
+
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray): every node's health.
+
+``fes/estop`` (std_msgs/Bool): ``data = true`` latches zero stimulation output until an
+    explicit reset (``data = false`` does *not* reset; see fes_stimulator.safety).
+"""
+from __future__ import annotations
+
+import importlib
+
+CLOCK = "/clock"
+JOINT_STATES = "joint_states"
+SHOULDER_STATE = "shoulder_state"
+HANDLE_WRENCH = "handle_wrench"
+STIM_COMMAND = "stimulation/command"
+STIM_APPLIED = "stimulation/applied"
+GROUND_REACTION = "plant/ground_reaction"
+SEAT_REACTION = "plant/seat_reaction"
+MUSCLES = "plant/muscles"
+STICK_FIGURE = "plant/stick_figure"
+DIAGNOSTICS = "/diagnostics"
+ESTOP = "fes/estop"
+
+#: Frame of every planar quantity: the ankle, x anterior, y up.
+FRAME_ID = "ankle"
+
+#: topic -> ROS type string.
+GRAPH_TOPICS: dict[str, str] = {
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    SHOULDER_STATE: "nav_msgs/msg/Odometry",
+    HANDLE_WRENCH: "geometry_msgs/msg/WrenchStamped",
+    STIM_COMMAND: "sensor_msgs/msg/JointState",
+    STIM_APPLIED: "sensor_msgs/msg/JointState",
+    GROUND_REACTION: "geometry_msgs/msg/WrenchStamped",
+    SEAT_REACTION: "geometry_msgs/msg/WrenchStamped",
+    MUSCLES: "sensor_msgs/msg/JointState",
+    STICK_FIGURE: "visualization_msgs/msg/MarkerArray",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    ESTOP: "std_msgs/msg/Bool",
+}
+
+
+def msg_type(topic_or_type: str):
+    """Return the message class for a topic name in GRAPH_TOPICS or a 'pkg/msg/Type' string."""
+    type_str = GRAPH_TOPICS.get(topic_or_type, topic_or_type)
+    try:
+        pkg, kind, name = type_str.split("/")
+    except ValueError:
+        raise ValueError(f"topic_or_type must be a graph topic or 'pkg/msg/Type', "
+                         f"got {topic_or_type!r}") from None
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)

@@ -1,0 +1,254 @@
+"""In-process API of the plant: initialise seated, step a tick, read the output record.
+
+    plant = Plant()                       # seated static equilibrium, t = 0
+    out = plant.step(pulse_width_us, frequency_hz, ShoulderLoad(...), duration_s=0.01)
+
+Inputs are held over the tick; the plant integrates inside at dt_s (<= 1 ms, RK4).  Same
+inputs give the same output bytes (fixed step, no randomness, no threads).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from scipy.optimize import fsolve
+
+from . import layout as L
+from .dynamics import channel_drive, ground_reaction, rhs
+from .integrate import advance, delayed_input
+from .interface import N_CHANNELS, ShoulderLoad, ShoulderState
+from .params import N_MUSCLES, PlantParams
+from .segments import inertia_coefficients
+
+
+class SimulationDiverged(RuntimeError):
+    """The integration produced a non-finite or runaway state."""
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64)
+    a.flags.writeable = False
+    return a
+
+
+def _point(theta: np.ndarray, lengths: tuple[float, ...], n: int) -> tuple[float, float]:
+    return (float(sum(l * math.sin(t) for l, t in zip(lengths[:n], theta))),
+            float(sum(l * math.cos(t) for l, t in zip(lengths[:n], theta))))
+
+
+@dataclass(frozen=True)
+class PlantOutput:
+    """Everything the plant reports at time t_s, computed lazily from one state/aux snapshot.
+
+    Angles follow interface.py; joint arrays are (ankle, knee, hip), muscle arrays follow
+    params.MUSCLE_GROUPS, channel arrays interface.CHANNELS.  Points are (x, y) [m] from the
+    ankle.  Forces act on the body: seat force on the hip, ground reaction on the foot.
+    """
+
+    t_s: float
+    state: np.ndarray                 # layout.py state vector (read-only copy)
+    aux: np.ndarray                   # layout.AUX_* vector (read-only copy)
+    applied_pulse_width_us: np.ndarray  # what the muscles see now (after the 25 ms delay)
+    applied_frequency_hz: np.ndarray
+    chain_m: tuple[float, float, float]  # l_shank, l_thigh, l_hip->shoulder [m]
+
+    def _aux(self, base: int, n: int = N_MUSCLES) -> np.ndarray:
+        return self.aux[base:base + n]
+
+    theta_rad = property(lambda self: self.state[L.TH:L.TH + 3], doc="segment angles [rad]")
+    theta_dot_rad_s = property(lambda self: self.state[L.OM:L.OM + 3], doc="segment rates [rad/s]")
+    theta_ddot_rad_s2 = property(lambda self: self._aux(L.AUX_THDD, 3), doc="[rad/s^2]")
+    activation = property(lambda self: self._aux(L.AUX_A), doc="non-fatigued activation a [-]")
+    activation_fatigued = property(lambda self: self._aux(L.AUX_AFAT), doc="a * fit [-] (A5)")
+    fitness = property(lambda self: self.state[L.FIT:L.FIT + N_MUSCLES], doc="fit [-] (A3)")
+    muscle_length_m = property(lambda self: self._aux(L.AUX_LEN), doc="(A8) [m]")
+    muscle_velocity_m_s = property(lambda self: self._aux(L.AUX_VEL), doc="(A9) [m/s], < 0 shortening")
+    muscle_force_n = property(lambda self: self._aux(L.AUX_F), doc="[N]")
+    moment_active_nm = property(lambda self: self._aux(L.AUX_MACT, 3), doc="[N m]")
+    moment_elastic_nm = property(lambda self: self._aux(L.AUX_MELA, 3), doc="(A12) [N m]")
+    moment_viscous_nm = property(lambda self: self._aux(L.AUX_MVIS, 3), doc="(A11) [N m]")
+    seat_force_n = property(lambda self: (float(self.aux[L.AUX_SEAT]), float(self.aux[L.AUX_SEAT + 1])))
+    seat_penetration_m = property(lambda self: float(self.aux[L.AUX_PEN]))
+    seat_contact = property(lambda self: bool(self.aux[L.AUX_CONTACT]))
+    hip_sliding = property(lambda self: bool(self.aux[L.AUX_SLIDE]))
+    ground_reaction_n = property(lambda self: (float(self.aux[L.AUX_GRF]), float(self.aux[L.AUX_GRF + 1])))
+    cop_m = property(lambda self: float(self.aux[L.AUX_COP]), doc="COP x from the ankle [m]")
+    cop_ok = property(lambda self: bool(self.aux[L.AUX_ROLL_OK]), doc="(A14) holds")
+    foot_slip_ok = property(lambda self: bool(self.aux[L.AUX_SLIP_OK]), doc="(A15) holds")
+
+    @property
+    def joint_angle_rad(self) -> np.ndarray:
+        """(ankle, knee, hip) [rad]: + plantarflexion, + flexion, + extension."""
+        th = self.theta_rad
+        return np.array([-th[0], th[0] - th[1], th[1] - th[2]])
+
+    @property
+    def joint_rate_rad_s(self) -> np.ndarray:
+        om = self.theta_dot_rad_s
+        return np.array([-om[0], om[0] - om[1], om[1] - om[2]])
+
+    knee_m = property(lambda self: _point(self.theta_rad, self.chain_m, 1))
+    hip_m = property(lambda self: _point(self.theta_rad, self.chain_m, 2))
+    shoulder_m = property(lambda self: _point(self.theta_rad, self.chain_m, 3))
+
+    @property
+    def shoulder_velocity_m_s(self) -> tuple[float, float]:
+        th, om = self.theta_rad, self.theta_dot_rad_s
+        return (float(sum(l * math.cos(t) * w for l, t, w in zip(self.chain_m, th, om))),
+                float(-sum(l * math.sin(t) * w for l, t, w in zip(self.chain_m, th, om))))
+
+    @property
+    def shoulder_state(self) -> ShoulderState:
+        """What the arm model senses (shoulder position, trunk inclination, their rates)."""
+        (x, y), (vx, vy) = self.shoulder_m, self.shoulder_velocity_m_s
+        return ShoulderState(x, y, float(self.theta_rad[2]), vx, vy, float(self.theta_dot_rad_s[2]))
+
+    @property
+    def moment_total_nm(self) -> np.ndarray:
+        return self.moment_active_nm + self.moment_elastic_nm + self.moment_viscous_nm
+
+
+def _channel_array(name: str, values, *, upper: float | None = None) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape != (N_CHANNELS,):
+        raise ValueError(f"{name} needs {N_CHANNELS} channel values, got shape {arr.shape}")
+    if np.all(np.isfinite(arr)) and np.all(arr >= 0) and (upper is None or np.all(arr < upper)):
+        return arr
+    for k, v in enumerate(arr):
+        if not math.isfinite(v) or v < 0 or (upper is not None and v >= upper):
+            bound = f" and < {upper}" if upper is not None else ""
+            raise ValueError(f"{name}[{k}] must be finite, >= 0{bound}; got {v!r}")
+    return arr
+
+
+def _steps(duration_s: float, dt_s: float, what: str) -> int:
+    n = round(duration_s / dt_s)
+    if not math.isfinite(duration_s) or duration_s < 0 or abs(n * dt_s - duration_s) > 1e-9:
+        raise ValueError(f"{what} = {duration_s!r} s must be a non-negative multiple of dt_s = {dt_s} s")
+    return n
+
+
+class Plant:
+    """The direct dynamic model of one half body (Appendix I) with its integrator."""
+
+    def __init__(self, params: PlantParams | None = None, dt_s: float = 0.001,
+                 shoulder_load: ShoulderLoad | None = None,
+                 initial_theta_rad: tuple[float, float, float] | None = None) -> None:
+        """Start at rest in the seated static equilibrium under `shoulder_load`, or at rest in
+        the pose `initial_theta_rad` (segment angles, seat anchor under the hip)."""
+        if not (math.isfinite(dt_s) and 0 < dt_s <= 0.001):
+            raise ValueError(f"dt_s must be in (0, 0.001] s, got {dt_s!r}")
+        self.params = params or PlantParams()
+        self.dt_s = dt_s
+        self._pv, self._mus, self._ma, self._gch = L.pack(self.params)
+        self._a = np.zeros((3, 3))
+        self._b = np.zeros(3)
+        inertia_coefficients(self._pv, self._a, self._b)
+        n_delay = _steps(self.params.activation.t_delay_s, dt_s, "activation.t_delay_s")
+        self._buf_pw = np.zeros((n_delay, N_CHANNELS))
+        self._buf_f = np.zeros((n_delay, N_CHANNELS))
+        self._buf_pos = np.zeros(1, dtype=np.int64)
+        self._aux = np.zeros(L.N_AUX)
+        self._xdot = np.zeros(L.N_STATE)
+        self._chain = (self.params.segments.length_m[0], self.params.segments.length_m[1],
+                       self.params.segments.shoulder_m)
+        self._load = np.zeros(3)
+        self._pw = np.zeros(N_CHANNELS)
+        self._fr = np.zeros(N_CHANNELS)
+        if initial_theta_rad is None:
+            self._x, anchor = seated_equilibrium(self.params, shoulder_load or ShoulderLoad())
+        else:
+            theta = np.asarray(initial_theta_rad, dtype=np.float64)
+            if theta.shape != (3,) or not np.all(np.isfinite(theta)):
+                raise ValueError(f"initial_theta_rad needs 3 finite angles, got {initial_theta_rad!r}")
+            self._x = seated_state(theta)
+            anchor = _point(theta, self._chain, 2)[0]
+        self._anchor = np.array([anchor])
+        self._step_count = 0
+        self._set_load(shoulder_load or ShoulderLoad())
+
+    @property
+    def t_s(self) -> float:
+        return self._step_count * self.dt_s
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the continuous state (layout.py) for tests and diagnostics."""
+        return self._x.copy()
+
+    def _set_load(self, load: ShoulderLoad) -> None:
+        self._load[:] = (load.force_x_n, load.force_y_n, load.moment_nm)
+
+    def step(self, pulse_width_us, frequency_hz, shoulder: ShoulderLoad, duration_s: float) -> PlantOutput:
+        """Hold the channel input and shoulder load for duration_s, integrate, return the output."""
+        if not isinstance(shoulder, ShoulderLoad):
+            raise TypeError(f"shoulder must be a ShoulderLoad, got {type(shoulder).__name__}")
+        self._pw[:] = _channel_array("pulse_width_us", pulse_width_us)
+        self._fr[:] = _channel_array("frequency_hz", frequency_hz, upper=100.0)  # (A4): f < 100 Hz
+        self._set_load(shoulder)
+        n = _steps(duration_s, self.dt_s, "duration_s")
+        x_before = self._x.copy()
+        fail = advance(self._x, self._anchor, self._buf_pw, self._buf_f, self._buf_pos, self._pw,
+                       self._fr, self._load, n, self.dt_s, self._pv, self._mus, self._ma,
+                       self._gch, self._a, self._b, self._aux)
+        if fail >= 0:
+            t_fail = self.t_s + (fail + 1) * self.dt_s
+            self._x[:] = x_before
+            raise SimulationDiverged(
+                f"plant diverged at t = {t_fail:.4f} s (step {fail + 1} of this tick); state at the "
+                f"start of the tick: theta = {np.round(x_before[0:3], 4).tolist()} rad, "
+                f"omega = {np.round(x_before[3:6], 4).tolist()} rad/s, shoulder load = "
+                f"{self._load.tolist()}, pulse widths = {self._pw.tolist()} us")
+        self._step_count += n
+        return self.output()
+
+    def output(self) -> PlantOutput:
+        """The output record at the current time (no state change)."""
+        dpw, dfr = delayed_input(self._buf_pw, self._buf_f, self._buf_pos, self._pw, self._fr)
+        drive, lam = np.empty(N_CHANNELS), np.empty(N_CHANNELS)
+        channel_drive(dpw, dfr, self._pv, drive, lam)
+        rhs(self._x, drive, lam, self._load, self._anchor[0], self._pv, self._mus, self._ma,
+            self._gch, self._a, self._b, self._xdot, self._aux)
+        ground_reaction(self._x, self._load, self._pv, self._aux)
+        return PlantOutput(self.t_s, _ro(self._x), _ro(self._aux), _ro(dpw), _ro(dfr), self._chain)
+
+
+def seated_state(theta_rad) -> np.ndarray:
+    """State vector at rest in pose theta: no calcium, full fitness."""
+    x = np.zeros(L.N_STATE)
+    x[L.TH:L.TH + 3] = theta_rad
+    x[L.FIT:L.FIT + N_MUSCLES] = 1.0
+    return x
+
+
+def seated_equilibrium(params: PlantParams, load: ShoulderLoad = ShoulderLoad()) -> tuple[np.ndarray, float]:
+    """The static seated pose the body sinks into (MODEL.md "Seat"): theta_ddot = 0 at rest.
+
+    Muscles inactive, shank vertical (theta1 = 0, MODEL.md's seated pose); the thigh angle,
+    the HAT angle and the seat anchor (static friction) are solved for.  Returns
+    (state, anchor_x_m).  Raises if no equilibrium exists or it needs more than static friction.
+    """
+    pv, mus, ma, gch = L.pack(params)
+    a, b = np.zeros((3, 3)), np.zeros(3)
+    inertia_coefficients(pv, a, b)
+    load_v = np.array([load.force_x_n, load.force_y_n, load.moment_nm])
+    zeros = np.zeros(N_CHANNELS)
+    aux = np.empty(L.N_AUX)
+
+    def residual(z):
+        x = seated_state((0.0, z[0], z[1]))
+        xdot = np.empty(L.N_STATE)
+        rhs(x, zeros, zeros, load_v, z[2], pv, mus, ma, gch, a, b, xdot, aux)
+        return xdot[L.OM:L.OM + 3].copy()
+
+    # start 1.4 cm into the seat (hip lower than the knee) so that the contact acts
+    z0 = np.array([-math.pi / 2 - 0.028, 0.0, -params.segments.length_m[1]])
+    z, _, ok, msg = fsolve(residual, z0, full_output=True, xtol=1e-14)
+    worst = float(np.max(np.abs(residual(z))))
+    if ok != 1 or worst > 1e-8:
+        raise RuntimeError(f"no seated static equilibrium found for these parameters "
+                           f"(residual {worst:.3g} rad/s^2): {msg}")
+    if aux[L.AUX_SLIDE] or not aux[L.AUX_CONTACT]:
+        raise RuntimeError("the seated equilibrium would need the hip to slide or leave the seat")
+    return seated_state((0.0, z[0], z[1])), float(z[2])

@@ -1,0 +1,1 @@
+"""Tools around the graph: process management (``processes``), launch, benchmarks."""

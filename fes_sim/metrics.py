@@ -1,0 +1,146 @@
+"""Metrics of a standing-up run, computed from a Trace (or a bag through the same arrays).
+
+Definitions (t: tick times [s]; "last X s": ticks with t > t_end - X):
+
+* `stood_up`: the hip left the seat and, over the last 0.5 s, the mean hip height is at least
+  STAND_HIP_FRACTION of its upright height (shank + thigh) and the seat carries nothing.
+* `seat_off_s`: first time the seat carries no force (None if never).
+* `time_to_stand_s`: first time after which the hip stays above STAND_HIP_FRACTION of its
+  upright height to the end of the run (None if never).
+* `final_angles_deg`: mean joint angles over the last 0.5 s [deg] (ankle + plantarflexion,
+  knee + flexion, hip + extension; 0 = upright).
+* `arm_force_peak_n`: peak vertical shoulder force F_y [N]; `arm_force_mean_standing_n`: mean
+  F_y over the last 1 s [N]; `arm_impulse_ns`: integral of |F_y| over the run [N s].
+* `legs_body_weight_fraction_standing`: mean vertical ground reaction over the last 1 s divided
+  by the half body weight; `..._rising`: the same mean between seat-off and time_to_stand
+  (None without both).
+* `knee_buckle_deg`: the largest re-flexion of the knee after it first came within 10 deg of
+  full extension: max over t > t* of phi_K(t) - min_{t* <= s <= t} phi_K(s) [deg] (0 if the
+  knee never got within 10 deg).
+* `shoulder_tracking_rms_m`: RMS of the distance between shoulder and its reference [m].
+* `cop_violation_s`: time during which the COP lies outside the foot, (A14) [s].
+* `realtime_factor`: simulated seconds per wall second of the run.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+#: Standing: hip above this fraction of its upright height (MODEL.md "Strategies": 93 %).
+STAND_HIP_FRACTION = 0.93
+KNEE_NEAR_EXTENSION_DEG = 10.0
+
+
+@dataclass(frozen=True)
+class RunArrays:
+    """The per-tick arrays the metrics need (from a Trace or from a bag)."""
+
+    t_s: np.ndarray
+    joint_angle_rad: np.ndarray        # (n, 3)
+    hip_y_m: np.ndarray
+    upright_hip_y_m: float
+    seat_force_y_n: np.ndarray
+    ground_force_y_n: np.ndarray
+    shoulder_force_y_n: np.ndarray
+    shoulder_xy_m: np.ndarray          # (n, 2)
+    desired_xy_m: np.ndarray           # (n, 2)
+    cop_ok: np.ndarray                 # bool (n,)
+    half_body_weight_n: float
+    wall_s: float
+
+    @classmethod
+    def from_trace(cls, trace, plant_params=None) -> "RunArrays":
+        from fes_plant_node.params import PlantParams
+        p = plant_params or PlantParams()
+        outs = trace.outputs
+        return cls(
+            t_s=trace.t_s,
+            joint_angle_rad=np.array([o.joint_angle_rad for o in outs]),
+            hip_y_m=np.array([o.hip_m[1] for o in outs]),
+            upright_hip_y_m=p.segments.length_m[0] + p.segments.length_m[1],
+            seat_force_y_n=np.array([o.seat_force_n[1] for o in outs]),
+            ground_force_y_n=np.array([o.ground_reaction_n[1] for o in outs]),
+            shoulder_force_y_n=np.array([ld.force_y_n for ld in trace.loads]),
+            shoulder_xy_m=np.array([o.shoulder_m for o in outs]),
+            desired_xy_m=np.array([d[:2] for d in trace.desired]),
+            cop_ok=np.array([o.cop_ok for o in outs]),
+            half_body_weight_n=sum(p.segments.mass_kg) * p.segments.gravity_m_s2,
+            wall_s=trace.wall_s)
+
+
+def _first(mask: np.ndarray, t: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return float(t[idx[0]]) if idx.size else None
+
+
+def _stays_from(mask: np.ndarray, t: np.ndarray) -> float | None:
+    """First time from which mask holds to the end."""
+    if not mask.size or not mask[-1]:
+        return None
+    bad = np.flatnonzero(~mask)
+    return float(t[bad[-1] + 1]) if bad.size else float(t[0])
+
+
+def knee_buckle_deg(knee_deg: np.ndarray) -> float:
+    near = np.flatnonzero(knee_deg <= KNEE_NEAR_EXTENSION_DEG)
+    if not near.size:
+        return 0.0
+    after = knee_deg[near[0]:]
+    return float(np.max(after - np.minimum.accumulate(after)))
+
+
+def compute_metrics(r: RunArrays, strategy: str) -> dict:
+    t = r.t_s
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    duration = float(t[-1] + dt)
+    last05 = t > t[-1] - 0.5 + 1e-12
+    last1 = t > t[-1] - 1.0 + 1e-12
+    off = r.seat_force_y_n <= 0.0
+    high = r.hip_y_m >= STAND_HIP_FRACTION * r.upright_hip_y_m
+    seat_off = _first(off, t)
+    to_stand = _stays_from(high, t)
+    stood = bool(seat_off is not None and np.mean(r.hip_y_m[last05]) >= STAND_HIP_FRACTION * r.upright_hip_y_m
+                 and np.all(off[last05]))
+    rising = None
+    if seat_off is not None and to_stand is not None and to_stand > seat_off:
+        sel = (t >= seat_off) & (t < to_stand)
+        rising = float(np.mean(r.ground_force_y_n[sel]) / r.half_body_weight_n)
+    final = np.degrees(np.mean(r.joint_angle_rad[last05], axis=0))
+    err = np.linalg.norm(r.shoulder_xy_m - r.desired_xy_m, axis=1)
+    return {
+        "strategy": strategy,
+        "duration_s": duration,
+        "stood_up": stood,
+        "seat_off_s": seat_off,
+        "time_to_stand_s": to_stand,
+        "final_angles_deg": {"ankle": float(final[0]), "knee": float(final[1]), "hip": float(final[2])},
+        "arm_force_peak_n": float(np.max(r.shoulder_force_y_n)),
+        "arm_force_mean_standing_n": float(np.mean(r.shoulder_force_y_n[last1])),
+        "arm_impulse_ns": float(np.sum(np.abs(r.shoulder_force_y_n)) * dt),
+        "legs_body_weight_fraction_standing": float(np.mean(r.ground_force_y_n[last1]) / r.half_body_weight_n),
+        "legs_body_weight_fraction_rising": rising,
+        "knee_buckle_deg": knee_buckle_deg(np.degrees(r.joint_angle_rad[:, 1])),
+        "shoulder_tracking_rms_m": float(math.sqrt(np.mean(err ** 2))),
+        "cop_violation_s": float(np.sum(~r.cop_ok) * dt),
+        "realtime_factor": duration / r.wall_s if r.wall_s > 0 else None,
+    }
+
+
+def summary_text(m: dict) -> str:
+    f = m["final_angles_deg"]
+    fmt = lambda v, unit="": "-" if v is None else f"{v:.2f}{unit}"  # noqa: E731
+    return "\n".join([
+        f"strategy {m['strategy']}: {'stood up' if m['stood_up'] else 'did NOT stand up'} "
+        f"(seat-off {fmt(m['seat_off_s'], ' s')}, standing from {fmt(m['time_to_stand_s'], ' s')})",
+        f"  final angles: ankle {f['ankle']:.1f} deg, knee {f['knee']:.1f} deg, hip {f['hip']:.1f} deg",
+        f"  arm force F_y: peak {m['arm_force_peak_n']:.0f} N, standing mean {m['arm_force_mean_standing_n']:.0f} N,"
+        f" impulse {m['arm_impulse_ns']:.0f} N s",
+        f"  legs carry {100 * m['legs_body_weight_fraction_standing']:.0f} % of half body weight standing"
+        + ("" if m["legs_body_weight_fraction_rising"] is None
+           else f", {100 * m['legs_body_weight_fraction_rising']:.0f} % rising"),
+        f"  knee buckle {m['knee_buckle_deg']:.1f} deg, shoulder tracking RMS {100 * m['shoulder_tracking_rms_m']:.1f} cm,"
+        f" COP outside the foot {m['cop_violation_s']:.2f} s",
+        f"  real-time factor {fmt(m['realtime_factor'])}",
+    ])

@@ -1,0 +1,318 @@
+"""Start ROS nodes as isolated child processes and stop them reliably (no ROS imports).
+
+* :func:`ros_env` builds an environment isolated for ROS 2: the given ``ROS_DOMAIN_ID``,
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Jazzy's replacement of ROS_LOCALHOST_ONLY,
+  which is removed), no static peers, ``AMENT_PREFIX_PATH=sys.prefix`` (the venv, so
+  ament_index finds the .msg files), ``PYTHONUNBUFFERED=1`` and the project root on
+  ``PYTHONPATH`` (so ``python -m fes_stimulator.node`` works from a checkout that is not
+  installed).
+* :class:`ManagedProcess` starts one command in its **own process group** (``setsid``) with its
+  output going to a log file, and stops it by its own pgid: SIGINT (rclpy's clean shutdown),
+  then SIGTERM, then SIGKILL, each after a timeout.  Nothing is ever signalled by name.
+* :class:`ProcessGroup` holds several and stops them in reverse start order; both are context
+  managers, so an exception in the ``with`` body still stops everything.
+* :class:`DomainLease` picks a ``ROS_DOMAIN_ID`` in 1..101 that no other lease-holder on this
+  machine is using (an ``flock`` on a file per id in the temp dir), so parallel test runs and
+  launches do not see each other.
+
+Example::
+
+    with DomainLease() as dom, ProcessGroup() as group:
+        p = group.start(python_module_argv("fes_stimulator.node"), domain_id=dom.domain_id,
+                        name="stim")
+        ...
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import IO, Mapping, Sequence
+
+#: Project root (the directory holding fes_sim/); put on PYTHONPATH of children.
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+
+#: Domain IDs that are safe on Linux with default FastDDS port mapping (0 excluded: default).
+DOMAIN_ID_MIN = 1
+DOMAIN_ID_MAX = 101
+
+
+def ros_env(domain_id: int, base: Mapping[str, str] | None = None,
+            extra: Mapping[str, str] | None = None,
+            log_dir: str | os.PathLike | None = None) -> dict[str, str]:
+    """Environment for a ROS 2 child isolated on ``domain_id`` with localhost-only discovery.
+
+    base: starting environment (default ``os.environ``); extra: entries added last;
+    log_dir: value of ROS_LOG_DIR (rcl's log files), default left as in ``base``.
+    """
+    if not isinstance(domain_id, int) or not 0 <= domain_id <= 232:
+        raise ValueError(f"domain_id must be an int in 0..232, got {domain_id!r}")
+    env = dict(os.environ if base is None else base)
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the discovery range
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_STATIC_PEERS"] = ""
+    env["AMENT_PREFIX_PATH"] = sys.prefix
+    env["PYTHONUNBUFFERED"] = "1"
+    pp = env.get("PYTHONPATH", "")
+    parts = [p for p in pp.split(os.pathsep) if p]
+    if str(PROJECT_ROOT) not in parts:
+        parts.insert(0, str(PROJECT_ROOT))
+    env["PYTHONPATH"] = os.pathsep.join(parts)
+    if log_dir is not None:
+        env["ROS_LOG_DIR"] = str(log_dir)
+    if extra:
+        env.update(extra)
+    return env
+
+
+def python_module_argv(module: str, *args: str) -> list[str]:
+    """argv running ``python -m module args...`` with this interpreter (the venv's)."""
+    return [sys.executable, "-m", module, *args]
+
+
+def console_script_argv(script: str, *args: str) -> list[str]:
+    """argv for a console script of this venv (``<prefix>/bin/<script>``), if installed.
+
+    Raises FileNotFoundError naming the script if it is not installed.
+    """
+    path = Path(sys.prefix) / "bin" / script
+    if not path.exists():
+        raise FileNotFoundError(f"console script {script!r} not installed at {path}")
+    return [str(path), *args]
+
+
+class ManagedProcess:
+    """One child process in its own process group, stopped by its own pgid.
+
+    argv: the command; env: full environment (see :func:`ros_env`); name: label for logs;
+    log_path: file receiving stdout+stderr (default: a new temp file), read with
+    :meth:`output`.  Call :meth:`start` (or use ``with``) then :meth:`stop`.
+    """
+
+    def __init__(self, argv: Sequence[str], *, env: Mapping[str, str] | None = None,
+                 cwd: str | os.PathLike | None = None, name: str | None = None,
+                 log_path: str | os.PathLike | None = None) -> None:
+        if not argv:
+            raise ValueError("argv must not be empty")
+        self.argv = [str(a) for a in argv]
+        self.env = dict(env) if env is not None else None
+        self.cwd = cwd
+        self.name = name or Path(self.argv[0]).name
+        self._log_path = Path(log_path) if log_path is not None else None
+        self._log: IO[bytes] | None = None
+        self._popen: subprocess.Popen | None = None
+        self.pgid: int | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> "ManagedProcess":
+        if self._popen is not None:
+            raise RuntimeError(f"{self.name}: already started (pid {self.pid})")
+        if self._log_path is None:
+            fd, path = tempfile.mkstemp(prefix=f"{self.name}-", suffix=".log")
+            os.close(fd)
+            self._log_path = Path(path)
+        self._log = open(self._log_path, "wb")
+        self._popen = subprocess.Popen(self.argv, env=self.env, cwd=self.cwd,
+                                       stdin=subprocess.DEVNULL, stdout=self._log,
+                                       stderr=subprocess.STDOUT, start_new_session=True)
+        self.pgid = self._popen.pid  # setsid: the child leads its own group and session
+        return self
+
+    @property
+    def pid(self) -> int | None:
+        return self._popen.pid if self._popen is not None else None
+
+    @property
+    def returncode(self) -> int | None:
+        return self._popen.poll() if self._popen is not None else None
+
+    @property
+    def log_path(self) -> Path | None:
+        return self._log_path
+
+    def running(self) -> bool:
+        return self._popen is not None and self._popen.poll() is None
+
+    def wait(self, timeout: float | None = None) -> int:
+        """Wait for exit; returns the return code; raises subprocess.TimeoutExpired."""
+        if self._popen is None:
+            raise RuntimeError(f"{self.name}: not started")
+        return self._popen.wait(timeout)
+
+    def output(self) -> str:
+        """Everything the child wrote to stdout/stderr so far."""
+        if self._log_path is None or not self._log_path.exists():
+            return ""
+        if self._log is not None:
+            self._log.flush()
+        return self._log_path.read_text(errors="replace")
+
+    def _signal_group(self, sig: int) -> bool:
+        """Send sig to our own process group; False when the group no longer exists."""
+        if self.pgid is None:
+            return False
+        try:
+            os.killpg(self.pgid, sig)
+            return True
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # pgid no longer ours (cannot happen while we hold the child)
+            return False
+
+    def send_signal(self, sig: int) -> bool:
+        """Send one signal to the child's own process group (e.g. SIGINT for a clean stop)."""
+        return self._signal_group(sig)
+
+    def stop(self, sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 2.0,
+             sigkill_timeout_s: float = 2.0) -> int | None:
+        """Stop the child: SIGINT, then SIGTERM, then SIGKILL to its pgid; returns its code.
+
+        Idempotent.  After the leader has exited, a final SIGKILL reaches any grandchild left
+        in the group (the group id cannot be reused while any member is alive).
+        """
+        if self._popen is None:
+            return None
+        try:
+            for sig, timeout in ((signal.SIGINT, sigint_timeout_s),
+                                 (signal.SIGTERM, sigterm_timeout_s),
+                                 (signal.SIGKILL, sigkill_timeout_s)):
+                if self._popen.poll() is not None:
+                    break
+                self._signal_group(sig)
+                try:
+                    self._popen.wait(timeout)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+            self._signal_group(signal.SIGKILL)  # leftovers of the group, if any
+        finally:
+            if self._log is not None:
+                self._log.close()
+                self._log = None
+        return self._popen.poll()
+
+    def __enter__(self) -> "ManagedProcess":
+        if self._popen is None:
+            self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def __repr__(self) -> str:
+        return f"ManagedProcess({self.name!r}, pid={self.pid}, rc={self.returncode})"
+
+
+class ProcessGroup:
+    """Several :class:`ManagedProcess` stopped together, in reverse start order."""
+
+    def __init__(self) -> None:
+        self.processes: list[ManagedProcess] = []
+
+    def start(self, argv: Sequence[str], *, domain_id: int | None = None,
+              env: Mapping[str, str] | None = None, name: str | None = None,
+              cwd: str | os.PathLike | None = None,
+              log_path: str | os.PathLike | None = None) -> ManagedProcess:
+        """Start argv; with domain_id, the env is ``ros_env(domain_id, base=env)``."""
+        if domain_id is not None:
+            env = ros_env(domain_id, base=env)
+        proc = ManagedProcess(argv, env=env, cwd=cwd, name=name, log_path=log_path)
+        self.processes.append(proc)
+        proc.start()
+        return proc
+
+    def add(self, proc: ManagedProcess) -> ManagedProcess:
+        """Adopt a process (started or not); it will be stopped with the group."""
+        self.processes.append(proc)
+        return proc
+
+    def stop_all(self, sigint_timeout_s: float = 5.0, sigterm_timeout_s: float = 2.0) -> dict[str, int | None]:
+        """Stop every process (reverse order); returns name -> return code.
+
+        SIGINT goes to all at once first, so they shut down in parallel; each is then waited
+        for and escalated on its own.
+        """
+        for p in reversed(self.processes):
+            if p.running():
+                p._signal_group(signal.SIGINT)
+        deadline = time.monotonic() + sigint_timeout_s
+        codes: dict[str, int | None] = {}
+        for p in reversed(self.processes):
+            remaining = max(0.0, deadline - time.monotonic())
+            codes[p.name] = p.stop(sigint_timeout_s=remaining, sigterm_timeout_s=sigterm_timeout_s)
+        return codes
+
+    def __iter__(self):
+        return iter(self.processes)
+
+    def __enter__(self) -> "ProcessGroup":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop_all()
+
+
+class DomainLease:
+    """Exclusive ROS_DOMAIN_ID in 1..101 for this process, held via flock until release().
+
+    preferred: first id to try (default derived from the PID); ids are probed cyclically.
+    Locks live in ``<tmp>/fes_ros_domain_<id>.lock``; the kernel drops a lock when its holder
+    dies, so a crashed run never leaks an id.
+    """
+
+    def __init__(self, preferred: int | None = None, lock_dir: str | os.PathLike | None = None) -> None:
+        span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
+        if preferred is None:
+            preferred = DOMAIN_ID_MIN + (os.getpid() * 7919) % span
+        if not DOMAIN_ID_MIN <= preferred <= DOMAIN_ID_MAX:
+            raise ValueError(f"preferred must be in {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}, got {preferred!r}")
+        self._dir = Path(lock_dir or tempfile.gettempdir())
+        self._fh: IO[str] | None = None
+        self.domain_id: int | None = None
+        for k in range(span):
+            cand = DOMAIN_ID_MIN + (preferred - DOMAIN_ID_MIN + k) % span
+            fh = open(self._dir / f"fes_ros_domain_{cand}.lock", "a")
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                continue
+            self._fh, self.domain_id = fh, cand
+            break
+        if self.domain_id is None:
+            raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}")
+
+    def release(self) -> None:
+        if self._fh is not None:
+            fcntl.flock(self._fh, fcntl.LOCK_UN)
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> "DomainLease":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def wait_for_output(proc: ManagedProcess, needle: str, timeout_s: float = 10.0,
+                    poll_s: float = 0.02) -> bool:
+    """Wait until needle appears in proc's output (True) or timeout / exit (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if needle in proc.output():
+            return True
+        if not proc.running():
+            return needle in proc.output()
+        time.sleep(poll_s)
+    return False
+
+
+__all__ = ["ros_env", "python_module_argv", "console_script_argv", "ManagedProcess",
+           "ProcessGroup", "DomainLease", "wait_for_output", "PROJECT_ROOT"]

@@ -1,0 +1,136 @@
+"""In-process closed loop: plant + arm model + strategy + stimulator safety gate, no ROS.
+
+The tick order is ARCHITECTURE.md's, so a lockstep run of the node graph reproduces it:
+
+1. the plant's output at t_k (joint states, shoulder state);
+2. the arm model answers the shoulder load for t_k;
+3. the strategy answers a stimulation command stamped t_k (from joint states and load);
+4. the stimulator's SafetyGate passes what is valid (`stimulation/applied`);
+5. the plant integrates [t_k, t_k+1) holding the applied stimulation and the load.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from arm_model_node.arm import ArmModel, ArmParams
+from arm_model_node.reference import MinJerkReference, Reference
+from fes_controller_node.strategy import Measurement, Strategy
+from fes_plant_node.interface import ShoulderLoad
+from fes_plant_node.params import PlantParams
+from fes_plant_node.plant import Plant, PlantOutput
+from fes_stimulator.command import StimulationCommand
+from fes_stimulator.safety import SafetyGate
+
+#: Pulse amplitude the controller requests on active channels [mA] (the plant's recruitment
+#: depends on pulse width only; the current is carried for a real stimulator).
+DEFAULT_CURRENT_MA = 100.0
+
+
+def stimulation_command(pulse_width_us, frequency_hz, t_ns: int,
+                        current_ma: float = DEFAULT_CURRENT_MA) -> StimulationCommand:
+    """The command message content for a strategy's answer (current on active channels)."""
+    pw = [float(p) for p in pulse_width_us]
+    fr = [float(f) for f in frequency_hz]
+    cur = [current_ma if p > 0 and f > 0 else 0.0 for p, f in zip(pw, fr)]
+    return StimulationCommand.from_arrays(pw, fr, cur, t_ns)
+
+
+def tick_ns(k: int, rate_hz: float) -> int:
+    """Exact integer time of tick k [ns] (no float drift over long runs)."""
+    return round(k * 1e9 / rate_hz)
+
+
+@dataclass
+class Trace:
+    """Per-tick record of a run (arrays over ticks; see `as_arrays`)."""
+
+    rate_hz: float
+    strategy: str
+    outputs: list[PlantOutput] = field(default_factory=list)
+    loads: list[ShoulderLoad] = field(default_factory=list)
+    desired: list[tuple[float, ...]] = field(default_factory=list)
+    commanded_pw_us: list[np.ndarray] = field(default_factory=list)
+    applied_pw_us: list[tuple[float, ...]] = field(default_factory=list)
+    applied_f_hz: list[tuple[float, ...]] = field(default_factory=list)
+    debug: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def add(self, out: PlantOutput, load: ShoulderLoad, desired, commanded, applied: StimulationCommand,
+            debug: dict) -> None:
+        self.outputs.append(out)
+        self.loads.append(load)
+        self.desired.append(tuple(desired))
+        self.commanded_pw_us.append(np.asarray(commanded, dtype=float))
+        self.applied_pw_us.append(applied.pulse_width_us)
+        self.applied_f_hz.append(applied.frequency_hz)
+        self.debug.append(debug)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return np.array([o.t_s for o in self.outputs])
+
+    def series(self, getter: Callable[[PlantOutput], object]) -> np.ndarray:
+        return np.array([getter(o) for o in self.outputs], dtype=float)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One closed-loop run: duration [s] and control rate [Hz] (the plant steps inside)."""
+
+    duration_s: float = 5.0
+    rate_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration_s must be > 0 s, got {self.duration_s!r}")
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ValueError(f"rate_hz must be > 0 Hz, got {self.rate_hz!r}")
+        tick_ms = 1000.0 / self.rate_hz
+        if abs(tick_ms - round(tick_ms)) > 1e-9:
+            raise ValueError(f"rate_hz = {self.rate_hz} gives a tick of {tick_ms} ms; it must be a "
+                             f"whole number of the plant's 1 ms steps")
+
+    @property
+    def ticks(self) -> int:
+        return round(self.duration_s * self.rate_hz)
+
+
+def make_arm(plant: Plant, arm_params: ArmParams | None = None,
+             reference: Reference | None = None) -> ArmModel:
+    """Arm model whose default reference starts at the plant's actual seated pose."""
+    if reference is None:
+        out = plant.output()
+        reference = MinJerkReference.from_initial_pose(out.hip_m[0], out.hip_m[1], float(out.theta_rad[2]))
+    return ArmModel(arm_params, reference)
+
+
+def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: PlantParams | None = None,
+        arm_params: ArmParams | None = None, reference: Reference | None = None,
+        sensor: Callable[[Measurement], Measurement] | None = None,
+        progress: Callable[[int, int], None] | None = None) -> Trace:
+    """Run the closed loop; `sensor` may corrupt the measurement (noise studies)."""
+    plant = Plant(plant_params)
+    arm = make_arm(plant, arm_params, reference)
+    gate = SafetyGate(watchdog_s=max(0.1, 3.0 / config.rate_hz))
+    trace = Trace(config.rate_hz, strategy.name)
+    dt = 1.0 / config.rate_hz
+    out = plant.output()
+    start = time.perf_counter()
+    for k in range(config.ticks):
+        t_ns = tick_ns(k, config.rate_hz)
+        t_s = t_ns * 1e-9
+        load = arm.load(t_s, out.shoulder_state)
+        m = Measurement(t_s, tuple(out.joint_angle_rad), tuple(out.joint_rate_rad_s), load)
+        stim = strategy.command(sensor(m) if sensor else m)
+        applied = gate.submit(stimulation_command(stim.pulse_width_us, stim.frequency_hz, t_ns), t_ns).output
+        trace.add(out, load, arm.reference.desired(t_s), stim.pulse_width_us, applied, stim.debug)
+        out = plant.step(applied.pulse_width_us, applied.frequency_hz, load, dt)
+        if progress:
+            progress(k + 1, config.ticks)
+    trace.wall_s = time.perf_counter() - start
+    return trace

@@ -1,0 +1,11 @@
+"""Stimulator driver: the last line of defence before electrodes (ROS-free core + node).
+
+Core (no rclpy): ``command`` (StimulationCommand), ``limits`` (DeviceLimits), ``safety``
+(SafetyGate: limits, watchdog, emergency stop), ``backend`` (StimulatorBackend protocol,
+SimBackend), ``driver`` (StimulatorDriver: gate + backend, what the node calls).
+Node: ``node`` (rclpy lifecycle node, console script ``fes-stimulator-driver``).
+"""
+from .command import StimulationCommand, zero_command
+from .limits import DeviceLimits
+
+__all__ = ["StimulationCommand", "zero_command", "DeviceLimits"]

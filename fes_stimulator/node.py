@@ -1,0 +1,268 @@
+"""Stimulator-driver node (rclpy lifecycle node; console script ``fes-stimulator-driver``).
+
+Subscribes ``stimulation/command`` and ``fes/estop``; publishes ``stimulation/applied`` (one
+message per command, same header stamp, only while *active*) and ``/diagnostics``.  Service
+``~/reset_estop`` (std_srvs/Trigger) clears a latched emergency stop once ``fes/estop`` is
+false.  All logic is in ``fes_stimulator.driver`` / ``safety``; callbacks are one line.
+
+Run::
+
+    python -m fes_stimulator.node --ros-args -p watchdog_s:=0.1 -p use_sim_time:=true
+
+Parameters (read-only after start; ranges enforced at start, a bad value exits with code 2
+and a one-line message): see ``PARAMETERS`` below.  ``autostart`` (default true) configures
+and activates the node itself, so no lifecycle manager is needed.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+from dataclasses import dataclass
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import Node as LifecycleNode
+from rclpy.lifecycle import State, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
+
+from fes_msgs_py import convert
+from fes_msgs_py import topics as T
+from fes_msgs_py.qos import qos_for
+
+from .backend import BACKENDS, make_backend
+from .command import StimulationCommand
+from .driver import StimulatorDriver
+from .limits import DeviceLimits
+from .safety import ON_REJECT_CHOICES, SafetyGate
+
+NODE_NAME = "stimulator_driver"
+
+
+@dataclass(frozen=True)
+class _Param:
+    name: str
+    default: object
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+
+
+_LIM = DeviceLimits()
+PARAMETERS: tuple[_Param, ...] = (
+    _Param("pulse_width_max_us", _LIM.pulse_width_max_us, "largest pulse width [us] (RehaStim 2: 500)", 0.0, 500.0),
+    _Param("pulse_width_min_nonzero_us", _LIM.pulse_width_min_nonzero_us,
+           "smallest non-zero pulse width [us] (RehaStim 2: 20; sim: 0)", 0.0, 500.0),
+    _Param("current_max_ma", _LIM.current_max_ma, "largest current [mA] (RehaStim 2: 130)", 0.0, 130.0),
+    _Param("frequency_min_hz", _LIM.frequency_min_hz, "lowest non-zero frequency [Hz]; 0 Hz = channel off",
+           0.001, 50.0),
+    _Param("frequency_max_hz", _LIM.frequency_max_hz, "highest frequency [Hz] (RehaStim 2: 50)", 0.001, 50.0),
+    _Param("min_update_period_s", _LIM.min_update_period_s,
+           "shortest time between device updates [s]; faster valid commands are deferred "
+           "(RehaStim 2: 0.02; sim: 0)", 0.0, 1.0),
+    _Param("watchdog_s", 0.1, "longest time without a valid command before all channels go to zero "
+           "[s, node clock]", 0.001, 10.0),
+    _Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    _Param("on_reject", "hold", "output after a rejected command: 'hold' the last valid one "
+           "(until the watchdog) or 'zero'", choices=ON_REJECT_CHOICES),
+    _Param("backend", "sim", f"stimulator backend: one of {sorted(BACKENDS)}", choices=tuple(sorted(BACKENDS))),
+    _Param("autostart", True, "configure and activate at start (no lifecycle manager needed)"),
+)
+
+
+class ConfigError(ValueError):
+    """A parameter value the node cannot start with (one-line message)."""
+
+
+def _declare(node: LifecycleNode) -> dict[str, object]:
+    values: dict[str, object] = {}
+    for p in PARAMETERS:
+        desc = ParameterDescriptor(description=p.description, read_only=True)
+        if p.choices:
+            desc.additional_constraints = f"one of {', '.join(p.choices)}"
+        if p.lo is not None:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(p.lo), to_value=float(p.hi), step=0.0)]
+        try:
+            param = node.declare_parameter(p.name, p.default, desc)
+        except ParameterException as exc:
+            raise ConfigError(f"parameter {p.name}: {_one_line(exc)} (expected "
+                              f"{type(p.default).__name__}{_range(p)}, default {p.default!r})") from None
+        if p.choices and param.value not in p.choices:
+            raise ConfigError(f"parameter {p.name}: must be one of {list(p.choices)}, got {param.value!r}")
+        values[p.name] = param.value
+    return values
+
+
+def _range(p: _Param) -> str:
+    return f" in [{p.lo:g}, {p.hi:g}]" if p.lo is not None else ""
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def build_driver(values: dict[str, object], on_apply) -> StimulatorDriver:
+    """Core objects from parameter values; ConfigError (one line) when inconsistent."""
+    try:
+        limits = DeviceLimits(**{k: float(values[k]) for k in (
+            "pulse_width_max_us", "pulse_width_min_nonzero_us", "current_max_ma",
+            "frequency_min_hz", "frequency_max_hz", "min_update_period_s")})
+        if values["on_reject"] not in ON_REJECT_CHOICES:
+            raise ValueError(f"on_reject must be one of {ON_REJECT_CHOICES}, got {values['on_reject']!r}")
+        backend = make_backend(str(values["backend"]), on_apply)
+        gate = SafetyGate(limits, float(values["watchdog_s"]), str(values["on_reject"]),
+                          extra_check=backend.problems)
+    except ValueError as exc:
+        raise ConfigError(_one_line(exc)) from None
+    return StimulatorDriver(gate, backend)
+
+
+class StimulatorDriverNode(LifecycleNode):
+    """Thin shell around StimulatorDriver; kwargs go to rclpy's Node (e.g. context)."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self.params = _declare(self)
+        self.driver = build_driver(self.params, self._publish_applied)
+        self._applied_pub = None
+        self._drv_subs: list = []
+        self._drv_timers: list = []
+        self._drv_service = None
+        self._last_level: tuple[int, str] | None = None
+        self._diag_pub = self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS, qos_for(T.DIAGNOSTICS))
+        self._diag_timer = self.create_timer(float(self.params["diagnostics_period_s"]), self.publish_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _publish_applied(self, cmd: StimulationCommand) -> None:
+        if self._applied_pub is not None:
+            self._applied_pub.publish(convert.stim_command_msg(cmd))
+        self._diagnostics_on_change()
+
+    def _diagnostics_on_change(self) -> None:
+        h = self.driver.health()
+        key = (h.level, h.message.split(":", 1)[0])
+        if key != self._last_level:
+            self._last_level = key
+            self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        status = convert.health_status(f"{self.get_name()}: stimulation safety", self.driver.health(),
+                                       hardware_id=self.driver.backend.name)
+        self._diag_pub.publish(convert.diagnostic_array(self._now_ns(), [status]))
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        self._applied_pub = self.create_lifecycle_publisher(
+            convert.JointState, T.STIM_APPLIED, qos_for(T.STIM_APPLIED))
+        self._drv_subs = [
+            self.create_subscription(convert.JointState, T.STIM_COMMAND, self._on_command, qos_for(T.STIM_COMMAND)),
+            self.create_subscription(convert.Bool, T.ESTOP, self._on_estop, qos_for(T.ESTOP)),
+        ]
+        self._drv_timers = [self.create_timer(self.driver.gate.watchdog_s / 5.0, self._on_tick)]
+        self._drv_service = self.create_service(Trigger, "~/reset_estop", self._on_reset_estop)
+        return super().on_configure(state)
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        ret = super().on_activate(state)  # enables the lifecycle publisher first
+        self.driver.activate(self._now_ns())
+        return ret
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self.driver.deactivate(self._now_ns())  # final zero output while still enabled
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._release()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self.driver.deactivate(self._now_ns())
+        self._release()
+        return super().on_shutdown(state)
+
+    def _release(self) -> None:
+        for s in self._drv_subs:
+            self.destroy_subscription(s)
+        for t in self._drv_timers:
+            self.destroy_timer(t)
+        if self._drv_service is not None:
+            self.destroy_service(self._drv_service)
+        if self._applied_pub is not None:
+            self.destroy_lifecycle_publisher(self._applied_pub)
+        self._drv_subs, self._drv_timers, self._drv_service, self._applied_pub = [], [], None, None
+
+    def stop_output(self) -> None:
+        """Final zero (if active) and backend stop; safe to call more than once."""
+        self.driver.deactivate(self._now_ns())
+
+    # -- callbacks (one line each) ----------------------------------------------------------
+    def _on_command(self, msg) -> None:
+        self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns())
+
+    def _on_estop(self, msg) -> None:
+        self.driver.on_estop(convert.estop_from_msg(msg), self._now_ns())
+
+    def _on_tick(self) -> None:
+        self.driver.on_tick(self._now_ns())
+
+    def _on_reset_estop(self, request, response):
+        response.success, response.message = self.driver.reset_estop()
+        return response
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``fes-stimulator-driver`` / ``python -m fes_stimulator.node``."""
+    args = sys.argv if argv is None else argv
+    prog = "fes-stimulator-driver"
+    try:
+        # Own signal handling: SIGINT/SIGTERM -> KeyboardInterrupt between spins, so the node
+        # can still publish its final zero output before the context shuts down.
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # bad --ros-args syntax etc.
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    node = None
+    code = 0
+    try:
+        node = StimulatorDriverNode()
+        if node.params["autostart"]:
+            for step in (node.trigger_configure, node.trigger_activate):
+                if step() != TransitionCallbackReturn.SUCCESS:
+                    raise ConfigError(f"lifecycle transition {step.__name__} failed")
+        node.get_logger().info(f"ready: backend={node.driver.backend.name} "
+                               f"active={node.driver.active} watchdog_s={node.driver.gate.watchdog_s:g}")
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+    except ConfigError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.stop_output()
+            except Exception as exc:  # never mask the exit path
+                print(f"{prog}: warning: stopping output: {_one_line(exc)}", file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

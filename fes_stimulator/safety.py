@@ -1,0 +1,256 @@
+"""SafetyGate: limits, command watchdog and emergency stop (no ROS).
+
+Nothing unsafe leaves the gate, whatever the controller sends:
+
+* **Validation, never clamping.**  :meth:`SafetyGate.check` lists every problem of a command
+  (shape: channels exactly ``CHANNELS`` in order, one value per channel, finite, stamp; limits:
+  0 <= pulse width <= max (and >= the device's non-zero floor if it is on), 0 <= current <= max,
+  frequency 0 (off) or in [min, max]).  A command with *any* problem is rejected whole.
+* **On rejection** (``on_reject``): ``"hold"`` (default) keeps delivering the last valid
+  output - a single corrupt packet must not drop a standing patient - but only until the
+  watchdog expires; ``"zero"`` switches every channel off at once.
+* **Watchdog.**  No *valid* command for ``watchdog_s`` (default 0.1 s) of the caller's clock
+  (the node's clock, so sim time works) -> every channel zero, reported as tripped.  It is
+  evaluated on every :meth:`submit` and :meth:`tick`.  The next valid command clears it.  The
+  reference time is set by :meth:`reset` (activation); time running backwards (a restarted
+  sim clock) restarts the reference at the new time.
+* **Emergency stop**, latched: :meth:`set_estop` (True) -> zero immediately and on every later
+  command until :meth:`reset_estop` - which succeeds only once the estop input is released
+  (the last :meth:`set_estop` was False).  A False estop input alone never resumes output.
+* **Update period.**  A valid command arriving less than ``limits.min_update_period_s`` after
+  the last device update is *deferred*: counted, feeds the watchdog, but the output holds the
+  previous update (the device could not take it).  Default period 0 (simulation).
+
+Every output of :meth:`submit` carries the stamp of the command it answers; output values are
+always either a command that passed :meth:`check` or all zeros.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Callable
+
+from .command import StimulationCommand, structural_problems, zero_command
+from .limits import DeviceLimits
+
+ON_REJECT_CHOICES = ("hold", "zero")
+
+
+def limit_problems(cmd: StimulationCommand, limits: DeviceLimits) -> list[str]:
+    """Limit violations of cmd's finite values (shape problems: see structural_problems)."""
+    problems: list[str] = []
+    n = min(len(cmd.channels), len(cmd.pulse_width_us), len(cmd.frequency_hz), len(cmd.current_ma))
+    for k in range(n):
+        ch = cmd.channels[k]
+        pw, f, i = cmd.pulse_width_us[k], cmd.frequency_hz[k], cmd.current_ma[k]
+        if math.isfinite(pw):
+            if not 0.0 <= pw <= limits.pulse_width_max_us:
+                problems.append(f"pulse_width_us[{ch}]: must be in [0, {limits.pulse_width_max_us:g}] us, "
+                                f"got {pw!r}")
+            elif 0.0 < pw < limits.pulse_width_min_nonzero_us:
+                problems.append(f"pulse_width_us[{ch}]: must be 0 or >= {limits.pulse_width_min_nonzero_us:g} "
+                                f"us (device floor), got {pw!r}")
+        if math.isfinite(i) and not 0.0 <= i <= limits.current_max_ma:
+            problems.append(f"current_ma[{ch}]: must be in [0, {limits.current_max_ma:g}] mA, got {i!r}")
+        if math.isfinite(f) and f != 0.0 and not limits.frequency_min_hz <= f <= limits.frequency_max_hz:
+            problems.append(f"frequency_hz[{ch}]: must be 0 (off) or in [{limits.frequency_min_hz:g}, "
+                            f"{limits.frequency_max_hz:g}] Hz, got {f!r}")
+    return problems
+
+
+def command_problems(cmd: StimulationCommand, limits: DeviceLimits) -> list[str]:
+    """Every reason to reject cmd under limits (empty list = acceptable)."""
+    return structural_problems(cmd) + limit_problems(cmd, limits)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Result of :meth:`SafetyGate.check`: accepted or not, with every reason."""
+
+    accepted: bool
+    reasons: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class GateOutput:
+    """What :meth:`SafetyGate.submit` decided for one command.
+
+    output: the command to deliver (stamp = the submitted command's stamp); accepted: the
+    command passed every check; deferred: accepted but held back by the update period;
+    blocked: the emergency stop is latched; reasons: why it was rejected or blocked.
+    """
+
+    output: StimulationCommand
+    accepted: bool
+    deferred: bool = False
+    blocked: bool = False
+    reasons: tuple[str, ...] = ()
+
+
+@dataclass
+class GateStatus:
+    """Counters and state for diagnostics (a snapshot; see :meth:`SafetyGate.status`)."""
+
+    accepted: int = 0
+    rejected: int = 0
+    deferred: int = 0
+    blocked: int = 0
+    watchdog_trips: int = 0
+    watchdog_tripped: bool = False
+    estop_latched: bool = False
+    estop_input: bool = False
+    last_rejection: str = ""
+    last_rejection_stamp_ns: int = -1
+    last_valid_ns: int | None = None
+    output_is_zero: bool = True
+    reasons_seen: dict[str, int] = field(default_factory=dict)
+
+
+class SafetyGate:
+    """Stateful gate between the controller's commands and the stimulator backend.
+
+    limits: DeviceLimits; watchdog_s: longest gap between valid commands [s] (> 0);
+    on_reject: "hold" or "zero" (see module docstring); extra_check: more reasons to reject
+    (e.g. a backend's device-specific ``problems``).  Times are int nanoseconds of the
+    caller's clock.
+    """
+
+    def __init__(self, limits: DeviceLimits | None = None, watchdog_s: float = 0.1,
+                 on_reject: str = "hold",
+                 extra_check: Callable[[StimulationCommand], list[str]] | None = None) -> None:
+        if isinstance(watchdog_s, bool) or not isinstance(watchdog_s, (int, float)) \
+                or not math.isfinite(watchdog_s) or watchdog_s <= 0:
+            raise ValueError(f"watchdog_s must be a finite number > 0 [s], got {watchdog_s!r}")
+        if on_reject not in ON_REJECT_CHOICES:
+            raise ValueError(f"on_reject must be one of {ON_REJECT_CHOICES}, got {on_reject!r}")
+        self.limits = limits if limits is not None else DeviceLimits()
+        self.watchdog_s = float(watchdog_s)
+        self.watchdog_ns = round(self.watchdog_s * 1e9)
+        self.on_reject = on_reject
+        self._extra_check = extra_check
+        self._status = GateStatus()
+        self._ref_ns: int | None = None      # last valid command (or reset) time
+        self._last_update_ns: int | None = None
+        self._output = zero_command(0)
+
+    # -- pure check -------------------------------------------------------------------------
+    def check(self, cmd: StimulationCommand) -> Verdict:
+        """Accept or reject cmd on its own (no state, no time)."""
+        reasons = self._problems(cmd)
+        return Verdict(not reasons, tuple(reasons))
+
+    def _problems(self, cmd: StimulationCommand) -> list[str]:
+        reasons = command_problems(cmd, self.limits)
+        if not reasons and self._extra_check is not None:
+            reasons = list(self._extra_check(cmd))
+        return reasons
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def output(self) -> StimulationCommand:
+        """What is being delivered now (always valid or zero)."""
+        return self._output
+
+    def status(self) -> GateStatus:
+        s = self._status
+        return GateStatus(**{**s.__dict__, "reasons_seen": dict(s.reasons_seen),
+                             "output_is_zero": self._output.is_zero(),
+                             "last_valid_ns": self._ref_ns if s.accepted else None})
+
+    def reset(self, now_ns: int) -> StimulationCommand:
+        """Start (or restart) at now_ns: output zero, watchdog counts from now (activation)."""
+        self._ref_ns = int(now_ns)
+        self._last_update_ns = None
+        self._status.watchdog_tripped = False
+        self._output = zero_command(int(now_ns))
+        return self._output
+
+    def _expired(self, now_ns: int) -> bool:
+        if self._ref_ns is None:
+            self._ref_ns = now_ns
+        if now_ns < self._ref_ns:           # clock ran backwards: restart the reference
+            self._ref_ns = now_ns
+        return now_ns - self._ref_ns >= self.watchdog_ns
+
+    def _zero(self, stamp_ns: int) -> StimulationCommand:
+        self._output = zero_command(stamp_ns)
+        return self._output
+
+    def _reject(self, reasons: list[str], stamp_ns: int) -> None:
+        s = self._status
+        s.rejected += 1
+        s.last_rejection = "; ".join(reasons)
+        s.last_rejection_stamp_ns = stamp_ns
+        for key in {r.split(":", 1)[0].split("[", 1)[0] for r in reasons}:  # per command, per field
+            s.reasons_seen[key] = s.reasons_seen.get(key, 0) + 1
+
+    # -- inputs -----------------------------------------------------------------------------
+    def submit(self, cmd: StimulationCommand, now_ns: int) -> GateOutput:
+        """Judge cmd received at now_ns and return what to deliver (stamped like cmd)."""
+        now_ns = int(now_ns)
+        stamp = cmd.stamp_ns if isinstance(cmd.stamp_ns, int) and not isinstance(cmd.stamp_ns, bool) \
+            and cmd.stamp_ns >= 0 else now_ns
+        s = self._status
+        reasons = self._problems(cmd)
+        if s.estop_latched:
+            s.blocked += 1
+            if reasons:
+                self._reject(reasons, stamp)
+            return GateOutput(self._zero(stamp), accepted=False, blocked=True,
+                              reasons=("emergency stop latched",) + tuple(reasons))
+        if reasons:
+            self._reject(reasons, stamp)
+            if self.on_reject == "zero" or self._expired(now_ns):
+                self._trip_if_expired(now_ns)
+                out = self._zero(stamp)
+            else:
+                out = self._output.with_stamp(stamp)
+                self._output = out
+            return GateOutput(out, accepted=False, reasons=tuple(reasons))
+        # valid command
+        s.accepted += 1
+        self._ref_ns = now_ns
+        s.watchdog_tripped = False
+        period_ns = self.limits.min_update_period_ns
+        if (period_ns > 0 and self._last_update_ns is not None
+                and 0 <= now_ns - self._last_update_ns < period_ns):
+            s.deferred += 1
+            self._output = self._output.with_stamp(stamp)
+            return GateOutput(self._output, accepted=True, deferred=True)
+        self._last_update_ns = now_ns
+        self._output = StimulationCommand(cmd.pulse_width_us, cmd.frequency_hz, cmd.current_ma, stamp)
+        return GateOutput(self._output, accepted=True)
+
+    def _trip_if_expired(self, now_ns: int) -> bool:
+        if self._expired(now_ns) and not self._status.watchdog_tripped:
+            self._status.watchdog_tripped = True
+            self._status.watchdog_trips += 1
+            return True
+        return False
+
+    def tick(self, now_ns: int) -> StimulationCommand | None:
+        """Watchdog check at now_ns: returns the zero output when it trips now, else None."""
+        now_ns = int(now_ns)
+        if self._trip_if_expired(now_ns):
+            return self._zero(now_ns)
+        return None
+
+    def set_estop(self, asserted: bool, now_ns: int) -> StimulationCommand | None:
+        """Emergency-stop input; True latches (returns the zero output when newly latched)."""
+        s = self._status
+        s.estop_input = bool(asserted)
+        if asserted and not s.estop_latched:
+            s.estop_latched = True
+            return self._zero(int(now_ns))
+        return None
+
+    def reset_estop(self) -> tuple[bool, str]:
+        """Clear the latch if the estop input is released; returns (done, message)."""
+        s = self._status
+        if not s.estop_latched:
+            return True, "emergency stop was not latched"
+        if s.estop_input:
+            return False, "emergency stop input still asserted (publish false on fes/estop first)"
+        s.estop_latched = False
+        self._ref_ns = None  # watchdog restarts at the next submit/tick
+        return True, "emergency stop reset; output stays zero until the next valid command"

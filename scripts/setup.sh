@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Create (or reuse) the project's virtual environment at .venv/ and install the
+# project with its test extras. Idempotent: a second run only re-checks pins.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3.11}
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"

@@ -1,0 +1,119 @@
+"""Shared fixtures: ROS isolation for tests that start nodes.
+
+* ``ros_domain``: a :class:`RosIsolation` with a ``ROS_DOMAIN_ID`` in 1..101 unique on this
+  machine (``fes_sim.processes.DomainLease``: derived from the PID and a counter, locked with
+  flock so parallel pytest runs never share one), localhost-only discovery, and
+  ``start(argv, name=...)`` for child processes.  The test process's own environment is set to
+  the same values (``monkeypatch``) so rclpy in the test joins the same isolated graph.  Every
+  process started through it is stopped by its own pgid (SIGINT -> SIGTERM -> SIGKILL) at
+  teardown, also when the test fails; a session finalizer and ``atexit`` catch the rest.
+* ``rclpy_context``: an ``rclpy.Context`` initialised on that domain, shut down afterwards.
+"""
+from __future__ import annotations
+
+import atexit
+import itertools
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from fes_sim.processes import (DOMAIN_ID_MAX, DOMAIN_ID_MIN, DomainLease,  # noqa: E402
+                               ManagedProcess, ProcessGroup, ros_env)
+
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+_counter = itertools.count()
+_all_started: list[ManagedProcess] = []
+
+
+def _stop_everything() -> None:
+    for p in reversed(_all_started):
+        try:
+            p.stop(sigint_timeout_s=1.0, sigterm_timeout_s=1.0)
+        except Exception:  # pragma: no cover - best effort at exit
+            pass
+
+
+atexit.register(_stop_everything)
+
+
+class RosIsolation:
+    """One test's isolated ROS graph: domain id, environment and the processes it started."""
+
+    def __init__(self, domain_id: int, log_dir: Path) -> None:
+        self.domain_id = domain_id
+        self.log_dir = log_dir
+        self.env = ros_env(domain_id, log_dir=log_dir)
+        self.group = ProcessGroup()
+
+    def start(self, argv, name: str | None = None, extra_env=None) -> ManagedProcess:
+        env = dict(self.env)
+        if extra_env:
+            env.update(extra_env)
+        name = name or Path(str(argv[0])).name
+        proc = ManagedProcess(argv, env=env, name=name,
+                              log_path=self.log_dir / f"{name}-{len(self.group.processes)}.log")
+        self.group.add(proc)
+        _all_started.append(proc)
+        proc.start()
+        return proc
+
+    def stop_all(self) -> dict:
+        return self.group.stop_all(sigint_timeout_s=3.0, sigterm_timeout_s=1.0)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _kill_leftovers_at_session_end():
+    yield
+    _stop_everything()
+
+
+@pytest.fixture
+def ros_domain(monkeypatch, tmp_path, request):
+    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
+    preferred = DOMAIN_ID_MIN + (os.getpid() * 31 + next(_counter)) % span
+    lease = DomainLease(preferred=preferred)
+    iso = RosIsolation(lease.domain_id, tmp_path)
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
+                "AMENT_PREFIX_PATH"):
+        monkeypatch.setenv(key, iso.env[key])
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    try:
+        yield iso
+    finally:
+        iso.stop_all()
+        failed = getattr(request.node, "rep_call", None)
+        if failed is not None and failed.failed:
+            for p in iso.group:
+                sys.stderr.write(f"\n----- output of {p.name} (pid {p.pid}, rc {p.returncode}) -----\n")
+                sys.stderr.write(p.output()[-4000:])
+        lease.release()
+
+
+@pytest.fixture
+def rclpy_context(ros_domain):
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain.domain_id)
+    try:
+        yield ctx
+    finally:
+        try:
+            ctx.try_shutdown()
+        except Exception:
+            pass
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    rep = yield
+    setattr(item, f"rep_{rep.when}", rep)
+    return rep

@@ -1,0 +1,110 @@
+"""fes_sim.processes: isolation env, stop escalation by own pgid, domain leases."""
+from __future__ import annotations
+
+import signal
+import sys
+import textwrap
+import time
+
+import pytest
+
+from fes_sim.processes import (DomainLease, ManagedProcess, ProcessGroup, python_module_argv,
+                               ros_env, wait_for_output)
+
+
+def _py(code: str) -> list[str]:
+    return [sys.executable, "-c", textwrap.dedent(code)]
+
+
+def test_ros_env_isolates():
+    env = ros_env(42, base={"ROS_LOCALHOST_ONLY": "1", "PYTHONPATH": "/x"})
+    assert env["ROS_DOMAIN_ID"] == "42"
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert env["AMENT_PREFIX_PATH"] == sys.prefix and env["PYTHONUNBUFFERED"] == "1"
+    assert "ROS_LOCALHOST_ONLY" not in env and env["PYTHONPATH"].endswith("/x")
+    with pytest.raises(ValueError, match="domain_id"):
+        ros_env(-1)
+
+
+def test_sigint_stops_cleanly_and_env_reaches_child(tmp_path):
+    p = ManagedProcess(_py("""
+        import os, time
+        print('domain', os.environ['ROS_DOMAIN_ID'], 'pgid==pid', os.getpgid(0) == os.getpid(), flush=True)
+        try:
+            time.sleep(30)
+        except KeyboardInterrupt:
+            print('bye', flush=True)
+        """), env=ros_env(7), name="sleeper")
+    with p:
+        assert wait_for_output(p, "pgid==pid True", 5)
+        assert "domain 7" in p.output()
+    assert p.returncode == 0 and "bye" in p.output()
+
+
+def test_escalates_to_sigterm_then_sigkill():
+    ignore_int = ManagedProcess(_py("""
+        import signal, time
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        print('ready', flush=True)
+        time.sleep(30)
+        """), name="ignore-int").start()
+    ignore_all = ManagedProcess(_py("""
+        import signal, time
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        print('ready', flush=True)
+        time.sleep(30)
+        """), name="ignore-all").start()
+    try:
+        assert wait_for_output(ignore_int, "ready") and wait_for_output(ignore_all, "ready")
+        t0 = time.monotonic()
+        assert ignore_int.stop(sigint_timeout_s=0.3, sigterm_timeout_s=2) == -signal.SIGTERM
+        assert ignore_all.stop(sigint_timeout_s=0.3, sigterm_timeout_s=0.3) == -signal.SIGKILL
+        assert time.monotonic() - t0 < 3
+    finally:
+        ignore_int.stop(0.1, 0.1)
+        ignore_all.stop(0.1, 0.1)
+
+
+def test_group_stops_grandchildren_and_all_members():
+    with ProcessGroup() as g:
+        parent = g.start(_py("""
+            import subprocess, sys, time
+            c = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(30)'])
+            print('child', c.pid, flush=True)
+            time.sleep(30)
+            """), name="parent")
+        other = g.start(_py("import time; print('ready', flush=True); time.sleep(30)"), name="other")
+        assert wait_for_output(parent, "child ") and wait_for_output(other, "ready")
+        child_pid = int(parent.output().split("child ")[1].split()[0])
+    assert not parent.running() and not other.running()
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and _alive(child_pid):
+        time.sleep(0.02)
+    assert not _alive(child_pid)  # the grandchild died with its group
+
+
+def _alive(pid: int) -> bool:
+    """Running (not a zombie waiting for a reaper that may not exist in a container)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+
+
+def test_domain_leases_are_exclusive(tmp_path):
+    a = DomainLease(preferred=5, lock_dir=tmp_path)
+    b = DomainLease(preferred=5, lock_dir=tmp_path)
+    try:
+        assert a.domain_id == 5 and b.domain_id == 6
+        assert all(1 <= d <= 101 for d in (a.domain_id, b.domain_id))
+    finally:
+        a.release()
+        b.release()
+    with DomainLease(preferred=5, lock_dir=tmp_path) as c:
+        assert c.domain_id == 5
+
+
+def test_python_module_argv():
+    assert python_module_argv("fes_stimulator.node", "--ros-args") == [sys.executable, "-m", "fes_stimulator.node", "--ros-args"]
