@@ -244,9 +244,9 @@ def seated_equilibrium(params: PlantParams, load: ShoulderLoad = ShoulderLoad())
 
     # start 1.4 cm into the seat (hip lower than the knee) so that the contact acts
     z0 = np.array([-math.pi / 2 - 0.028, 0.0, -params.segments.length_m[1]])
-    z, _, ok, msg = fsolve(residual, z0, full_output=True, xtol=1e-14)
+    z, _, _, msg = fsolve(residual, z0, full_output=True, xtol=1e-14)
     worst = float(np.max(np.abs(residual(z))))
-    if ok != 1 or worst > 1e-8:
+    if worst > 1e-8:
         raise RuntimeError(f"no seated static equilibrium found for these parameters "
                            f"(residual {worst:.3g} rad/s^2): {msg}")
     if aux[L.AUX_SLIDE] or not aux[L.AUX_CONTACT]:

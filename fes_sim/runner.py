@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from arm_model_node.arm import ArmModel, ArmParams
-from arm_model_node.reference import MinJerkReference, Reference
+from arm_model_node.reference import MinJerkReference, Reference, ReferenceParams
 from fes_controller_node.strategy import Measurement, Strategy
 from fes_plant_node.interface import ShoulderLoad
 from fes_plant_node.params import PlantParams
@@ -100,13 +100,20 @@ class RunConfig:
         return round(self.duration_s * self.rate_hz)
 
 
+def default_reference(plant: Plant) -> MinJerkReference:
+    """The default reference for this patient: from the plant's actual seated pose to upright
+    standing of its own segment lengths (shoulder above the ankle at shank + thigh + l_sh)."""
+    out = plant.output()
+    seg = plant.params.segments
+    geometry = ReferenceParams(l_sh_m=seg.shoulder_m,
+                               standing_shoulder_y_m=seg.length_m[0] + seg.length_m[1] + seg.shoulder_m)
+    return MinJerkReference.from_initial_pose(out.hip_m[0], out.hip_m[1], float(out.theta_rad[2]), geometry)
+
+
 def make_arm(plant: Plant, arm_params: ArmParams | None = None,
              reference: Reference | None = None) -> ArmModel:
     """Arm model whose default reference starts at the plant's actual seated pose."""
-    if reference is None:
-        out = plant.output()
-        reference = MinJerkReference.from_initial_pose(out.hip_m[0], out.hip_m[1], float(out.theta_rad[2]))
-    return ArmModel(arm_params, reference)
+    return ArmModel(arm_params, reference if reference is not None else default_reference(plant))
 
 
 def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: PlantParams | None = None,
