@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .dynamics import channel_drive, rhs
+from .dynamics import channel_drive, ground_reaction, rhs
 from .layout import N_STATE, OM
 from .seat import seat_force
 from .segments import chain_lengths, point, point_velocity
@@ -86,6 +86,32 @@ def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
                 return step
         anchor[0] = _anchor_after_step(x, anchor[0], pv)
     return -1
+
+
+@njit(cache=True)
+def evaluate_output(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, pv, mus, ma, gch, a_co, b_co,
+                    aux, xdot, dpw, dfr) -> None:
+    """Fill aux (and the delayed input dpw, dfr) for the output record at the current state."""
+    p_pw, p_f = delayed_input(buf_pw, buf_f, buf_pos, pw, fr)
+    dpw[:] = p_pw
+    dfr[:] = p_f
+    drive = np.empty(dpw.shape[0])
+    lam = np.empty(dpw.shape[0])
+    channel_drive(dpw, dfr, pv, drive, lam)
+    rhs(x, drive, lam, load, anchor[0], pv, mus, ma, gch, a_co, b_co, xdot, aux)
+    ground_reaction(x, load, pv, aux)
+
+
+@njit(cache=True)
+def tick(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, ma, gch, a_co, b_co,
+         aux, xdot, dpw, dfr) -> int:
+    """advance() then evaluate_output() in one compiled call (one dispatch per control tick)."""
+    fail = advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, ma, gch,
+                   a_co, b_co, aux)
+    if fail < 0:
+        evaluate_output(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, pv, mus, ma, gch, a_co, b_co,
+                        aux, xdot, dpw, dfr)
+    return fail
 
 
 @njit(cache=True)

@@ -15,8 +15,8 @@ import numpy as np
 from scipy.optimize import fsolve
 
 from . import layout as L
-from .dynamics import channel_drive, ground_reaction, rhs
-from .integrate import advance, delayed_input
+from .dynamics import rhs
+from .integrate import evaluate_output, tick
 from .interface import N_CHANNELS, ShoulderLoad, ShoulderState
 from .params import N_MUSCLES, PlantParams
 from .segments import inertia_coefficients
@@ -109,15 +109,14 @@ class PlantOutput:
         return self.moment_active_nm + self.moment_elastic_nm + self.moment_viscous_nm
 
 
-def _channel_array(name: str, values, *, upper: float | None = None) -> np.ndarray:
+def _channel_array(name: str, values, *, upper: float = math.inf) -> np.ndarray:
+    """Channel values as an array; every one finite, >= 0 and < upper, else ValueError."""
     arr = np.asarray(values, dtype=np.float64)
     if arr.shape != (N_CHANNELS,):
         raise ValueError(f"{name} needs {N_CHANNELS} channel values, got shape {arr.shape}")
-    if np.all(np.isfinite(arr)) and np.all(arr >= 0) and (upper is None or np.all(arr < upper)):
-        return arr
-    for k, v in enumerate(arr):
-        if not math.isfinite(v) or v < 0 or (upper is not None and v >= upper):
-            bound = f" and < {upper}" if upper is not None else ""
+    for k, v in enumerate(arr.tolist()):
+        if not (0.0 <= v < upper):                     # also False for NaN and inf
+            bound = f" and < {upper}" if math.isfinite(upper) else ""
             raise ValueError(f"{name}[{k}] must be finite, >= 0{bound}; got {v!r}")
     return arr
 
@@ -151,6 +150,8 @@ class Plant:
         self._buf_pos = np.zeros(1, dtype=np.int64)
         self._aux = np.zeros(L.N_AUX)
         self._xdot = np.zeros(L.N_STATE)
+        self._dpw = np.zeros(N_CHANNELS)
+        self._dfr = np.zeros(N_CHANNELS)
         self._chain = (self.params.segments.length_m[0], self.params.segments.length_m[1],
                        self.params.segments.shoulder_m)
         self._load = np.zeros(3)
@@ -189,9 +190,9 @@ class Plant:
         self._set_load(shoulder)
         n = _steps(duration_s, self.dt_s, "duration_s")
         x_before = self._x.copy()
-        fail = advance(self._x, self._anchor, self._buf_pw, self._buf_f, self._buf_pos, self._pw,
-                       self._fr, self._load, n, self.dt_s, self._pv, self._mus, self._ma,
-                       self._gch, self._a, self._b, self._aux)
+        fail = tick(self._x, self._anchor, self._buf_pw, self._buf_f, self._buf_pos, self._pw,
+                    self._fr, self._load, n, self.dt_s, self._pv, self._mus, self._ma, self._gch,
+                    self._a, self._b, self._aux, self._xdot, self._dpw, self._dfr)
         if fail >= 0:
             t_fail = self.t_s + (fail + 1) * self.dt_s
             self._x[:] = x_before
@@ -201,17 +202,18 @@ class Plant:
                 f"omega = {np.round(x_before[3:6], 4).tolist()} rad/s, shoulder load = "
                 f"{self._load.tolist()}, pulse widths = {self._pw.tolist()} us")
         self._step_count += n
-        return self.output()
+        return self._record()
 
     def output(self) -> PlantOutput:
         """The output record at the current time (no state change)."""
-        dpw, dfr = delayed_input(self._buf_pw, self._buf_f, self._buf_pos, self._pw, self._fr)
-        drive, lam = np.empty(N_CHANNELS), np.empty(N_CHANNELS)
-        channel_drive(dpw, dfr, self._pv, drive, lam)
-        rhs(self._x, drive, lam, self._load, self._anchor[0], self._pv, self._mus, self._ma,
-            self._gch, self._a, self._b, self._xdot, self._aux)
-        ground_reaction(self._x, self._load, self._pv, self._aux)
-        return PlantOutput(self.t_s, _ro(self._x), _ro(self._aux), _ro(dpw), _ro(dfr), self._chain)
+        evaluate_output(self._x, self._anchor, self._buf_pw, self._buf_f, self._buf_pos, self._pw,
+                        self._fr, self._load, self._pv, self._mus, self._ma, self._gch, self._a,
+                        self._b, self._aux, self._xdot, self._dpw, self._dfr)
+        return self._record()
+
+    def _record(self) -> PlantOutput:
+        return PlantOutput(self.t_s, _ro(self._x), _ro(self._aux), _ro(self._dpw), _ro(self._dfr),
+                           self._chain)
 
 
 def seated_state(theta_rad) -> np.ndarray:

@@ -1,0 +1,188 @@
+"""Plant node (console script ``fes-plant-node``): the direct dynamic model in the graph.
+
+Publishes, stamped t_k (plant time since the start of the run, int ns):
+``/clock`` (lockstep only, before everything else), ``joint_states``, ``shoulder_state``,
+``plant/ground_reaction`` (torque.z = COP x * F_y), ``plant/seat_reaction``, ``plant/muscles``
+(the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` and ``/diagnostics``.
+Subscribes ``handle_wrench`` and ``stimulation/applied``.  All tick logic is
+``fes_sim.graph.PlantLoop``; all conversion ``fes_msgs_py.convert``.
+
+Modes (parameter ``mode``):
+
+* ``lockstep``: publish t_k, wait for ``handle_wrench`` and ``stimulation/applied`` stamped t_k,
+  integrate, repeat - as fast as the graph answers; a tick nobody answered within
+  ``republish_s`` is published again (the other nodes answer a repeated stamp identically).
+* ``realtime``: tick 0 is a lockstep handshake (so the graph is connected), then a wall-clock
+  timer at ``rate_hz`` integrates with whatever arrived (missing inputs held, counted as
+  deadline misses) and publishes the next state; publish -> applied latency is measured.
+
+Run alone::
+
+    fes-plant-node --ros-args -p mode:=lockstep -p rate_hz:=100 -p duration_s:=5 \\
+        -p log_path:=/tmp/plant.npz
+
+At exit (SIGINT/SIGTERM) or when ``duration_s`` is reached it writes the per-tick log to
+``log_path`` (NPZ, see ``PlantLoop.write_log``) and prints its statistics.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from fes_msgs_py import convert
+from fes_msgs_py import topics as T
+from fes_msgs_py.qos import qos_for
+from fes_plant_node.params import MUSCLE_GROUPS
+from fes_sim.graph import (MODES, PLANT_NODE, ConfigError, DiagnosticsReporter, Param, PlantLoop,
+                           declare_params, fmt_ms, one_line, run_node)
+
+PARAMETERS: tuple[Param, ...] = (
+    Param("mode", "lockstep", "lockstep (the plant is the clock and waits for its inputs) or realtime "
+          "(wall-clock ticks, missing inputs held and counted)", choices=MODES),
+    Param("rate_hz", 100.0, "control tick rate [Hz]; the tick must be a whole number of ms", 1.0, 1000.0),
+    Param("duration_s", 0.0, "simulated duration [s]; 0 = run until stopped", 0.0, 3600.0),
+    Param("dt_s", 0.001, "internal integration step [s] (RK4)", 1e-5, 0.001),
+    Param("log_path", "", "per-tick log (NPZ) written when the run ends or the node stops; '' = none"),
+    Param("republish_s", 0.5, "lockstep / start handshake: publish the waiting tick again after "
+          "this many wall seconds without both answers", 0.01, 60.0),
+    Param("min_joint_states_subscribers", 1, "start ticking once joint_states has this many "
+          "subscribers (controller, recorder)", 0, 100),
+    Param("min_shoulder_state_subscribers", 1, "start ticking once shoulder_state has this many "
+          "subscribers (arm model, recorder)", 0, 100),
+    Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+)
+
+def _mono_ns() -> int:
+    return time.monotonic_ns()
+
+
+class PlantNode(Node):
+    """Thin shell over PlantLoop (kwargs go to rclpy's Node, e.g. context)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(PLANT_NODE, **kwargs)
+        self.params = declare_params(self, PARAMETERS)
+        p = self.params
+        try:
+            self.loop = PlantLoop(p["mode"], p["rate_hz"], p["duration_s"], dt_s=p["dt_s"])
+        except ValueError as exc:
+            raise ConfigError(one_line(exc)) from None
+        self._plant_started = False
+        self._plant_reported_end = False
+        self._plant_wait_start_ns = _mono_ns()
+        self._pubs = {topic: self.create_publisher(T.msg_type(topic), topic, qos_for(topic)) for topic in (
+            T.CLOCK, T.JOINT_STATES, T.SHOULDER_STATE, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
+            T.STICK_FIGURE)}
+        self._plant_subs = [
+            self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
+                                     qos_for(T.HANDLE_WRENCH)),
+            self.create_subscription(convert.JointState, T.STIM_APPLIED, self._on_applied,
+                                     qos_for(T.STIM_APPLIED)),
+        ]
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._plant_poll = self.create_timer(0.02, self._on_poll, clock=steady)
+        self._plant_tick_timer = None
+        self.diagnostics = DiagnosticsReporter(self, "plant", self._status, p["diagnostics_period_s"])
+        self.get_logger().info(f"ready: mode={p['mode']} rate_hz={p['rate_hz']:g} "
+                               f"duration_s={p['duration_s']:g}")
+
+    # ------------------------------------------------------------------------ publishing
+    def _publish_state(self) -> None:
+        o, t = self.loop.out, self.loop.t_ns
+        pub = self._pubs
+        if self.loop.mode == "lockstep":
+            pub[T.CLOCK].publish(convert.clock_msg(t))
+        pub[T.JOINT_STATES].publish(convert.joint_state_msg(o.joint_angle_rad, o.joint_rate_rad_s, t))
+        pub[T.SHOULDER_STATE].publish(convert.shoulder_state_msg(o.shoulder_state, t))
+        self.loop.published(_mono_ns())
+        fx, fy = o.ground_reaction_n
+        cop = o.cop_m if math.isfinite(o.cop_m) else None     # no floor contact: no COP
+        pub[T.GROUND_REACTION].publish(convert.reaction_msg(fx, fy, t, cop_x_m=cop))
+        pub[T.SEAT_REACTION].publish(convert.reaction_msg(*o.seat_force_n, t))
+        pub[T.MUSCLES].publish(convert.muscles_msg(o.activation, o.fitness, o.muscle_force_n, t,
+                                                   names=MUSCLE_GROUPS))
+        pub[T.STICK_FIGURE].publish(convert.stick_figure_msg(((0.0, 0.0), o.knee_m, o.hip_m, o.shoulder_m), t))
+
+    def _advance_and_publish(self) -> None:
+        if self.loop.advance(_mono_ns()) is not None:
+            self._publish_state()
+        elif self.loop.finished:
+            self._on_finished()
+
+    # ------------------------------------------------------------------------- callbacks
+    def _on_wrench(self, msg) -> None:
+        self._after_input(self.loop.on_load(*convert.shoulder_load_from_msg(msg), _mono_ns()))
+
+    def _on_applied(self, msg) -> None:
+        self._after_input(self.loop.on_applied(convert.stim_command_from_msg(msg), _mono_ns()))
+
+    def _after_input(self, ready: bool) -> None:
+        if ready and (self.loop.mode == "lockstep" or self.loop.k == 0):
+            self._advance_and_publish()
+            if self.loop.mode == "realtime" and self._plant_tick_timer is None and not self.loop.finished:
+                self._plant_tick_timer = self.create_timer(self.loop.tick_s, self._advance_and_publish,
+                                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_poll(self) -> None:
+        """Start once the graph is connected; republish a tick nobody answered (lockstep/handshake)."""
+        now = _mono_ns()
+        if not self._plant_started:
+            if self._graph_connected() or (now - self._plant_wait_start_ns) / 1e9 > self.params["start_timeout_s"]:
+                if not self._graph_connected():
+                    self.get_logger().warning("start timeout: starting without every subscriber")
+                self._plant_started = True
+                self.get_logger().info("graph connected: ticking")
+                self._publish_state()
+            return
+        waiting = self.loop.mode == "lockstep" or self.loop.k == 0
+        if waiting and not self.loop.finished and self.loop.waiting_s(now) > self.params["republish_s"]:
+            self._publish_state()
+
+    def _graph_connected(self) -> bool:
+        p = self.params
+        return (self.count_subscribers(T.JOINT_STATES) >= p["min_joint_states_subscribers"]
+                and self.count_subscribers(T.SHOULDER_STATE) >= p["min_shoulder_state_subscribers"])
+
+    # -------------------------------------------------------------------------- reporting
+    def _status(self) -> tuple[int, str, dict]:
+        s = self.loop.stats()
+        state = "finished" if s["finished"] else ("running" if self._plant_started else "waiting for the graph")
+        values = {k: ("-" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in s.items()}
+        values["state"] = state
+        level = convert.DIAG_WARN if s["deadline_misses"] else convert.DIAG_OK
+        msg = (f"{state}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
+               f"latency p50/p99/max {fmt_ms(s['latency_p50_ms'])}/{fmt_ms(s['latency_p99_ms'])}/"
+               f"{fmt_ms(s['latency_max_ms'])} ms")
+        return level, msg, values
+
+    def _on_finished(self) -> None:
+        if self._plant_tick_timer is not None:
+            self.destroy_timer(self._plant_tick_timer)
+            self._plant_tick_timer = None
+        self._report_end()
+        self.diagnostics.publish()
+
+    def _report_end(self) -> None:
+        if self._plant_reported_end:
+            return
+        self._plant_reported_end = True
+        if self.params["log_path"]:
+            self.loop.write_log(self.params["log_path"])
+        self.get_logger().info(self._status()[1])
+
+    def close(self) -> None:
+        """At exit: the per-tick log and the statistics (if not written at the end of the run)."""
+        self._report_end()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("fes-plant-node", PlantNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
