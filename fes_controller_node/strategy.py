@@ -35,18 +35,21 @@ class Measurement:
 
     @property
     def theta_rad(self) -> np.ndarray:
-        """Absolute segment angles (shank, thigh, HAT) from the joint angles (phi = T theta)."""
-        a, k, h = self.joint_angle_rad
-        th1 = -a
-        th2 = th1 - k
-        return np.array([th1, th2, th2 - h])
+        """Absolute segment angles (shank, thigh, HAT) [rad] from the joint angles."""
+        return segment_from_joint(self.joint_angle_rad)
 
     @property
     def theta_dot_rad_s(self) -> np.ndarray:
-        a, k, h = self.joint_rate_rad_s
-        w1 = -a
-        w2 = w1 - k
-        return np.array([w1, w2, w2 - h])
+        """Absolute segment rates [rad/s] from the joint rates."""
+        return segment_from_joint(self.joint_rate_rad_s)
+
+
+def segment_from_joint(phi) -> np.ndarray:
+    """theta = T^-1 phi (interface.py: phi_A = -th1, phi_K = th1 - th2, phi_H = th2 - th3)."""
+    a, k, h = phi
+    th1 = -a
+    th2 = th1 - k
+    return np.array([th1, th2, th2 - h])
 
 
 @dataclass(frozen=True)
