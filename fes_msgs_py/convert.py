@@ -125,7 +125,38 @@ def joint_state_from_msg(msg: JointState) -> JointSample:
 
 
 def _wrap_pi(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
+    """a in [-pi, pi], unchanged (bit for bit) when it already is; else reduced mod 2 pi."""
+    if -math.pi <= a <= math.pi:
+        return a
+    return math.remainder(a, 2.0 * math.pi)
+
+
+def _trunk_from_quaternion(qz: float, qw: float) -> float:
+    """theta3 [rad] of a rotation about +z by yaw = -theta3 given as (0, 0, qz, qw)."""
+    return _wrap_pi(-2.0 * math.atan2(qz, qw))
+
+
+def _same_float(a: float, b: float) -> bool:
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
+
+
+def trunk_quaternion(trunk_rad: float) -> tuple[float, float]:
+    """(qz, qw) of yaw = -theta3 that decodes back to trunk_rad *exactly*.
+
+    (sin(yaw/2), cos(yaw/2)) decodes through atan2 to within an ulp only (a quarter of all
+    angles differ), which would make a graph run differ from the in-process runner.  So qz is
+    moved by up to 3 ulps (norm error < 1e-15, far inside QUATERNION_TOL) to the neighbour
+    whose decoding is bit-identical; if none is (subnormal angles), the plain value is kept.
+    """
+    yaw = -trunk_rad
+    qz, qw = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+    for step in (0, 1, -1, 2, -2, 3, -3):
+        cand = qz
+        for _ in range(abs(step)):
+            cand = math.nextafter(cand, math.inf if step > 0 else -math.inf)
+        if _same_float(_trunk_from_quaternion(cand, qw), trunk_rad):
+            return cand, qw
+    return qz, qw
 
 
 def shoulder_state_msg(state: ShoulderState, stamp_ns: int) -> Odometry:
@@ -140,9 +171,9 @@ def shoulder_state_msg(state: ShoulderState, stamp_ns: int) -> Odometry:
     msg.child_frame_id = SHOULDER_FRAME_ID
     msg.pose.pose.position.x = v.abs_max("x_m", state.x_m, v.SHOULDER_POSITION_MAX_M, "m")
     msg.pose.pose.position.y = v.abs_max("y_m", state.y_m, v.SHOULDER_POSITION_MAX_M, "m")
-    yaw = -v.abs_max("trunk_rad", state.trunk_rad, math.pi, "rad")
-    msg.pose.pose.orientation.z = math.sin(yaw / 2.0)
-    msg.pose.pose.orientation.w = math.cos(yaw / 2.0)
+    qz, qw = trunk_quaternion(v.abs_max("trunk_rad", state.trunk_rad, math.pi, "rad"))
+    msg.pose.pose.orientation.z = qz
+    msg.pose.pose.orientation.w = qw
     msg.twist.twist.linear.x = v.abs_max("x_dot_m_s", state.x_dot_m_s, v.SHOULDER_SPEED_MAX_M_S, "m/s")
     msg.twist.twist.linear.y = v.abs_max("y_dot_m_s", state.y_dot_m_s, v.SHOULDER_SPEED_MAX_M_S, "m/s")
     msg.twist.twist.angular.z = -v.abs_max("trunk_dot_rad_s", state.trunk_dot_rad_s,
@@ -160,7 +191,7 @@ def shoulder_state_from_msg(msg: Odometry) -> tuple[ShoulderState, int]:
     norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if abs(norm - 1.0) > v.QUATERNION_TOL:
         raise ValueError(f"shoulder_state.pose.orientation must be a unit quaternion, got norm {norm!r}")
-    theta3 = _wrap_pi(-2.0 * math.atan2(qz, qw))
+    theta3 = _trunk_from_quaternion(qz, qw)
     state = ShoulderState(
         x_m=v.abs_max("shoulder_state.pose.position.x", p.x, v.SHOULDER_POSITION_MAX_M, "m"),
         y_m=v.abs_max("shoulder_state.pose.position.y", p.y, v.SHOULDER_POSITION_MAX_M, "m"),

@@ -108,11 +108,16 @@ class PlantNode(Node):
                                                    names=MUSCLE_GROUPS))
         pub[T.STICK_FIGURE].publish(convert.stick_figure_msg(((0.0, 0.0), o.knee_m, o.hip_m, o.shoulder_m), t))
 
-    def _advance_and_publish(self) -> None:
-        if self.loop.advance(_mono_ns()) is not None:
+    def _advance_and_publish(self, n: int = 1) -> None:
+        for _ in range(n):
+            if self.loop.advance(_mono_ns()) is None:
+                self._on_finished()
+                return
+        if n:
             self._publish_state()
-        elif self.loop.finished:
-            self._on_finished()
+
+    def _on_realtime_tick(self) -> None:
+        self._advance_and_publish(self.loop.realtime_due(_mono_ns()))
 
     # ------------------------------------------------------------------------- callbacks
     def _on_wrench(self, msg) -> None:
@@ -125,7 +130,7 @@ class PlantNode(Node):
         if ready and (self.loop.mode == "lockstep" or self.loop.k == 0):
             self._advance_and_publish()
             if self.loop.mode == "realtime" and self._plant_tick_timer is None and not self.loop.finished:
-                self._plant_tick_timer = self.create_timer(self.loop.tick_s, self._advance_and_publish,
+                self._plant_tick_timer = self.create_timer(self.loop.tick_s, self._on_realtime_tick,
                                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_poll(self) -> None:

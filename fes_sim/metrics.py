@@ -19,6 +19,8 @@ Definitions (t: tick times [s]; "last X s": ticks with t > t_end - X):
   knee never got within 10 deg).
 * `shoulder_tracking_rms_m`: RMS of the distance between shoulder and its reference [m].
 * `cop_violation_s`: time during which the COP lies outside the foot, (A14) [s].
+* `joint_accel_rms_deg_s2`: RMS over ticks and joints of the joint angular acceleration
+  (second difference of the tick angles) [deg/s^2]: how smooth the movement is.
 * `realtime_factor`: simulated seconds per wall second of the run.
 """
 from __future__ import annotations
@@ -35,7 +37,13 @@ KNEE_NEAR_EXTENSION_DEG = 10.0
 
 @dataclass(frozen=True)
 class RunArrays:
-    """The per-tick arrays the metrics need (from a Trace or from a bag)."""
+    """The per-tick arrays the metrics and the figures need (from a Trace or from a bag).
+
+    Row k is tick t_k.  The first block is what `compute_metrics` uses; the rest (all
+    optional, None when the source does not have them) feed `fes_sim.plots`.  Signs and units
+    follow fes_plant_node/interface.py: joint arrays (ankle, knee, hip), channel arrays
+    `CHANNELS`, points (x, y) [m] from the ankle, forces on the body [N].
+    """
 
     t_s: np.ndarray
     joint_angle_rad: np.ndarray        # (n, 3)
@@ -49,11 +57,33 @@ class RunArrays:
     cop_ok: np.ndarray                 # bool (n,)
     half_body_weight_n: float
     wall_s: float
+    # -- for the figures (optional) ------------------------------------------------------------
+    #: l_shank, l_thigh, l_hip->shoulder [m] (the plant's chain; stick figures)
+    chain_m: tuple[float, float, float] | None = None
+    trunk_rad: np.ndarray | None = None            # theta3 [rad], + leaning forward (n,)
+    desired_trunk_rad: np.ndarray | None = None    # reference theta3 [rad] (n,)
+    shoulder_force_x_n: np.ndarray | None = None   # F_x [N], > 0 pushes forward (n,)
+    shoulder_moment_nm: np.ndarray | None = None   # M [N m], > 0 turns the HAT forward (n,)
+    seat_force_x_n: np.ndarray | None = None       # seat force on the hip, x [N] (n,)
+    ground_force_x_n: np.ndarray | None = None     # ground reaction on the foot, x [N] (n,)
+    cop_x_m: np.ndarray | None = None              # COP x from the ankle [m], nan if undefined
+    foot_m: tuple[float, float] | None = None      # (heel behind, toes in front of the ankle) [m]
+    applied_pulse_width_us: np.ndarray | None = None    # stimulation/applied (n, 5) [us]
+    applied_frequency_hz: np.ndarray | None = None      # stimulation/applied (n, 5) [Hz]
+    commanded_pulse_width_us: np.ndarray | None = None  # stimulation/command (n, 5) [us]
+    #: chrelms' moment deficit per joint (n, 3) [N m] (Stimulation.debug "moment_deficit_nm")
+    moment_deficit_nm: np.ndarray | None = None
+    #: pdmr's required active moment per joint (n, 3) [N m] (debug "required_moment_nm")
+    required_moment_nm: np.ndarray | None = None
+    #: arm limits |F_x|, |F_y| [N], |M| [N m] (ArmParams, Sec. II-C) for the figures
+    arm_limits: tuple[float, float, float] | None = None
 
     @classmethod
-    def from_trace(cls, trace, plant_params=None) -> "RunArrays":
+    def from_trace(cls, trace, plant_params=None, arm_params=None) -> "RunArrays":
+        from arm_model_node.arm import ArmParams
         from fes_plant_node.params import PlantParams
         p = plant_params or PlantParams()
+        a = arm_params or ArmParams()
         outs = trace.outputs
         return cls(
             t_s=trace.t_s,
@@ -67,7 +97,49 @@ class RunArrays:
             desired_xy_m=np.array([d[:2] for d in trace.desired]),
             cop_ok=np.array([o.cop_ok for o in outs]),
             half_body_weight_n=sum(p.segments.mass_kg) * p.segments.gravity_m_s2,
-            wall_s=trace.wall_s)
+            wall_s=trace.wall_s,
+            chain_m=tuple(float(v) for v in outs[0].chain_m) if outs else None,
+            trunk_rad=np.array([o.theta_rad[2] for o in outs]),
+            desired_trunk_rad=np.array([d[2] for d in trace.desired]),
+            shoulder_force_x_n=np.array([ld.force_x_n for ld in trace.loads]),
+            shoulder_moment_nm=np.array([ld.moment_nm for ld in trace.loads]),
+            seat_force_x_n=np.array([o.seat_force_n[0] for o in outs]),
+            ground_force_x_n=np.array([o.ground_reaction_n[0] for o in outs]),
+            cop_x_m=np.array([o.cop_m for o in outs]),
+            foot_m=(p.foot.heel_m, p.foot.toes_m),
+            applied_pulse_width_us=np.array(trace.applied_pw_us, dtype=float).reshape(len(outs), -1),
+            applied_frequency_hz=np.array(trace.applied_f_hz, dtype=float).reshape(len(outs), -1),
+            commanded_pulse_width_us=np.array(trace.commanded_pw_us, dtype=float).reshape(len(outs), -1),
+            moment_deficit_nm=debug_series(trace.debug, "moment_deficit_nm"),
+            required_moment_nm=debug_series(trace.debug, "required_moment_nm"),
+            arm_limits=(a.force_x_limit_n, a.force_y_limit_n, a.moment_limit_nm))
+
+    def body_points_m(self) -> np.ndarray:
+        """(n, 4, 2) points ankle, knee, hip, shoulder [m] from the joint angles and chain_m."""
+        if self.chain_m is None:
+            raise ValueError("RunArrays.chain_m is None: no segment lengths for body points")
+        phi = np.asarray(self.joint_angle_rad, dtype=float)
+        th1 = -phi[:, 0]                      # phi = T theta (interface.py), inverted
+        th2 = th1 - phi[:, 1]
+        th3 = th2 - phi[:, 2]
+        pts = np.zeros((phi.shape[0], 4, 2))
+        for i, (th, length) in enumerate(zip((th1, th2, th3), self.chain_m)):
+            pts[:, i + 1, 0] = pts[:, i, 0] + length * np.sin(th)
+            pts[:, i + 1, 1] = pts[:, i, 1] + length * np.cos(th)
+        return pts
+
+
+def debug_series(debug: list[dict], key: str, width: int = 3) -> np.ndarray | None:
+    """Stack a strategy's per-tick debug[key] into (n, width) (nan where a tick lacks it);
+    None when no tick has it."""
+    if not any(key in d for d in debug):
+        return None
+    out = np.full((len(debug), width), np.nan)
+    for k, d in enumerate(debug):
+        if key in d and d[key] is not None:
+            values = np.asarray(d[key], dtype=float).ravel()
+            out[k, :min(width, values.size)] = values[:width]
+    return out
 
 
 def _first(mask: np.ndarray, t: np.ndarray) -> float | None:
@@ -124,6 +196,8 @@ def compute_metrics(r: RunArrays, strategy: str) -> dict:
         "knee_buckle_deg": knee_buckle_deg(np.degrees(r.joint_angle_rad[:, 1])),
         "shoulder_tracking_rms_m": float(math.sqrt(np.mean(err ** 2))),
         "cop_violation_s": float(np.sum(~r.cop_ok) * dt),
+        "joint_accel_rms_deg_s2": float(np.sqrt(np.mean((np.diff(np.degrees(r.joint_angle_rad), 2, axis=0)
+                                                        / dt ** 2) ** 2))) if t.size > 2 else 0.0,
         "realtime_factor": duration / r.wall_s if r.wall_s > 0 else None,
     }
 

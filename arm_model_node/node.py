@@ -1,0 +1,70 @@
+"""Arm-model node (console script ``fes-arm-model-node``): the patient's voluntary arm support.
+
+Subscribes ``shoulder_state``; answers every message with ``handle_wrench`` carrying the
+*same* stamp (the load for that tick), computed by ``arm_model_node.arm.ArmModel`` at
+t_s = stamp * 1e-9.  The learned reference starts at the default plant's seated pose, exactly
+as ``fes_sim.runner.run`` builds it.  Publishes ``/diagnostics``.  Stateless: a repeated
+stamp gets the same answer.
+
+Run alone::
+
+    fes-arm-model-node --ros-args -p velocity_input:=plain -p force_y_limit_n:=300.0
+
+Parameters: every field of ``ArmParams`` (limits and normalisers, > 0) and ``velocity_input``.
+"""
+from __future__ import annotations
+
+from dataclasses import fields
+import sys
+
+from rclpy.node import Node
+
+from arm_model_node.arm import VELOCITY_INPUTS, ArmParams
+from fes_msgs_py import convert
+from fes_msgs_py import topics as T
+from fes_msgs_py.qos import qos_for
+from fes_sim.graph import (ARM_NODE, ArmCore, ConfigError, DiagnosticsReporter, Param, declare_params,
+                           default_arm, one_line, run_node)
+
+_DEFAULTS = ArmParams()
+PARAMETERS: tuple[Param, ...] = tuple(
+    Param(f.name, getattr(_DEFAULTS, f.name), f"ArmParams.{f.name} (see arm_model_node/arm.py)",
+          choices=VELOCITY_INPUTS) if f.name == "velocity_input" else
+    Param(f.name, float(getattr(_DEFAULTS, f.name)), f"ArmParams.{f.name} (see arm_model_node/arm.py)",
+          0.0, 1e4, lo_open=True)
+    for f in fields(ArmParams)) + (
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+)
+
+
+class ArmModelNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(ARM_NODE, **kwargs)
+        self.params = declare_params(self, PARAMETERS)
+        try:
+            arm_params = ArmParams(**{f.name: self.params[f.name] for f in fields(ArmParams)})
+        except ValueError as exc:
+            raise ConfigError(one_line(exc)) from None
+        self.core = ArmCore(default_arm(arm_params=arm_params))
+        self._wrench_pub = self.create_publisher(convert.WrenchStamped, T.HANDLE_WRENCH, qos_for(T.HANDLE_WRENCH))
+        self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
+                                                      qos_for(T.SHOULDER_STATE))
+        self.diagnostics = DiagnosticsReporter(self, "arm model", self._status,
+                                               self.params["diagnostics_period_s"])
+        self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")
+
+    def _on_shoulder(self, msg) -> None:
+        self._wrench_pub.publish(convert.shoulder_load_msg(*self.core.on_shoulder(*convert.shoulder_state_from_msg(msg))))
+
+    def _status(self) -> tuple[int, str, dict]:
+        c = self.core
+        return convert.DIAG_OK, f"ready: {c.answered} shoulder states answered", {
+            "answered": c.answered, "last_stamp_ns": "-" if c.last_stamp_ns is None else c.last_stamp_ns}
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("fes-arm-model-node", ArmModelNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Controller node (console script ``fes-controller-node``): a stimulation strategy in the graph.
+
+Subscribes ``joint_states`` and ``handle_wrench``; once both of one stamp t_k are there (for
+every strategy, so all behave alike), asks the strategy (``make_strategy(strategy, ...)``) with
+t_s = t_k * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
+channels, as ``fes_sim.runner``).  A repeated stamp gets the cached answer (a stateful strategy
+is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_sim.graph.ControllerCore``.
+
+Run alone::
+
+    fes-controller-node --ros-args -p strategy:=pdmr -p rate_hz:=100
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+
+from fes_controller_node.strategies import STRATEGY_NAMES, make_strategy
+from fes_msgs_py import convert
+from fes_msgs_py import topics as T
+from fes_msgs_py.qos import qos_for
+from fes_sim.graph import (CONTROLLER_NODE, ConfigError, ControllerCore, DiagnosticsReporter, Param,
+                           declare_params, one_line, run_node)
+
+H_CHOICES = ("one", "integrator")    # fes_controller_node.closed_loop.H_CHOICES
+
+PARAMETERS: tuple[Param, ...] = (
+    Param("strategy", "none", "stimulation strategy", choices=STRATEGY_NAMES),
+    Param("rate_hz", 100.0, "control tick rate [Hz] the strategy is designed for (inverse model, "
+          "integrators)", 1.0, 1000.0),
+    Param("chrelms_h", "one", "chrelms: H(z), 'one' or 'integrator'", choices=H_CHOICES),
+    Param("chrelms_integrator_gain_per_s", 2.0, "chrelms with h = integrator: K_I [1/s]", 0.0, 1000.0,
+          lo_open=True),
+    Param("pdmr_hold_when_standing", False, "pdmr: desired rates zero once the hip is above 93 % of "
+          "its upright height (latched)"),
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+)
+
+
+def strategy_options(params: dict) -> dict:
+    """make_strategy keyword options for the chosen strategy from the node's parameters."""
+    name = params["strategy"]
+    if name == "chrelms":
+        return {"rate_hz": params["rate_hz"], "h": params["chrelms_h"],
+                "integrator_gain_per_s": params["chrelms_integrator_gain_per_s"]}
+    if name == "pdmr":
+        return {"rate_hz": params["rate_hz"], "hold_when_standing": params["pdmr_hold_when_standing"]}
+    return {}
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(CONTROLLER_NODE, **kwargs)
+        self.params = declare_params(self, PARAMETERS)
+        try:
+            strategy = make_strategy(self.params["strategy"], **strategy_options(self.params))
+        except (ValueError, ImportError) as exc:
+            raise ConfigError(f"strategy {self.params['strategy']}: {one_line(exc)}") from None
+        self.core = ControllerCore(strategy)
+        self._cmd_pub = self.create_publisher(convert.JointState, T.STIM_COMMAND, qos_for(T.STIM_COMMAND))
+        self._ctl_subs = [
+            self.create_subscription(convert.JointState, T.JOINT_STATES, self._on_joints, qos_for(T.JOINT_STATES)),
+            self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
+                                     qos_for(T.HANDLE_WRENCH)),
+        ]
+        self.diagnostics = DiagnosticsReporter(self, "controller", self._status,
+                                               self.params["diagnostics_period_s"])
+        self.get_logger().info(f"ready: strategy={strategy.name} rate_hz={self.params['rate_hz']:g}")
+
+    def _on_joints(self, msg) -> None:
+        self._send(self.core.on_joints(convert.joint_state_from_msg(msg)))
+
+    def _on_wrench(self, msg) -> None:
+        self._send(self.core.on_load(*convert.shoulder_load_from_msg(msg)))
+
+    def _send(self, cmd) -> None:
+        if cmd is not None:
+            self._cmd_pub.publish(convert.stim_command_msg(cmd))
+
+    def _status(self) -> tuple[int, str, dict]:
+        c = self.core
+        return convert.DIAG_OK, f"ready: strategy {c.strategy.name}, {c.answered} ticks answered", {
+            "strategy": c.strategy.name, "answered": c.answered, "repeated": c.repeated,
+            "ignored_old_stamps": c.ignored}
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("fes-controller-node", ControllerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

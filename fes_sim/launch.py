@@ -1,0 +1,419 @@
+"""``fes-launch``: run the whole node graph as separate processes, optionally record it, summarise.
+
+    fes-launch [--strategy {none,open_loop,chrelms,pdmr}] [--mode {lockstep,realtime}]
+               [--rate-hz 100] [--duration 5] [--params-file FILE.yaml] [--summary-json PATH]
+               [--domain-id N] [--without plant|arm|controller|stimulator ...]
+               [--record PATH.mcap] [--tick-log PATH.npz] [--log-dir DIR]
+
+Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
+``fes-stimulator-driver`` (and ``fes-record`` with ``--record``), each in its own process group
+with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery.  Waits
+until every node reports on ``/diagnostics``, runs until the plant has simulated ``--duration``
+seconds (without a plant: for ``--duration`` wall seconds), stops everything (SIGINT, then
+SIGTERM, SIGKILL), and prints the metrics of ``fes_sim.metrics.compute_metrics`` computed from
+the plant's per-tick log, plus ticks, deadline misses and the publish -> applied latency.
+
+Parameters: ``--params-file`` goes to every node (``/**:`` or per node name: ``plant``,
+``arm_model``, ``controller``, ``stimulator_driver``); ``--mode``, ``--rate-hz``,
+``--duration`` and ``--strategy`` override it.
+
+Exit codes: 0 done; 1 a node died (named) or another error; 2 bad options; 130/143
+interrupted by SIGINT/SIGTERM (the graph is still stopped cleanly, a partial summary printed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import time
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+from fes_sim.processes import (DomainLease, ManagedProcess, ProcessGroup, console_script_argv,
+                               python_module_argv, ros_env)
+
+NODES = ("plant", "arm", "controller", "stimulator")
+#: node key -> (console script, module, ROS node name as in /diagnostics)
+_EXEC = {
+    "plant": ("fes-plant-node", "fes_plant_node.node", "plant"),
+    "arm": ("fes-arm-model-node", "arm_model_node.node", "arm_model"),
+    "controller": ("fes-controller-node", "fes_controller_node.node", "controller"),
+    "stimulator": ("fes-stimulator-driver", "fes_stimulator.node", "stimulator_driver"),
+    "recorder": ("fes-record", "bags.recorder", None),
+}
+STRATEGIES = ("none", "open_loop", "chrelms", "pdmr")
+GRAPH_UP_TIMEOUT_S = 60.0
+PROG = "fes-launch"
+
+
+class LaunchError(RuntimeError):
+    """An error to report in one line (exit code in .code)."""
+
+    def __init__(self, message: str, code: int = 1) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def _argv(key: str, *args: str) -> list[str]:
+    script, module, _ = _EXEC[key]
+    try:
+        return console_script_argv(script, *args)
+    except FileNotFoundError:
+        return python_module_argv(module, *args)
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for name in ("fes-standing-up", "ros-jazzy-rclpy", "numpy", "scipy", "numba", "mcap"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "unknown"
+    return out
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--strategy", choices=STRATEGIES, default="none")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
+    ap.add_argument("--rate-hz", type=_positive, default=100.0, help="control tick rate [Hz] (default 100)")
+    ap.add_argument("--duration", type=_positive, default=5.0, help="simulated seconds (default 5)")
+    ap.add_argument("--params-file", help="ROS 2 parameter YAML passed to every node")
+    ap.add_argument("--summary-json", metavar="PATH", help="write the summary as JSON")
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101)")
+    ap.add_argument("--without", action="append", default=[], choices=NODES, metavar="NODE",
+                    help=f"leave a node out (repeatable; one of {', '.join(NODES)})")
+    ap.add_argument("--record", metavar="PATH.mcap", help="record the graph's topics to an MCAP bag")
+    ap.add_argument("--tick-log", metavar="PATH.npz", help="keep the plant's per-tick log (NPZ)")
+    ap.add_argument("--log-dir", metavar="DIR", help="keep every process's output here "
+                    "(default: a temporary directory, removed unless something failed)")
+    ap.add_argument("--graph-timeout", type=_positive, default=GRAPH_UP_TIMEOUT_S,
+                    help=f"seconds to wait for every node (default {GRAPH_UP_TIMEOUT_S:g})")
+    return ap
+
+
+class _Stop:
+    """SIGINT / SIGTERM -> a flag (the loop then stops the graph cleanly)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old = {}
+
+    def __enter__(self) -> "_Stop":
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._on)
+        return self
+
+    def _on(self, signum, frame) -> None:
+        self.signum = signum
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _tail(proc: ManagedProcess, n: int = 6) -> str:
+    lines = [ln for ln in proc.output().splitlines() if ln.strip()]
+    return "\n".join("    " + ln for ln in lines[-n:])
+
+
+class Launch:
+    def __init__(self, args: argparse.Namespace) -> None:
+        from fes_sim.runner import RunConfig
+        try:
+            RunConfig(args.duration, args.rate_hz)
+        except ValueError as exc:
+            raise LaunchError(str(exc), 2) from None
+        if args.params_file and not Path(args.params_file).is_file():
+            raise LaunchError(f"--params-file {args.params_file!r}: no such file", 2)
+        if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+            raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
+        self.args = args
+        self.nodes = [n for n in NODES if n not in args.without]
+        if not self.nodes:
+            raise LaunchError("--without leaves no node to run", 2)
+        self.lockstep = args.mode == "lockstep"
+        self.keep_logs = args.log_dir is not None
+        self.run_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="fes-launch-"))
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.plant_log = self.run_dir / "plant_ticks.npz"
+        self.group = ProcessGroup()
+        self.procs: dict[str, ManagedProcess] = {}
+        self.diag: dict[str, dict] = {}          # ROS node name -> last status values
+        self.diag_msg: dict[str, str] = {}
+        self.failed = False
+
+    # ------------------------------------------------------------------------ commands
+    def _ros_args(self, key: str) -> list[str]:
+        a = self.args
+        sim = "true" if self.lockstep else "false"
+        pre: list[str] = ["-p", "diagnostics_period_s:=0.5"]   # defaults a params file may change
+        post: list[str] = []      # what the launch options decide
+        if key == "plant":
+            n_js = ("controller" in self.nodes) + bool(a.record)
+            n_sh = ("arm" in self.nodes) + bool(a.record)
+            post += ["-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"duration_s:={a.duration!r}",
+                     "-p", f"log_path:={self.plant_log}", "-p", f"min_joint_states_subscribers:={n_js}",
+                     "-p", f"min_shoulder_state_subscribers:={n_sh}"]
+        elif key == "controller":
+            post += ["-p", f"strategy:={a.strategy}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"use_sim_time:={sim}"]
+        elif key == "stimulator":
+            pre += ["-p", f"watchdog_s:={max(0.1, 3.0 / a.rate_hz)!r}"]   # as fes_sim.runner
+            post += ["-p", f"use_sim_time:={sim}"]
+        elif key == "arm":
+            post += ["-p", f"use_sim_time:={sim}"]
+        params = ["--params-file", str(Path(self.args.params_file).resolve())] if self.args.params_file else []
+        return ["--ros-args", *pre, *params, *post]
+
+    def _metadata(self) -> dict:
+        a = self.args
+        text = Path(a.params_file).read_text() if a.params_file else ""
+        return {"strategy": a.strategy, "mode": a.mode, "rate_hz": a.rate_hz, "duration_s": a.duration,
+                "params_file": a.params_file or "", "params": text, "without": a.without,
+                "versions": _versions(), "launched_by": PROG}
+
+    def _start(self, key: str, argv: list[str]) -> ManagedProcess:
+        p = self.group.start(argv, domain_id=self.domain_id, env=self.base_env, name=key,
+                             log_path=self.run_dir / f"{key}.log")
+        self.procs[key] = p
+        print(f"{PROG}: started {key} (pid {p.pid})", flush=True)
+        return p
+
+    # ---------------------------------------------------------------------------- run
+    def run(self, stop: _Stop) -> int:
+        a = self.args
+        lease = None if a.domain_id is not None else DomainLease()
+        self.domain_id = a.domain_id if a.domain_id is not None else lease.domain_id
+        self.base_env = dict(os.environ)
+        self.base_env["ROS_LOG_DIR"] = str(self.run_dir / "ros_logs")
+        print(f"{PROG}: strategy {a.strategy}, mode {a.mode}, {a.rate_hz:g} Hz, {a.duration:g} s, "
+              f"ROS_DOMAIN_ID {self.domain_id}, logs in {self.run_dir}", flush=True)
+        code = 1
+        ctx = None
+        try:
+            if a.record:
+                meta = self.run_dir / "metadata.json"
+                meta.write_text(json.dumps(self._metadata(), indent=1))
+                rec_args = ["-o", str(Path(a.record).resolve()), "--metadata-file", str(meta)]
+                rec = self._start("recorder", _argv("recorder", *rec_args, *(["--use-sim-time"] if self.lockstep else [])))
+                self._wait_output(rec, "recording", 30.0, stop)
+            for key in self.nodes:
+                if stop.signum is None:
+                    self._start(key, _argv(key, *self._ros_args(key)))
+            if stop.signum is None:
+                ctx, node = self._ros()
+                code = self._supervise(ctx, node, stop)
+        except LaunchError as exc:
+            print(f"{PROG}: error: {exc}", file=sys.stderr, flush=True)
+            code = exc.code
+        finally:
+            codes = self._stop_all(10.0)
+            if ctx is not None:
+                ctx.try_shutdown()
+            if lease is not None:
+                lease.release()
+        bad = {k: c for k, c in codes.items() if c not in (0, None) and k in self.procs}
+        for k, c in bad.items():
+            if not self.failed:
+                print(f"{PROG}: warning: {k} exited with code {c} when stopped", file=sys.stderr)
+        if stop.signum is not None:
+            print(f"{PROG}: interrupted by {signal.Signals(stop.signum).name}: graph stopped", file=sys.stderr)
+            code = 128 + stop.signum
+        summary = self._summary()
+        if a.record and "recorder" in self.procs:
+            last = [ln for ln in self.procs["recorder"].output().splitlines() if ln.strip()][-1:]
+            print(f"{PROG}: bag {a.record}" + (f" ({last[0].strip()})" if last else ""))
+        if summary is not None and a.summary_json:
+            Path(a.summary_json).write_text(json.dumps(summary, indent=2, default=_json_default))
+            print(f"{PROG}: summary written to {a.summary_json}")
+        if a.tick_log and self.plant_log.exists():
+            shutil.copyfile(self.plant_log, a.tick_log)
+        if not self.keep_logs:
+            if code == 0:
+                shutil.rmtree(self.run_dir, ignore_errors=True)
+            else:
+                print(f"{PROG}: process logs kept in {self.run_dir}", file=sys.stderr)
+        return code
+
+    def _stop_all(self, sigint_timeout_s: float) -> dict[str, int | None]:
+        """One SIGINT to every process at once, wait, then SIGTERM / SIGKILL the stragglers.
+
+        (ProcessGroup.stop_all signals SIGINT twice; a second SIGINT that arrives while a
+        Python node is already finalising kills it with -2 instead of its own exit code.)
+        """
+        procs = list(reversed(self.group.processes))
+        for p in procs:
+            if p.running():
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + sigint_timeout_s
+        while any(p.running() for p in procs) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        codes = {}
+        for p in procs:
+            if p.running():
+                print(f"{PROG}: warning: {p.name} did not stop on SIGINT within {sigint_timeout_s:g} s",
+                      file=sys.stderr)
+            codes[p.name] = p.stop(sigint_timeout_s=0.0, sigterm_timeout_s=3.0)
+        return codes
+
+    def _wait_output(self, proc: ManagedProcess, needle: str, timeout_s: float, stop: _Stop) -> None:
+        deadline = time.monotonic() + timeout_s
+        while needle not in proc.output():
+            self._check_deaths()
+            if stop.signum is not None:
+                return
+            if time.monotonic() > deadline:
+                raise LaunchError(f"{proc.name} did not report {needle!r} within {timeout_s:g} s")
+            time.sleep(0.05)
+
+    def _ros(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.signals import SignalHandlerOptions
+
+        from fes_msgs_py import convert
+        from fes_msgs_py import topics as T
+        from fes_msgs_py.qos import qos_for
+
+        env = ros_env(self.domain_id)
+        for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "AMENT_PREFIX_PATH"):
+            os.environ[k] = env[k]
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        ctx = Context()
+        rclpy.init(args=["fes_launch"], context=ctx, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("fes_launch", context=ctx)
+
+        def on_diag(msg) -> None:
+            for s in convert.diagnostics_from_msg(msg):
+                name = s.name.split(":", 1)[0]
+                self.diag[name] = s.values
+                self.diag_msg[name] = s.message
+
+        node.create_subscription(convert.DiagnosticArray, T.DIAGNOSTICS, on_diag, qos_for(T.DIAGNOSTICS))
+        return ctx, node
+
+    def _check_deaths(self) -> None:
+        for key, p in self.procs.items():
+            if not p.running():
+                self.failed = True
+                raise LaunchError(f"{key} (pid {p.pid}) died with exit code {p.returncode}; "
+                                  f"last output:\n{_tail(p)}")
+
+    def _supervise(self, ctx, node, stop: _Stop) -> int:
+        from rclpy.executors import SingleThreadedExecutor
+
+        a = self.args
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        expected = {_EXEC[k][2] for k in self.nodes}
+        t0 = time.monotonic()
+        up_at = None
+        last_print = 0.0
+        while True:
+            ex.spin_once(timeout_sec=0.05)
+            if stop.signum is not None:
+                return 1
+            self._check_deaths()
+            now = time.monotonic()
+            if up_at is None:
+                if expected <= set(self.diag):
+                    up_at = now
+                    print(f"{PROG}: graph up after {now - t0:.1f} s: {', '.join(sorted(expected))}", flush=True)
+                elif now - t0 > a.graph_timeout:
+                    missing = sorted(expected - set(self.diag))
+                    raise LaunchError(f"graph not up within {a.graph_timeout:g} s: no /diagnostics from "
+                                      f"{', '.join(missing)}")
+                continue
+            if "plant" in self.nodes:
+                plant = self.diag.get("plant", {})
+                if plant.get("state") == "finished" or self.plant_log.exists():
+                    print(f"{PROG}: run finished: {self.diag_msg.get('plant', '')}", flush=True)
+                    return 0
+                if now - last_print >= 1.0:
+                    last_print = now
+                    print(f"{PROG}: {self.diag_msg.get('plant', 'waiting for the plant')}", flush=True)
+            else:
+                if now - up_at >= a.duration:
+                    print(f"{PROG}: {a.duration:g} wall seconds elapsed (no plant)", flush=True)
+                    return 0
+                if now - last_print >= 1.0:
+                    last_print = now
+                    print(f"{PROG}: running without plant: {now - up_at:.1f} / {a.duration:g} s", flush=True)
+
+    # -------------------------------------------------------------------------- summary
+    def _summary(self) -> dict | None:
+        if "plant" not in self.nodes:
+            print(f"{PROG}: no plant in the graph: no metrics")
+            return None
+        if not self.plant_log.exists():
+            print(f"{PROG}: the plant wrote no per-tick log: no metrics", file=sys.stderr)
+            return None
+        from fes_sim.graph import read_plant_log, run_arrays_from_log
+        from fes_sim.metrics import compute_metrics, summary_text
+
+        cols, stats = read_plant_log(str(self.plant_log))
+        summary: dict = {"strategy": self.args.strategy, "mode": self.args.mode, "rate_hz": self.args.rate_hz,
+                         "graph": stats}
+        if not stats["finished"]:
+            print(f"{PROG}: partial run: the plant stopped at t = {stats['t_s']:.3f} s of {self.args.duration:g} s")
+        if stats["ticks"] >= 2:
+            metrics = compute_metrics(run_arrays_from_log(cols, wall_s=stats["wall_s"] or 0.0), self.args.strategy)
+            metrics["realtime_factor"] = stats["realtime_factor"]   # from the end of the start handshake
+            summary["metrics"] = metrics
+            print(summary_text(metrics))
+        else:
+            print(f"{PROG}: only {stats['ticks']} ticks: no metrics")
+        g = stats
+        wall = "-" if g["wall_s"] is None else f"{g['wall_s']:.2f}"
+        lat = "/".join("-" if g[k] is None else f"{g[k]:.3f}" for k in ("latency_p50_ms", "latency_p99_ms",
+                                                                           "latency_max_ms"))
+        print(f"  graph: {g['ticks']} ticks ({g['mode']}, {g['rate_hz']:g} Hz) in {wall} s wall, "
+              f"republished {g['republished']}, late timer ticks caught up {g.get('overruns', 0)}\n"
+              f"  deadline misses {g['deadline_misses']} ({100 * g['deadline_miss_fraction']:.1f} % of ticks; "
+              f"handle_wrench {g['missed_handle_wrench']}, stimulation/applied {g['missed_applied']})\n"
+              f"  latency state -> stimulation/applied p50/p99/max {lat} ms over {g['latency_samples']} ticks",
+              flush=True)
+        return summary
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        with _Stop() as stop:
+            return Launch(args).run(stop)
+    except LaunchError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return exc.code
+    except Exception as exc:  # no traceback for the user; the logs have the details
+        print(f"{PROG}: error: {type(exc).__name__}: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

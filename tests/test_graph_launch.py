@@ -1,0 +1,178 @@
+"""The node graph end to end: fes-launch starting every node as a process (issue 5).
+
+Every test runs in the ``ros_domain`` fixture's isolated domain; fes-launch is started through
+it (stopped by SIGINT -> SIGTERM -> SIGKILL at teardown), and the node processes fes-launch
+started (it prints their pids) are killed by pid at teardown if any survived.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fes_sim.processes import console_script_argv, python_module_argv
+
+
+_STARTED = re.compile(r"started (\w+) \(pid (\d+)\)")
+
+
+def _script(name: str, module: str, *args: str) -> list[str]:
+    try:
+        return console_script_argv(name, *args)
+    except FileNotFoundError:
+        return python_module_argv(module, *args)
+
+
+def _launch_argv(domain_id: int, *args: str) -> list[str]:
+    return _script("fes-launch", "fes_sim.launch", "--domain-id", str(domain_id), *args)
+
+
+def _children(output: str) -> dict[str, int]:
+    return {name: int(pid) for name, pid in _STARTED.findall(output)}
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.fixture
+def launch(ros_domain):
+    """Start fes-launch in the isolated domain; kill leftovers of its children by pid at the end."""
+    started = []
+
+    def start(*args: str, name: str = "fes-launch"):
+        proc = ros_domain.start(_launch_argv(ros_domain.domain_id, *args), name=name)
+        started.append(proc)
+        return proc
+
+    try:
+        yield start
+    finally:
+        for proc in started:
+            proc.stop(sigint_timeout_s=15.0, sigterm_timeout_s=3.0)
+            for name, pid in _children(proc.output()).items():
+                if _alive(pid):
+                    try:
+                        os.killpg(pid, signal.SIGKILL)   # each child leads its own group
+                    except ProcessLookupError:
+                        pass
+
+
+def _wait(proc, timeout_s: float) -> int:
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"fes-launch did not finish within {timeout_s} s; output:\n{proc.output()[-3000:]}")
+
+
+@pytest.mark.parametrize("strategy, duration_s", [("open_loop", 1.5), ("pdmr", 1.0)])
+def test_lockstep_graph_reproduces_in_process_runner(launch, tmp_path, strategy, duration_s):
+    from fes_controller_node.strategies import make_strategy
+    from fes_sim.graph import read_plant_log
+    from fes_sim.runner import RunConfig, run
+
+    if strategy == "pdmr":
+        pytest.importorskip("fes_controller_node.closed_loop")
+    ticks, summary = tmp_path / "ticks.npz", tmp_path / "summary.json"
+    proc = launch("--mode", "lockstep", "--strategy", strategy, "--duration", str(duration_s),
+                  "--tick-log", str(ticks), "--summary-json", str(summary))
+    code = _wait(proc, 60.0)
+    assert code == 0, proc.output()[-3000:]
+    cols, stats = read_plant_log(str(ticks))
+    trace = run(make_strategy(strategy, rate_hz=100.0), RunConfig(duration_s, 100.0))
+    n = len(trace.outputs)
+    assert stats["ticks"] == n == round(duration_s * 100) and stats["deadline_misses"] == 0
+    expected = {
+        "joint_angle_rad": np.array([o.joint_angle_rad for o in trace.outputs]),
+        "joint_rate_rad_s": np.array([o.joint_rate_rad_s for o in trace.outputs]),
+        "load": np.array([(ld.force_x_n, ld.force_y_n, ld.moment_nm) for ld in trace.loads]),
+        "applied_pw_us": np.array(trace.applied_pw_us),
+        "applied_f_hz": np.array(trace.applied_f_hz),
+    }
+    assert np.array_equal(cols["t_ns"], [round(k * 1e9 / 100.0) for k in range(n)])
+    worst = {k: float(np.max(np.abs(cols[k] - v))) for k, v in expected.items()}
+    sys.stderr.write(f"\nlockstep {strategy} vs in-process: largest differences {worst}\n")
+    assert all(d == 0.0 for d in worst.values()), f"graph differs from fes_sim.runner: {worst}"
+    assert np.any(expected["applied_pw_us"] > 0) or strategy == "none"   # the test saw stimulation
+    s = json.loads(summary.read_text())
+    assert s["graph"]["ticks"] == n and "stood_up" in s["metrics"]
+
+
+def test_realtime_run_reports_deadline_misses_and_latency(launch, tmp_path):
+    summary = tmp_path / "summary.json"
+    proc = launch("--mode", "realtime", "--strategy", "open_loop", "--duration", "2",
+                  "--rate-hz", "100", "--summary-json", str(summary))
+    code = _wait(proc, 60.0)
+    out = proc.output()
+    assert code == 0, out[-3000:]
+    g = json.loads(summary.read_text())["graph"]
+    assert g["mode"] == "realtime" and g["finished"] and g["ticks"] == 200
+    assert 0 <= g["deadline_misses"] <= g["ticks"]
+    assert g["deadline_misses"] == int(round(g["deadline_miss_fraction"] * g["ticks"]))
+    assert g["latency_samples"] > 100           # most ticks were answered
+    assert 0 < g["latency_p50_ms"] <= g["latency_p99_ms"] <= g["latency_max_ms"] < 1000
+    # plant time kept pace with the wall clock (within 15 %)
+    assert g["wall_s"] == pytest.approx((g["ticks"] - 1) / 100.0, rel=0.15)
+    assert "deadline misses" in out and "p50/p99/max" in out
+    sys.stderr.write(f"\nrealtime 100 Hz: misses {g['deadline_misses']}/{g['ticks']}, latency p50/p99/max "
+                     f"{g['latency_p50_ms']:.2f}/{g['latency_p99_ms']:.2f}/{g['latency_max_ms']:.2f} ms\n")
+
+
+def test_launch_names_a_node_that_dies_and_exits_nonzero(launch):
+    proc = launch("--mode", "lockstep", "--strategy", "none", "--duration", "120")
+    deadline = time.monotonic() + 40.0
+    while "graph up" not in proc.output():
+        assert proc.running(), proc.output()[-3000:]
+        assert time.monotonic() < deadline, f"graph not up:\n{proc.output()[-3000:]}"
+        time.sleep(0.1)
+    children = _children(proc.output())
+    assert set(children) == {"plant", "arm", "controller", "stimulator"}
+    os.killpg(children["controller"], signal.SIGKILL)
+    code = _wait(proc, 30.0)
+    out = proc.output()
+    assert code != 0
+    assert re.search(rf"error: controller \(pid {children['controller']}\) died", out), out[-3000:]
+    time.sleep(0.2)
+    assert [n for n, pid in children.items() if _alive(pid)] == []   # the rest was stopped
+
+
+_BAD_PARAMETERS = [
+    (("fes-plant-node", "fes_plant_node.node", "--ros-args", "-p", "rate_hz:=300.0"), "rate_hz"),
+    (("fes-plant-node", "fes_plant_node.node", "--ros-args", "-p", "mode:=fast"), "parameter mode"),
+    (("fes-controller-node", "fes_controller_node.node", "--ros-args", "-p", "strategy:=magic"),
+     "parameter strategy"),
+    (("fes-arm-model-node", "arm_model_node.node", "--ros-args", "-p", "force_y_limit_n:=-1.0"),
+     "force_y_limit_n"),
+]
+
+
+def test_invalid_parameter_is_a_clean_error_exit(ros_domain):
+    procs = [(ros_domain.start(_script(*argv), name=argv[0]), argv, needle) for argv, needle in _BAD_PARAMETERS]
+    for proc, argv, needle in procs:             # all started at once: one startup time
+        code = proc.wait(30.0)
+        out = proc.output()
+        assert code == 2, out
+        assert needle in out and "Traceback" not in out
+        errors = [ln for ln in out.splitlines() if "error" in ln]
+        assert len(errors) == 1 and errors[0].startswith(f"{argv[0]}: error: "), out
+
+
+def test_launch_reports_a_node_failing_on_a_bad_params_file(launch, tmp_path):
+    params = tmp_path / "bad.yaml"
+    params.write_text("plant:\n  ros__parameters:\n    republish_s: -1.0\n")
+    proc = launch("--mode", "lockstep", "--duration", "1", "--params-file", str(params))
+    code = _wait(proc, 40.0)
+    out = proc.output()
+    assert code == 1 and re.search(r"error: plant \(pid \d+\) died with exit code 2", out), out[-3000:]
+    assert "republish_s" in out and "Traceback" not in out
