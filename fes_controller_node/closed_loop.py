@@ -40,6 +40,7 @@ class _InverseStrategy:
 
 class Chrelms(_InverseStrategy):
     name = "chrelms"
+    uses_handle_load = True
 
     def __init__(self, plant_params: PlantParams | None = None, rate_hz: float = 100.0,
                  h: str = "one", integrator_gain_per_s: float = 2.0) -> None:
@@ -71,6 +72,7 @@ class Chrelms(_InverseStrategy):
 
 class Pdmr(_InverseStrategy):
     name = "pdmr"
+    uses_handle_load = False                 # PDMR does not know the arm loads (Fig. 6b)
 
     def __init__(self, plant_params: PlantParams | None = None, rate_hz: float = 100.0,
                  hold_when_standing: bool = False, standing_hip_fraction: float = 0.93) -> None:

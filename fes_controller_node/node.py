@@ -1,7 +1,7 @@
 """Controller node (console script ``fes-controller-node``): a stimulation strategy in the graph.
 
-Subscribes ``joint_states`` and ``handle_wrench``; once both of one stamp t_k are there (for
-every strategy, so all behave alike), asks the strategy (``make_strategy(strategy, ...)``) with
+Subscribes ``joint_states`` and ``handle_wrench``; once joint_states of stamp t_k (and, for a
+strategy that reads the handle load, i.e. chrelms, handle_wrench of t_k) are there, asks the strategy (``make_strategy(strategy, ...)``) with
 t_s = t_k * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
 channels, as ``fes_sim.runner``).  A repeated stamp gets the cached answer (a stateful strategy
 is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_sim.graph.ControllerCore``.

@@ -64,6 +64,8 @@ class Stimulation:
 
 class Strategy(Protocol):
     name: str
+    #: True when `command` reads `Measurement.handle` (the graph then waits for handle_wrench)
+    uses_handle_load: bool
 
     def command(self, m: Measurement) -> Stimulation: ...
 
@@ -72,6 +74,7 @@ class NoStimulation:
     """`none`: arm support only (paper Figs. 4, 5)."""
 
     name = "none"
+    uses_handle_load = False
 
     def command(self, m: Measurement) -> Stimulation:
         return Stimulation(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS))
@@ -105,6 +108,7 @@ class OpenLoop:
     """`open_loop`: OpenLoopParams' pattern, independent of every measurement."""
 
     name = "open_loop"
+    uses_handle_load = False
 
     def __init__(self, params: OpenLoopParams | None = None) -> None:
         self.params = params or OpenLoopParams()

@@ -320,7 +320,9 @@ class ArmCore:
 # ========================================================================= controller side
 
 class ControllerCore:
-    """joint_states + handle_wrench of one stamp -> one stimulation command stamped alike.
+    """joint_states (+ handle_wrench when the strategy uses it) of one stamp -> one stimulation
+    command stamped alike.  A strategy that does not read the handle load (`uses_handle_load`
+    False: none, open_loop, pdmr) answers from joint_states alone, a hop earlier.
 
     The strategy is asked once per stamp, in stamp order; a stamp seen again (the plant
     republishes a tick nobody answered) gets the cached command again; stamps older than the
@@ -330,6 +332,7 @@ class ControllerCore:
 
     def __init__(self, strategy: Strategy) -> None:
         self.strategy = strategy
+        self.needs_load = bool(strategy.uses_handle_load)
         self._joints: dict[int, tuple] = {}
         self._loads: dict[int, ShoulderLoad] = {}
         self._cache: tuple[int, StimulationCommand] | None = None
@@ -347,7 +350,7 @@ class ControllerCore:
         return self._try(stamp_ns)
 
     def _try(self, stamp: int) -> StimulationCommand | None:
-        both = stamp in self._joints and stamp in self._loads
+        both = stamp in self._joints and (stamp in self._loads or not self.needs_load)
         if self._cache is not None and stamp <= self._cache[0]:
             if stamp < self._cache[0]:            # older than the last answer: never answered
                 self._joints.pop(stamp, None)
@@ -356,14 +359,14 @@ class ControllerCore:
                 return None
             if both:                              # the same tick again: the same answer
                 self._joints.pop(stamp)
-                self._loads.pop(stamp)
+                self._loads.pop(stamp, None)
                 self.repeated += 1
                 return self._cache[1]
             return None
         if not both:
             return None
         angles, rates = self._joints.pop(stamp)
-        load = self._loads.pop(stamp)
+        load = self._loads.pop(stamp, ShoulderLoad())
         m = Measurement(tick_seconds(stamp), angles, rates, load)
         stim = self.strategy.command(m)
         cmd = stimulation_command(stim.pulse_width_us, stim.frequency_hz, stamp)

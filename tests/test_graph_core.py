@@ -98,8 +98,9 @@ def test_realtime_catches_up_late_timer_ticks(loops):
 class _Counting:
     name = "counting"
 
-    def __init__(self):
+    def __init__(self, uses_handle_load=True):
         self.calls = []
+        self.uses_handle_load = uses_handle_load
 
     def command(self, m):
         from fes_controller_node.strategy import Stimulation
@@ -130,6 +131,16 @@ def test_controller_answers_each_stamp_once_and_repeats_the_cached_answer():
     # the next tick in either order
     assert core.on_load(ShoulderLoad(), 20 * MS) is None
     assert core.on_joints(_sample(20 * MS)).pulse_width_us[0] == 102.0
+
+
+def test_controller_without_handle_load_answers_from_joint_states_alone():
+    strat = _Counting(uses_handle_load=False)
+    core = ControllerCore(strat)
+    cmd = core.on_joints(_sample(10 * MS))
+    assert cmd is not None and cmd.stamp_ns == 10 * MS
+    assert strat.calls[0].handle == ShoulderLoad()
+    assert core.on_load(ShoulderLoad(1.0, 2.0, 3.0), 10 * MS) is None      # late load: ignored
+    assert core.on_joints(_sample(10 * MS)) is cmd and len(strat.calls) == 1
 
 
 def test_check_param_types_and_ranges():
