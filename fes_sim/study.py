@@ -29,7 +29,7 @@ import numpy as np
 from fes_controller_node.strategies import make_strategy
 from fes_controller_node.strategy import Measurement
 from fes_plant_node.params import PlantParams, SegmentParams
-from fes_sim.metrics import RunArrays, compute_metrics
+from fes_sim.metrics import RunArrays, compute_metrics, knee_buckle_deg
 from fes_sim.runner import RunConfig, run
 
 ROBUSTNESS_LEVELS = (0.10, 0.20, 0.30)
@@ -92,11 +92,26 @@ def run_case(case: dict) -> dict:
     sensor = NoisySensor(*case["noise"], case["seed"]) if "noise" in case else None
     trace = run(make_strategy(case["strategy"], **options), RunConfig(DURATION_S), plant_params=plant,
                 sensor=sensor)
-    metrics = compute_metrics(RunArrays.from_trace(trace, plant), case["strategy"])
-    result = {"case": case, "metrics": metrics}
+    arrays = RunArrays.from_trace(trace, plant)
+    metrics = compute_metrics(arrays, case["strategy"])
+    result = {"case": case, "metrics": metrics, "extra": _extra(arrays, metrics)}
     if case.get("keep_trace"):
         result["arrays"] = _arrays_for_plots(trace, plant)
     return result
+
+
+#: The paper's rising window for the PDMR leg load (Sec. IV-B: "during rising (t = 2.2 ... 3.0 s)").
+PAPER_RISING_WINDOW_S = (2.2, 3.0)
+
+
+def _extra(r: RunArrays, m: dict) -> dict:
+    """Study-only figures: the leg load in the paper's rising window, the knee re-flexion
+    before standing (the buckle during rising, as opposed to sway once standing)."""
+    lo, hi = PAPER_RISING_WINDOW_S
+    sel = (r.t_s >= lo) & (r.t_s < hi)
+    before = r.t_s <= (m["time_to_stand_s"] if m["time_to_stand_s"] is not None else r.t_s[-1])
+    return {"legs_fraction_paper_window": float(np.mean(r.ground_force_y_n[sel]) / r.half_body_weight_n),
+            "knee_buckle_until_standing_deg": knee_buckle_deg(np.degrees(r.joint_angle_rad[before, 1]))}
 
 
 def _arrays_for_plots(trace, plant) -> dict:
@@ -132,7 +147,7 @@ def _standing_ok(m: dict) -> bool:
     return bool(m["stood_up"] and f["knee"] <= 10.0 and abs(f["hip"]) <= 15.0 and abs(f["ankle"]) <= 15.0)
 
 
-def claims(r: dict[str, dict], groups: dict) -> list[dict]:
+def claims(r: dict[str, dict], groups: dict, extra: dict[str, dict]) -> list[dict]:
     none, ch, pd = r["none"], r["chrelms"], r["pdmr"]
     out = []
 
@@ -160,12 +175,17 @@ def claims(r: dict[str, dict], groups: dict) -> list[dict]:
           {"pdmr_n": pd["arm_force_mean_standing_n"], "chrelms_n": ch["arm_force_mean_standing_n"]})
     rising = pd["legs_body_weight_fraction_rising"]
     claim("pdmr_legs_carry_rising", "PDMR: legs carry more than 50 % of half body weight while rising",
-          rising is not None and rising > 0.5, {"legs_fraction_rising": rising})
+          rising is not None and rising > 0.5,
+          {"legs_fraction_rising": rising,
+           "legs_fraction_paper_window_2p2_3p0_s": extra["pdmr"]["legs_fraction_paper_window"]})
     claim("pdmr_knee_buckles", "PDMR: the knee buckles near extension (paper: about 25 deg)",
-          pd["knee_buckle_deg"] >= 5.0, {"knee_buckle_deg": pd["knee_buckle_deg"], "paper_deg": 25.0})
+          pd["knee_buckle_deg"] >= 5.0, {"knee_buckle_deg": pd["knee_buckle_deg"], "paper_deg": 25.0,
+                                         "until_standing_deg": extra["pdmr"]["knee_buckle_until_standing_deg"]})
     f100 = r["pdmr_fmax100"]
     claim("pdmr_fmax100_no_buckling", "PDMR with 100 % F_max: no buckling (< 5 deg)",
-          f100["knee_buckle_deg"] < 5.0, {"knee_buckle_deg": f100["knee_buckle_deg"]})
+          f100["knee_buckle_deg"] < 5.0,
+          {"knee_buckle_deg": f100["knee_buckle_deg"],
+           "until_standing_deg": extra["pdmr_fmax100"]["knee_buckle_until_standing_deg"]})
     integ = r["chrelms_integrator"]
     claim("chrelms_integrator_unnatural", "CHRELMS with an integrating H(z): no natural standing up "
           "(more arm impulse than with H(z) = 1, or no standing)",
@@ -192,6 +212,38 @@ def claims(r: dict[str, dict], groups: dict) -> list[dict]:
           all(m["stood_up"] for m in other.values()),
           {s: {"stood_up": m["stood_up"], **m["final_angles_deg"]} for s, m in other.items()})
     return out
+
+
+#: Why a claim is not reproduced: the authors' analysis of this model, attached to a failing claim.
+EXPLANATIONS = {
+    "chrelms_aligned_standing": "With H(z) = 1 the muscles are asked for the joint moments the arms supply now, "
+    "so at the standing fixed point arms and legs share the load. CHRELMS has no passive terms, and the passive "
+    "knee moment (A12) is a flexion moment at full extension (15.7 N m), so the knee stays flexed.",
+    "chrelms_legs_carry_standing": "Load sharing of H(z) = 1 (see chrelms_aligned_standing): about 60 % legs.",
+    "chrelms_standing_arm_force": "Load sharing of H(z) = 1 (see chrelms_aligned_standing).",
+    "chrelms_peak_arm_force": "The arm model reaches its 330 N limit around seat-off in every strategy (the "
+    "stimulation has not built up yet), so the peaks are equal.",
+    "pdmr_peak_arm_force": "See chrelms_peak_arm_force.",
+    "pdmr_legs_carry_rising": "Averaged from seat-off to standing; in the paper's window t = 2.2-3.0 s the legs "
+    "carry more (see measured).",
+    "pdmr_fmax100_no_buckling": "The re-flexion comes once standing (sway out of hyperextension); before standing "
+    "it is as small as with 45 % F_max (see measured), so 45 % vs 100 % does not differ as in the paper.",
+    "chrelms_integrator_unnatural": "The integrator winds up and saturates the channels; the subject stands with "
+    "the hip hyperextended (see the run's final angles) but with slightly less arm impulse than H(z) = 1.",
+    "noise_degrades_quality": "Noise on the rates raises the mean stimulation (the LP's activations are "
+    "one-sided), which in this model helps PDMR extend; the paper saw the quality drop.",
+    "other_individual_stands": "The other individual does not stand up with one of the strategies.",
+    "robustness_parameter_errors": "Some perturbed inverse models did not stand up (see measured).",
+    "arm_only_stands_knee_flexed": "Arm-only standing did not end with a flexed knee.",
+}
+
+
+def explain(claim_list: list[dict]) -> list[dict]:
+    """Attach EXPLANATIONS to the claims that fail."""
+    for c in claim_list:
+        if not c["pass"]:
+            c["explanation"] = EXPLANATIONS.get(c["id"], "not analysed")
+    return claim_list
 
 
 def summarise_groups(results: list[dict]) -> dict:
@@ -244,7 +296,8 @@ def markdown(by_id: dict, claim_list: list[dict], groups: dict) -> str:
     lines += ["", "## Claims", ""]
     for c in claim_list:
         lines.append(f"- **{'PASS' if c['pass'] else 'FAIL'}** `{c['id']}`: {c['text']}  \n  measured: "
-                     f"`{json.dumps(c['measured'], default=float)}`")
+                     f"`{json.dumps(c['measured'], default=float)}`"
+                     + (f"  \n  why: {c['explanation']}" if "explanation" in c else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -259,11 +312,11 @@ def run_study(out: Path, workers: int) -> dict:
                   f" ({time.perf_counter() - start:.0f} s)", file=sys.stderr, flush=True)
     by_id = {r["case"]["id"]: r["metrics"] for r in results}
     groups = summarise_groups(results)
-    claim_list = claims(by_id, groups)
+    claim_list = explain(claims(by_id, groups, {r["case"]["id"]: r["extra"] for r in results}))
     study = {"protocol": {"duration_s": DURATION_S, "rate_hz": 100.0, "robustness_levels": ROBUSTNESS_LEVELS,
                           "robustness_runs_per_level": ROBUSTNESS_RUNS, "noise_levels_deg_deg_s": NOISE_LEVELS,
                           "noise_runs_per_level": NOISE_RUNS, "doc": __doc__},
-             "runs": results and [{"case": r["case"], "metrics": r["metrics"]} for r in results],
+             "runs": [{"case": r["case"], "metrics": r["metrics"], "extra": r["extra"]} for r in results],
              "groups": groups, "claims": claim_list, "wall_s": time.perf_counter() - start}
     (out / "study.json").write_text(json.dumps(study, indent=2, default=float))
     (out / "study.md").write_text(markdown(by_id, claim_list, groups))
