@@ -23,8 +23,8 @@ from arm_model_node.arm import VELOCITY_INPUTS, ArmParams
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
-from fes_sim.graph import (ARM_NODE, ArmCore, ConfigError, DiagnosticsReporter, Param, declare_params,
-                           default_arm, one_line, run_node)
+from fes_sim.graph import (ARM_NODE, ArmCore, ConfigError, DiagnosticsReporter, Param, counted,
+                           declare_params, default_arm, one_line, run_node)
 
 _DEFAULTS = ArmParams()
 PARAMETERS: tuple[Param, ...] = tuple(
@@ -46,7 +46,8 @@ class ArmModelNode(Node):
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
         self.core = ArmCore(default_arm(arm_params=arm_params))
-        self._wrench_pub = self.create_publisher(convert.WrenchStamped, T.HANDLE_WRENCH, qos_for(T.HANDLE_WRENCH))
+        self._wrench_pub = counted(self, self.create_publisher(convert.WrenchStamped, T.HANDLE_WRENCH,
+                                                               qos_for(T.HANDLE_WRENCH)))
         self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
                                                       qos_for(T.SHOULDER_STATE))
         self.diagnostics = DiagnosticsReporter(self, "arm model", self._status,

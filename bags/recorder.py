@@ -20,6 +20,14 @@ rosbag2; depth is ``--qos-depth`` (default 1000, so the DDS reader buffers while
 busy). The channel's ``offered_qos_profiles`` are the profiles the publishers offer
 (``get_publishers_info_by_topic``), queried when the first message of a topic arrives.
 
+Start handshake (``--ready-when-matched TOPIC=N ...``, used by ``fes-launch --record``): once
+each listed topic's subscription has at least N *matched* publishers
+(``Subscription.get_publisher_count()``, the middleware's matched count, not the graph
+cache), the recorder prints ``fes-record: ready (matched ...)``.  That is the reader side
+only: a publisher may not have matched the recorder's reader yet (discovery is per pair and
+per direction; a lag of seconds was seen), so fes-launch also waits for every node to report
+its publishers matched (see ``fes_msgs_py.topics.RECORDING_READY``).
+
 SIGINT/SIGTERM: stop taking new work, drain what is already queued, close the bag with its
 summary, print counts per topic, exit 0.
 
@@ -27,7 +35,8 @@ Usage::
 
     python -m bags.recorder -o run.mcap [--topics T ...] [--all] [--use-sim-time]
         [--metadata KEY=VALUE ...] [--metadata-file run.json] [--chunk-size BYTES]
-        [--chunk-interval S] [--compression none|lz4|zstd] [--ros-args ...]
+        [--chunk-interval S] [--compression none|lz4|zstd] [--ready-when-matched TOPIC=N ...]
+        [--ros-args ...]
 """
 from __future__ import annotations
 
@@ -257,7 +266,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-duration", type=float, default=None, metavar="S",
                    help="stop after this many wall seconds")
     p.add_argument("--node-name", default="fes_recorder")
+    p.add_argument("--ready-when-matched", nargs="+", action="extend", default=[],
+                   metavar="TOPIC=N", help="start handshake: once every TOPIC has N matched "
+                   "publishers, print 'fes-record: ready (matched ...)'")
     return p
+
+
+def parse_ready_args(items: list[str]) -> dict[str, int]:
+    """``TOPIC=N`` strings -> {topic: N}; ValueError naming the bad item."""
+    out: dict[str, int] = {}
+    for it in items:
+        topic, sep, n = it.rpartition("=")
+        if not sep or not topic:
+            raise ValueError(f"--ready-when-matched expects TOPIC=N, got {it!r}")
+        try:
+            out[topic] = int(n)
+        except ValueError:
+            raise ValueError(f"--ready-when-matched expects an int N in {it!r}") from None
+        if out[topic] < 0:
+            raise ValueError(f"--ready-when-matched: N must be >= 0 in {it!r}")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -270,6 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         run_config = parse_metadata_args(args.metadata, args.metadata_file)
+        ready_when = parse_ready_args(args.ready_when_matched)
     except ValueError as exc:
         print(f"fes-record: error: {exc}", file=sys.stderr)
         return 2
@@ -354,9 +383,23 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fes-record: recording {len(rec.subs)} topics to {output}"
           + (f" (waiting for types of {pending})" if pending else ""), flush=True)
     t_end = None if args.max_duration is None else time.monotonic() + args.max_duration
+    ready_when = {node.resolve_topic_name(t): n for t, n in ready_when.items()}
+    exit_code = 0
+    not_recorded = sorted(t for t in ready_when if t not in rec.subs)
+    if not_recorded:
+        print(f"fes-record: error: --ready-when-matched: not recorded: {', '.join(not_recorded)}",
+              file=sys.stderr)
+        ready_when, stop["flag"], exit_code = {}, True, 2
+    ready = False
     try:
         while not stop["flag"] and (t_end is None or time.monotonic() < t_end):
             executor.spin_once(timeout_sec=0.05)
+            if ready_when and not ready and all(
+                    rec.subs[t].get_publisher_count() >= n for t, n in ready_when.items()):
+                ready = True
+                print("fes-record: ready (matched "
+                      + ", ".join(f"{t} {rec.subs[t].get_publisher_count()}" for t in sorted(ready_when))
+                      + ")", flush=True)
             if pending:
                 found = dict(node.get_topic_names_and_types())
                 for t in list(pending):
@@ -385,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fes-record: {topic}: {n}")
     print(f"fes-record: {total} messages in {output}"
           + (f" (stopped by {stop['signal']})" if stop["signal"] else ""), flush=True)
-    return 0
+    return exit_code
 
 
 if __name__ == "__main__":

@@ -14,7 +14,10 @@ Ticks: the header stamps of ``joint_states`` (the plant's output at t_k).  A tic
 every *required* topic has a message with that stamp: ``joint_states``, ``shoulder_state``,
 ``handle_wrench``, ``plant/seat_reaction``, ``plant/ground_reaction``.  ``stimulation/applied``
 and ``stimulation/command`` are optional (pulse-width panel; nan where a tick lacks them).
-Ticks lacking a required topic are dropped and counted (stderr).  Times are the stamps [s]
+Ticks lacking a required topic are dropped and counted (stderr).  The plant publishes every
+tick, also the ones a realtime plant catches up after a late timer callback, so in a bag of
+``fes-launch --record`` the ticks are evenly spaced; a gap ("uneven tick interval") means
+lost messages, and the metrics then use the first interval as the tick length.  Times are the stamps [s]
 (the graph's sim time, 0 at the seated start).
 
 Derived values: hip height and the stick figures from the joint angles and the default

@@ -21,7 +21,7 @@ from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
 from fes_sim.graph import (CONTROLLER_NODE, ConfigError, ControllerCore, DiagnosticsReporter, Param,
-                           declare_params, one_line, run_node)
+                           counted, declare_params, one_line, run_node)
 
 H_CHOICES = ("one", "integrator")    # fes_controller_node.closed_loop.H_CHOICES
 
@@ -58,7 +58,8 @@ class ControllerNode(Node):
         except (ValueError, ImportError) as exc:
             raise ConfigError(f"strategy {self.params['strategy']}: {one_line(exc)}") from None
         self.core = ControllerCore(strategy)
-        self._cmd_pub = self.create_publisher(convert.JointState, T.STIM_COMMAND, qos_for(T.STIM_COMMAND))
+        self._cmd_pub = counted(self, self.create_publisher(convert.JointState, T.STIM_COMMAND,
+                                                            qos_for(T.STIM_COMMAND)))
         self._ctl_subs = [
             self.create_subscription(convert.JointState, T.JOINT_STATES, self._on_joints, qos_for(T.JOINT_STATES)),
             self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,

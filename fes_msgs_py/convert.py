@@ -22,6 +22,7 @@ from std_msgs.msg import Bool, ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fes_plant_node.interface import CHANNELS, JOINTS, ShoulderLoad, ShoulderState
+from fes_plant_node.params import MUSCLE_GROUPS
 from fes_stimulator.command import StimulationCommand, structural_problems
 from fes_stimulator.limits import DeviceLimits
 
@@ -334,8 +335,8 @@ class MuscleSample:
 
 
 def muscles_msg(activation: Sequence[float], fitness: Sequence[float], force_n: Sequence[float],
-                stamp_ns: int, names: Sequence[str] = CHANNELS) -> JointState:
-    """plant/muscles: name = muscle group, position = activation, velocity = fitness, effort = force [N]."""
+                stamp_ns: int, names: Sequence[str] = MUSCLE_GROUPS) -> JointState:
+    """plant/muscles: name = muscle group (default the plant's nine ``MUSCLE_GROUPS``), position = activation, velocity = fitness, effort = force [N]."""
     n = len(names)
     msg = JointState()
     msg.header.stamp = ns_to_time(stamp_ns)
@@ -346,7 +347,8 @@ def muscles_msg(activation: Sequence[float], fitness: Sequence[float], force_n: 
     return msg
 
 
-def muscles_from_msg(msg: JointState, names: Sequence[str] = CHANNELS) -> MuscleSample:
+def muscles_from_msg(msg: JointState, names: Sequence[str] = MUSCLE_GROUPS) -> MuscleSample:
+    """plant/muscles -> MuscleSample; ``names`` must match (default the nine ``MUSCLE_GROUPS``)."""
     v.names_equal("plant/muscles.name", msg.name, names)
     n = len(names)
     return MuscleSample(tuple(names),

@@ -44,7 +44,8 @@ Mappings (SI units; the paper's sign conventions, see ``fes_plant_node/interface
     (``convert.reaction_msg(..., cop_x_m=...)``, ``Reaction.cop_x_m``).
 
 ``plant/muscles`` (sensor_msgs/JointState)
-    ``name`` = muscle group (``CHANNELS``); ``position`` = activation [0..1];
+    ``name`` = the nine muscle groups (``fes_plant_node.params.MUSCLE_GROUPS``, not the
+    five stimulation ``CHANNELS``); ``position`` = activation [0..1];
     ``velocity`` = fitness [0..1] (1 = unfatigued); ``effort`` = muscle force [N].
 
 ``plant/stick_figure`` (visualization_msgs/MarkerArray): a LINE_STRIP of the points
@@ -71,6 +72,14 @@ MUSCLES = "plant/muscles"
 STICK_FIGURE = "plant/stick_figure"
 DIAGNOSTICS = "/diagnostics"
 ESTOP = "fes/estop"
+
+#: Hidden topic (not in GRAPH_TOPICS, never recorded) on which ``fes-launch --record`` creates
+#: a subscription once the recording is connected both ways: the recorder has matched every
+#: publisher (``fes-record --ready-when-matched``, reader side) and every node reports in
+#: /diagnostics that each of its publishers has matched the recorder (writer side).  A plant
+#: started with ``wait_for_recorder:=true`` waits for it before tick 0.  Type
+#: std_msgs/msg/Empty; nothing is ever published.
+RECORDING_READY = "/_fes_launch/recording_ready"
 
 #: Frame of every planar quantity: the ankle, x anterior, y up.
 FRAME_ID = "ankle"

@@ -14,7 +14,10 @@ Modes (parameter ``mode``):
   ``republish_s`` is published again (the other nodes answer a repeated stamp identically).
 * ``realtime``: tick 0 is a lockstep handshake (so the graph is connected), then a wall-clock
   timer at ``rate_hz`` integrates with whatever arrived (missing inputs held, counted as
-  deadline misses) and publishes the next state; publish -> applied latency is measured.
+  deadline misses) and publishes the next state - after a late timer callback the state of
+  every caught-up tick, each stamped t_k; publish -> applied latency is measured.
+* ``wait_for_recorder`` (set by ``fes-launch --record``): tick 0 waits for the recording
+  handshake too, so a bag has every message from tick 0 (docs/GRAPH.md "Recording and replay").
 
 Run alone::
 
@@ -38,7 +41,7 @@ from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
 from fes_plant_node.params import MUSCLE_GROUPS
 from fes_sim.graph import (MODES, PLANT_NODE, ConfigError, DiagnosticsReporter, Param, PlantLoop,
-                           declare_params, fmt_ms, one_line, run_node)
+                           counted, declare_params, fmt_ms, one_line, run_node)
 
 PARAMETERS: tuple[Param, ...] = (
     Param("mode", "lockstep", "lockstep (the plant is the clock and waits for its inputs) or realtime "
@@ -53,6 +56,11 @@ PARAMETERS: tuple[Param, ...] = (
           "subscribers (controller, recorder)", 0, 100),
     Param("min_shoulder_state_subscribers", 1, "start ticking once shoulder_state has this many "
           "subscribers (arm model, recorder)", 0, 100),
+    Param("wait_for_recorder", False, "also wait for a recorder before tick 0: fes-launch's "
+          "recording handshake (a subscriber on the hidden topic " + T.RECORDING_READY + ") and, on "
+          "every topic the plant publishes, the node recorder_node among the subscribers and every "
+          "known subscriber matched (fes-launch --record sets it)"),
+    Param("recorder_node", "fes_recorder", "wait_for_recorder: the recorder's node name"),
     Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
 )
@@ -75,7 +83,7 @@ class PlantNode(Node):
         self._plant_started = False
         self._plant_reported_end = False
         self._plant_wait_start_ns = _mono_ns()
-        self._pubs = {topic: self.create_publisher(T.msg_type(topic), topic, qos_for(topic)) for topic in (
+        self._pubs = {topic: counted(self, self.create_publisher(T.msg_type(topic), topic, qos_for(topic))) for topic in (
             T.CLOCK, T.JOINT_STATES, T.SHOULDER_STATE, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
             T.STICK_FIGURE)}
         self._plant_subs = [
@@ -109,11 +117,16 @@ class PlantNode(Node):
         pub[T.STICK_FIGURE].publish(convert.stick_figure_msg(((0.0, 0.0), o.knee_m, o.hip_m, o.shoulder_m), t))
 
     def _advance_and_publish(self, n: int = 1) -> None:
+        """Advance n ticks, publishing the state of every tick reached.
+
+        n > 1 only in realtime, when a timer callback came late and ticks are caught up: each
+        caught-up tick's state is still published (stamped t_k), so subscribers and a bag see
+        every tick; its inputs cannot have arrived in time (counted as deadline misses).
+        """
         for _ in range(n):
             if self.loop.advance(_mono_ns()) is None:
                 self._on_finished()
                 return
-        if n:
             self._publish_state()
 
     def _on_realtime_tick(self) -> None:
@@ -149,9 +162,26 @@ class PlantNode(Node):
             self._publish_state()
 
     def _graph_connected(self) -> bool:
+        """Every needed subscriber is matched (DDS-matched counts of the plant's own writers,
+        not the graph cache: a subscriber the graph lists may not be matched yet)."""
         p = self.params
-        return (self.count_subscribers(T.JOINT_STATES) >= p["min_joint_states_subscribers"]
-                and self.count_subscribers(T.SHOULDER_STATE) >= p["min_shoulder_state_subscribers"])
+        if (self._pubs[T.JOINT_STATES].get_subscription_count() < p["min_joint_states_subscribers"]
+                or self._pubs[T.SHOULDER_STATE].get_subscription_count() < p["min_shoulder_state_subscribers"]):
+            return False
+        return not p["wait_for_recorder"] or self._recorder_ready()
+
+    def _recorder_ready(self) -> bool:
+        """The recording is connected both ways (fes-launch's handshake subscription exists)
+        and the recorder is among the matched subscribers of every topic the plant publishes."""
+        if self.count_subscribers(T.RECORDING_READY) < 1:
+            return False
+        for pub in self._pubs.values():
+            known = self.get_subscriptions_info_by_topic(pub.topic_name)
+            if not any(i.node_name == self.params["recorder_node"] for i in known):
+                return False
+            if pub.get_subscription_count() < len(known):
+                return False
+        return True
 
     # -------------------------------------------------------------------------- reporting
     def _status(self) -> tuple[int, str, dict]:

@@ -458,6 +458,12 @@ def declare_params(node, params: tuple[Param, ...]) -> dict[str, object]:
     return values
 
 
+# ========================================================================= publish counts
+
+from fes_msgs_py.counting import (CountingPublisher, counted, published_lines,  # noqa: E402,F401
+                                  subscriber_report, wait_for_all_acked)
+
+
 # ============================================================================= diagnostics
 
 class DiagnosticsReporter:
@@ -480,11 +486,13 @@ class DiagnosticsReporter:
         self._status = status
         self._hardware_id = hardware_id
         self._convert = convert
-        self._pub = node.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS, qos_for(T.DIAGNOSTICS))
+        self._pub = counted(node, node.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
+                                                        qos_for(T.DIAGNOSTICS)))
         self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def publish(self) -> None:
         level, message, values = self._status()
+        values = {**values, **subscriber_report(self._node)}
         c = self._convert
         status = c.diagnostic_status(self._name, level, message, values, self._hardware_id)
         stamp = max(0, self._node.get_clock().now().nanoseconds)
@@ -551,6 +559,9 @@ def run_node(prog: str, factory: Callable[[], object], argv: list[str] | None = 
                 except Exception as exc:
                     print(f"{prog}: warning: at exit: {one_line(exc)}", file=sys.stderr)
                     code = code or 1
+            wait_for_all_acked(node)
+            for line in published_lines(prog, node):
+                print(line, flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -3,7 +3,8 @@
     fes-launch [--strategy {none,open_loop,chrelms,pdmr}] [--mode {lockstep,realtime}]
                [--rate-hz 100] [--duration 5] [--params-file FILE.yaml] [--summary-json PATH]
                [--domain-id N] [--without plant|arm|controller|stimulator ...]
-               [--record PATH.mcap] [--tick-log PATH.npz] [--log-dir DIR]
+               [--record PATH.mcap [--record-compression none|lz4|zstd]]
+               [--tick-log PATH.npz] [--log-dir DIR]
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``fes-stimulator-driver`` (and ``fes-record`` with ``--record``), each in its own process group
@@ -46,6 +47,7 @@ _EXEC = {
     "stimulator": ("fes-stimulator-driver", "fes_stimulator.node", "stimulator_driver"),
     "recorder": ("fes-record", "bags.recorder", None),
 }
+RECORDER_NODE = "fes_recorder"       # fes-record's default --node-name
 STRATEGIES = ("none", "open_loop", "chrelms", "pdmr")
 GRAPH_UP_TIMEOUT_S = 60.0
 PROG = "fes-launch"
@@ -100,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--without", action="append", default=[], choices=NODES, metavar="NODE",
                     help=f"leave a node out (repeatable; one of {', '.join(NODES)})")
     ap.add_argument("--record", metavar="PATH.mcap", help="record the graph's topics to an MCAP bag")
+    ap.add_argument("--record-compression", choices=("none", "lz4", "zstd"), default="none",
+                    help="chunk compression of the --record bag (default none, as rosbag2)")
     ap.add_argument("--tick-log", metavar="PATH.npz", help="keep the plant's per-tick log (NPZ)")
     ap.add_argument("--log-dir", metavar="DIR", help="keep every process's output here "
                     "(default: a temporary directory, removed unless something failed)")
@@ -171,6 +175,8 @@ class Launch:
             post += ["-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"duration_s:={a.duration!r}",
                      "-p", f"log_path:={self.plant_log}", "-p", f"min_joint_states_subscribers:={n_js}",
                      "-p", f"min_shoulder_state_subscribers:={n_sh}"]
+            if a.record:      # tick 0 only once the recorder has matched every publisher
+                post += ["-p", "wait_for_recorder:=true", "-p", f"recorder_node:={RECORDER_NODE}"]
         elif key == "controller":
             post += ["-p", f"strategy:={a.strategy}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"use_sim_time:={sim}"]
         elif key == "stimulator":
@@ -188,6 +194,52 @@ class Launch:
                 "params_file": a.params_file or "", "params": text, "without": a.without,
                 "versions": _versions(), "launched_by": PROG}
 
+    def _ready_when_matched(self) -> list[str]:
+        """The recorder's start handshake: the publishers it must have matched (TOPIC=N)."""
+        from fes_msgs_py import topics as T
+        want: dict[str, int] = {T.DIAGNOSTICS: len(self.nodes)}
+        if "plant" in self.nodes:
+            for t in (T.CLOCK, T.JOINT_STATES, T.SHOULDER_STATE, T.GROUND_REACTION, T.SEAT_REACTION,
+                      T.MUSCLES, T.STICK_FIGURE):
+                want[t] = 1
+        for key, topic in (("arm", T.HANDLE_WRENCH), ("controller", T.STIM_COMMAND),
+                           ("stimulator", T.STIM_APPLIED)):
+            if key in self.nodes:
+                want[topic] = 1
+        return [f"{t}={n}" for t, n in want.items()]
+
+    def _recording_summary(self) -> dict | None:
+        """Published (the nodes' exit lines) vs recorded (the recorder's counts), per topic."""
+        import re
+        if "recorder" not in self.procs:
+            return None
+        published: dict[str, int] = {}
+        early: dict[str, int] = {}
+        by_node: dict[str, dict] = {}
+        for key, p in self.procs.items():
+            if key == "recorder":
+                continue
+            for m in re.finditer(r"^\S+: published (early )?(\{.*\})\s*$", p.output(), re.M):
+                try:
+                    counts = json.loads(m.group(2))
+                except ValueError:
+                    continue
+                total = early if m.group(1) else published
+                by_node.setdefault(key, {})["early" if m.group(1) else "published"] = counts
+                for t, n in counts.items():
+                    total[t] = total.get(t, 0) + int(n)
+        recorded = {t: int(n) for t, n in re.findall(r"^fes-record: (/\S+): (\d+)\s*$",
+                                                      self.procs["recorder"].output(), re.M)}
+        missing = sorted(set(self.procs) - {"recorder"} - set(by_node))
+        # a node's first messages go out before its writer had matched the recorder ("early"):
+        # they may or may not be in the bag; every other message must be
+        lost = {t: n - early.get(t, 0) - recorded.get(t, 0) for t, n in published.items()}
+        lost = {t: n for t, n in lost.items() if n > 0}
+        extra = {t: recorded.get(t, 0) - n for t, n in published.items() if recorded.get(t, 0) > n}
+        return {"published": published, "early": early, "recorded": recorded,
+                "published_by_node": by_node, "lost": lost, "more_than_published": extra,
+                "nodes_without_counts": missing}
+
     def _start(self, key: str, argv: list[str]) -> ManagedProcess:
         p = self.group.start(argv, domain_id=self.domain_id, env=self.base_env, name=key,
                              log_path=self.run_dir / f"{key}.log")
@@ -202,6 +254,11 @@ class Launch:
         self.domain_id = a.domain_id if a.domain_id is not None else lease.domain_id
         self.base_env = dict(os.environ)
         self.base_env["ROS_LOG_DIR"] = str(self.run_dir / "ros_logs")
+        if a.record:     # the nodes count what they publish before they matched the recorder
+            from fes_msgs_py.counting import RECORDER_ENV
+            self.base_env[RECORDER_ENV] = RECORDER_NODE
+        else:
+            self.base_env.pop("FES_RECORDER_NODE", None)
         print(f"{PROG}: strategy {a.strategy}, mode {a.mode}, {a.rate_hz:g} Hz, {a.duration:g} s, "
               f"ROS_DOMAIN_ID {self.domain_id}, logs in {self.run_dir}", flush=True)
         code = 1
@@ -210,7 +267,9 @@ class Launch:
             if a.record:
                 meta = self.run_dir / "metadata.json"
                 meta.write_text(json.dumps(self._metadata(), indent=1))
-                rec_args = ["-o", str(Path(a.record).resolve()), "--metadata-file", str(meta)]
+                rec_args = ["-o", str(Path(a.record).resolve()), "--metadata-file", str(meta),
+                            "--compression", a.record_compression, "--node-name", RECORDER_NODE,
+                            "--ready-when-matched", *self._ready_when_matched()]
                 rec = self._start("recorder", _argv("recorder", *rec_args, *(["--use-sim-time"] if self.lockstep else [])))
                 self._wait_output(rec, "recording", 30.0, stop)
             for key in self.nodes:
@@ -239,6 +298,22 @@ class Launch:
         if a.record and "recorder" in self.procs:
             last = [ln for ln in self.procs["recorder"].output().splitlines() if ln.strip()][-1:]
             print(f"{PROG}: bag {a.record}" + (f" ({last[0].strip()})" if last else ""))
+            rec = self._recording_summary()
+            if rec is not None:
+                n_early = sum(rec["early"].values())
+                total = sum(rec["published"].values()) - n_early
+                early = (f" (and {sum(rec['recorded'].values()) - total} of the {n_early} they published "
+                         f"before discovery had matched them with the recorder)" if n_early else "")
+                if not rec["lost"] and not rec["more_than_published"]:
+                    print(f"{PROG}: the bag holds every one of the {total} messages the nodes "
+                          f"published after discovery{early}")
+                else:
+                    print(f"{PROG}: warning: recorded != published: lost " + ", ".join(
+                        f"{t} {n}" for t, n in sorted(rec["lost"].items())) + "; more than published "
+                        + ", ".join(f"{t} {n}" for t, n in sorted(rec["more_than_published"].items())),
+                        file=sys.stderr)
+                if summary is not None:
+                    summary["recording"] = rec
         if summary is not None and a.summary_json:
             Path(a.summary_json).write_text(json.dumps(summary, indent=2, default=_json_default))
             print(f"{PROG}: summary written to {a.summary_json}")
@@ -252,12 +327,19 @@ class Launch:
         return code
 
     def _stop_all(self, sigint_timeout_s: float) -> dict[str, int | None]:
-        """One SIGINT to every process at once, wait, then SIGTERM / SIGKILL the stragglers.
+        """One SIGINT to every node at once, wait, then SIGTERM / SIGKILL the stragglers; the
+        recorder last, once the nodes have exited, so it records all they published.
 
         (ProcessGroup.stop_all signals SIGINT twice; a second SIGINT that arrives while a
         Python node is already finalising kills it with -2 instead of its own exit code.)
         """
         procs = list(reversed(self.group.processes))
+        recorder = [p for p in procs if p.name == "recorder"]
+        codes = self._stop(procs=[p for p in procs if p.name != "recorder"], sigint_timeout_s=sigint_timeout_s)
+        codes.update(self._stop(recorder, sigint_timeout_s))
+        return codes
+
+    def _stop(self, procs: list[ManagedProcess], sigint_timeout_s: float) -> dict[str, int | None]:
         for p in procs:
             if p.running():
                 p.send_signal(signal.SIGINT)
@@ -309,6 +391,21 @@ class Launch:
         node.create_subscription(convert.DiagnosticArray, T.DIAGNOSTICS, on_diag, qos_for(T.DIAGNOSTICS))
         return ctx, node
 
+    def _recording_connected(self, expected: set[str]) -> bool:
+        """Both sides matched: the recorder has every publisher (its 'ready' line) and every
+        node's latest /diagnostics says each of its publishers has matched the recorder."""
+        from fes_msgs_py.counting import parse_subscriber_report
+        if "fes-record: ready" not in self.procs["recorder"].output():
+            return False
+        for name in expected:
+            report = parse_subscriber_report(self.diag.get(name, {}))
+            if not report:
+                return False
+            for matched, names in report.values():
+                if RECORDER_NODE not in names or matched < len(names):
+                    return False
+        return True
+
     def _check_deaths(self) -> None:
         for key, p in self.procs.items():
             if not p.running():
@@ -326,12 +423,20 @@ class Launch:
         t0 = time.monotonic()
         up_at = None
         last_print = 0.0
+        gate = None if a.record else False      # the recording handshake (None: still closed)
         while True:
             ex.spin_once(timeout_sec=0.05)
             if stop.signum is not None:
                 return 1
             self._check_deaths()
             now = time.monotonic()
+            if gate is None and self._recording_connected(expected):
+                from std_msgs.msg import Empty
+
+                from fes_msgs_py.topics import RECORDING_READY
+                gate = node.create_subscription(Empty, RECORDING_READY, lambda _m: None, 1)
+                print(f"{PROG}: recording connected after {now - t0:.1f} s (the recorder and every "
+                      f"publisher matched): the plant may start", flush=True)
             if up_at is None:
                 if expected <= set(self.diag):
                     up_at = now

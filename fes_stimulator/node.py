@@ -32,6 +32,7 @@ from std_srvs.srv import Trigger
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
+from fes_msgs_py.counting import counted, published_lines, subscriber_report, wait_for_all_acked
 
 from .backend import BACKENDS, make_backend
 from .command import StimulationCommand
@@ -133,7 +134,8 @@ class StimulatorDriverNode(LifecycleNode):
         self._drv_timers: list = []
         self._drv_service = None
         self._last_level: tuple[int, str] | None = None
-        self._diag_pub = self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS, qos_for(T.DIAGNOSTICS))
+        self._diag_pub = counted(self, self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
+                                                             qos_for(T.DIAGNOSTICS)))
         self._diag_timer = self.create_timer(float(self.params["diagnostics_period_s"]), self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -156,12 +158,13 @@ class StimulatorDriverNode(LifecycleNode):
     def publish_diagnostics(self) -> None:
         status = convert.health_status(f"{self.get_name()}: stimulation safety", self.driver.health(),
                                        hardware_id=self.driver.backend.name)
+        status.values.extend(convert.KeyValue(key=k, value=v) for k, v in subscriber_report(self).items())
         self._diag_pub.publish(convert.diagnostic_array(self._now_ns(), [status]))
 
     # -- lifecycle --------------------------------------------------------------------------
     def on_configure(self, state: State) -> TransitionCallbackReturn:
-        self._applied_pub = self.create_lifecycle_publisher(
-            convert.JointState, T.STIM_APPLIED, qos_for(T.STIM_APPLIED))
+        self._applied_pub = counted(self, self.create_lifecycle_publisher(
+            convert.JointState, T.STIM_APPLIED, qos_for(T.STIM_APPLIED)))
         self._drv_subs = [
             self.create_subscription(convert.JointState, T.STIM_COMMAND, self._on_command, qos_for(T.STIM_COMMAND)),
             self.create_subscription(convert.Bool, T.ESTOP, self._on_estop, qos_for(T.ESTOP)),
@@ -196,7 +199,7 @@ class StimulatorDriverNode(LifecycleNode):
         if self._drv_service is not None:
             self.destroy_service(self._drv_service)
         if self._applied_pub is not None:
-            self.destroy_lifecycle_publisher(self._applied_pub)
+            self.destroy_lifecycle_publisher(self._applied_pub._pub)   # the CountingPublisher's
         self._drv_subs, self._drv_timers, self._drv_service, self._applied_pub = [], [], None, None
 
     def stop_output(self) -> None:
@@ -259,6 +262,9 @@ def main(argv: list[str] | None = None) -> int:
                 node.stop_output()
             except Exception as exc:  # never mask the exit path
                 print(f"{prog}: warning: stopping output: {_one_line(exc)}", file=sys.stderr)
+            wait_for_all_acked(node)
+            for line in published_lines(prog, node):
+                print(line, flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -208,20 +208,27 @@ def test_stim_command_validation_messages():
 
 # ------------------------------------------------------------------ muscles, figure, diag
 
-@given(five(st.floats(0, 1, **fin)), five(st.floats(0, 1, **fin)), five(st.floats(0, 1e5, **fin)), stamps)
+def nine(elem):
+    return st.lists(elem, min_size=9, max_size=9)
+
+
+@given(nine(st.floats(0, 1, **fin)), nine(st.floats(0, 1, **fin)), nine(st.floats(0, 1e5, **fin)), stamps)
 def test_muscles_roundtrip(a, fit, force, t):
+    from fes_plant_node.params import MUSCLE_GROUPS
     m = c.muscles_from_msg(c.muscles_msg(a, fit, force, t))
-    assert m.names == CHANNELS and m.stamp_ns == t
+    assert m.names == MUSCLE_GROUPS and len(m.names) == 9 and m.stamp_ns == t
     np.testing.assert_array_equal(m.activation, a)
     np.testing.assert_array_equal(m.fitness, fit)
     np.testing.assert_array_equal(m.force_n, force)
 
 
 def test_muscles_validation():
-    with pytest.raises(ValueError, match=r"activation\[quadriceps\] must be in \[0, 1\]"):
-        c.muscles_msg([0, 1.5, 0, 0, 0], [1] * 5, [0] * 5, 0)
-    with pytest.raises(ValueError, match=r"force_n\[gluteal\]"):
-        c.muscles_msg([0] * 5, [1] * 5, [-1, 0, 0, 0, 0], 0)
+    with pytest.raises(ValueError, match=r"activation\[gluteus_maximus\] must be in \[0, 1\]"):
+        c.muscles_msg([0, 1.5] + [0] * 7, [1] * 9, [0] * 9, 0)
+    with pytest.raises(ValueError, match=r"force_n\[iliopsoas\]"):
+        c.muscles_msg([0] * 9, [1] * 9, [-1] + [0] * 8, 0)
+    with pytest.raises(ValueError, match=r"activation\[quadriceps\]"):     # names given: channels
+        c.muscles_msg([0, 1.5, 0, 0, 0], [1] * 5, [0] * 5, 0, names=CHANNELS)
 
 
 def test_stick_figure_roundtrip():

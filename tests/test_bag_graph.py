@@ -1,0 +1,243 @@
+"""Bags of the node graph: record a run (nothing lost from tick 0), replay it into a controller.
+
+* ``fes-launch --record`` in lockstep and realtime: the bag, read by the independent ``rosbags``
+  library, holds every message the nodes published.  "Published" is what each node counted
+  itself (``fes_msgs_py.counting``: every publisher of every node counts what it hands to the
+  middleware and prints ``<prog>: published {...}`` at exit; fes-launch collects these into
+  ``summary["recording"]``), and for the plant's topics also ticks + republished ticks of its
+  per-tick log.
+* The controller regression: ``joint_states``, ``handle_wrench`` and ``/clock`` of the committed
+  lockstep bag (``scripts/make_graph_bag.py``) replayed into a live ``fes-controller-node``
+  give the recorded ``stimulation/command`` per stamp.
+* ``fes-bag-info`` shows the run configuration.
+
+Every process is started through the ``ros_domain`` fixture (own ROS_DOMAIN_ID, localhost
+discovery) and stopped by its pgid at teardown, also on failure; the nodes fes-launch started
+(it prints their pids) are killed by pid if any survived it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fes_sim.processes import console_script_argv, python_module_argv
+
+ROOT = Path(__file__).resolve().parent.parent
+GRAPH_BAG = ROOT / "tests" / "data" / "graph_pdmr_lockstep_100hz_1p5s.mcap"
+
+#: Topics published once per tick (plus republished ticks) - the recorder must have all.
+PLANT_TOPICS = ("/joint_states", "/shoulder_state", "/plant/ground_reaction", "/plant/seat_reaction",
+                "/plant/muscles", "/plant/stick_figure")
+TICK_TOPICS = PLANT_TOPICS + ("/handle_wrench", "/stimulation/command")
+_STARTED = re.compile(r"started (\w+) \(pid (\d+)\)")
+
+
+def _script(name: str, module: str, *args: str) -> list[str]:
+    try:
+        return console_script_argv(name, *args)
+    except FileNotFoundError:
+        return python_module_argv(module, *args)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+@pytest.fixture
+def launch(ros_domain):
+    """Run fes-launch to completion in the isolated domain; kill its children's leftovers by pid."""
+    started = []
+
+    def run(*args: str, timeout_s: float = 90.0):
+        proc = ros_domain.start(_script("fes-launch", "fes_sim.launch", "--domain-id",
+                                        str(ros_domain.domain_id), *args), name="fes-launch")
+        started.append(proc)
+        try:
+            code = proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"fes-launch did not finish within {timeout_s} s:\n{proc.output()[-3000:]}")
+        return code, proc.output()
+
+    try:
+        yield run
+    finally:
+        for proc in started:
+            proc.stop(sigint_timeout_s=15.0, sigterm_timeout_s=3.0)
+            for _name, pid in _STARTED.findall(proc.output()):
+                if _alive(int(pid)):
+                    try:
+                        os.killpg(int(pid), signal.SIGKILL)   # each child leads its own group
+                    except ProcessLookupError:
+                        pass
+
+
+def _read_with_rosbags(path: Path) -> dict[str, list]:
+    """topic -> [(log_time_ns, decoded message)] for every message (rosbags' AnyReader)."""
+    from rosbags.highlevel import AnyReader
+    out: dict[str, list] = {}
+    with AnyReader([path]) as reader:
+        for c in reader.connections:
+            out.setdefault(c.topic, [])
+        for conn, t, raw in reader.messages():
+            out[conn.topic].append((t, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def _stamp(msg) -> int:
+    s = msg.clock if hasattr(msg, "clock") else msg.header.stamp
+    return s.sec * 1_000_000_000 + s.nanosec
+
+
+def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode: str) -> str:
+    """The assertions shared by both modes; returns a one-line report."""
+    rec = summary["recording"]
+    pub, got, early = rec["published"], rec["recorded"], rec["early"]
+    assert rec["nodes_without_counts"] == [], rec
+    assert rec["lost"] == {} and rec["more_than_published"] == {}, rec
+    # early = published before the writer had matched the recorder: may or may not be in the bag
+    assert all(n - early[t] <= got.get(t, 0) <= n for t, n in pub.items()), rec
+    msgs = _read_with_rosbags(bag)
+    counts = {t: len(v) for t, v in msgs.items()}
+    assert counts == {t: n for t, n in got.items()}, (counts, got)   # rosbags sees what was written
+    ticks = stats["ticks"]
+    n_states = ticks + stats["republished"]        # every state publish, tick 0 republished included
+    for topic in PLANT_TOPICS:     # tick 0 waited for the recorder: nothing early, nothing lost
+        assert pub[topic] == n_states == counts[topic], (topic, pub[topic], n_states, counts[topic])
+    assert pub["/clock"] == counts["/clock"] == (n_states if mode == "lockstep" else 0)
+    for topic in ("/handle_wrench", "/stimulation/command"):
+        assert counts[topic] == pub[topic] > 0 and early[topic] == 0, (topic, counts[topic], pub[topic])
+    # applied: one per command, plus the driver's zeros (activation, watchdog before the first
+    # command - these may be early - and at stop)
+    assert counts["/stimulation/applied"] >= counts["/stimulation/command"]
+    # every tick's state is in the bag, stamped t_k (realtime: caught-up ticks too)
+    t_ns = [int(t) for t in cols["t_ns"]]
+    assert sorted({_stamp(m) for _, m in msgs["/joint_states"]}) == t_ns
+    assert {_stamp(m) for _, m in msgs["/shoulder_state"]} == set(t_ns)
+    if mode == "lockstep":      # every tick answered (the plant waited for it)
+        for topic in ("/handle_wrench", "/stimulation/command"):
+            assert {_stamp(m) for _, m in msgs[topic]} == set(t_ns), topic
+        assert set(t_ns) <= {_stamp(m) for _, m in msgs["/stimulation/applied"]}
+    names = list(msgs["/plant/muscles"][0][1].name)
+    from fes_plant_node.params import MUSCLE_GROUPS
+    assert names == list(MUSCLE_GROUPS)
+    return (f"{mode}: {ticks} ticks, republished {stats['republished']}, overruns "
+            f"{stats.get('overruns', 0)}, misses {stats['deadline_misses']}; recorded/published "
+            + ", ".join(f"{t} {got.get(t, 0)}/{n}" + (f" ({early[t]} early)" if early[t] else "")
+                        for t, n in sorted(pub.items())))
+
+
+@pytest.mark.parametrize("mode, duration_s", [("lockstep", 1.5), ("realtime", 2.0)])
+def test_recorded_run_has_every_published_message(launch, tmp_path, mode, duration_s):
+    from bags.reader import open_bag
+    from bags.report import arrays_from_bag
+    from fes_sim.graph import read_plant_log
+
+    bag, summary, ticks = tmp_path / "run.mcap", tmp_path / "summary.json", tmp_path / "ticks.npz"
+    code, out = launch("--mode", mode, "--strategy", "open_loop", "--duration", str(duration_s),
+                       "--record", str(bag), "--summary-json", str(summary), "--tick-log", str(ticks))
+    assert code == 0, out[-3000:]
+    assert "recording connected after" in out and "the bag holds every one of" in out, out[-3000:]
+    s = json.loads(summary.read_text())
+    cols, stats = read_plant_log(str(ticks))
+    assert stats["finished"] and stats["ticks"] == round(duration_s * 100)
+    line = _check_recorded_run(bag, s, cols, stats, mode)
+    sys.stderr.write(f"\n[record] {line}\n")
+    # fes-report's tick grid is even: no gaps, whatever the plant caught up (realtime)
+    run = arrays_from_bag(open_bag(bag))
+    assert not [w for w in run.warnings if "uneven" in w or "dropped" in w], run.warnings
+    assert len(run.arrays.t_s) == stats["ticks"]
+
+
+def _command_table(msgs) -> dict[int, np.ndarray]:
+    """stamp -> (pulse widths, frequencies, currents) of stimulation/command messages."""
+    return {_stamp(m): np.concatenate([np.asarray(m.position, float), np.asarray(m.velocity, float),
+                                       np.asarray(m.effort, float)]) for m in msgs}
+
+
+def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rclpy_context):
+    """Controller regression: the bag's joint_states + handle_wrench (+ /clock) -> a live
+    controller of the bag's strategy -> its commands equal the recorded ones per stamp."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from bags.reader import open_bag
+    reader = open_bag(GRAPH_BAG, strict=True)
+    rc = reader.run_config()
+    assert rc["mode"] == "lockstep"
+    recorded = _command_table(m for bm, m in reader.decoded(["/stimulation/command"]))
+    states = {(lambda s: s.sec * 10**9 + s.nanosec)(m.header.stamp)
+              for bm, m in reader.decoded(["/joint_states"])}
+    assert len(recorded) == len(states) == 150 and set(recorded) == states
+
+    ctl = ros_domain.start(_script("fes-controller-node", "fes_controller_node.node", "--ros-args",
+                                   "-p", f"strategy:={rc['strategy']}", "-p",
+                                   f"rate_hz:={float(rc['rate_hz'])!r}", "-p", "use_sim_time:=true"),
+                           name="controller")
+    node = rclpy.create_node("command_listener", context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    got: list = []
+    sub = node.create_subscription(JointState, "stimulation/command", got.append,
+                                   QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                              reliability=ReliabilityPolicy.RELIABLE))
+    deadline = time.monotonic() + 30.0
+    while sub.get_publisher_count() < 1:        # the controller's publisher matched us
+        assert ctl.running() and time.monotonic() < deadline, ctl.output()[-2000:]
+        ex.spin_once(timeout_sec=0.05)
+    play = ros_domain.start(_script("fes-replay", "bags.replay", str(GRAPH_BAG), "--topics",
+                                    "/joint_states", "/handle_wrench", "--clock", "--rate", "0.5",
+                                    "--wait-for-subscribers", "30", "-q"), name="replay")
+    deadline = time.monotonic() + 40.0
+    while (len(got) < len(recorded) or play.running()) and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    assert play.returncode == 0 and "warning" not in play.output(), play.output()
+    replayed = _command_table(got)
+    assert len(got) == len(replayed) == len(recorded), (len(got), len(recorded), ctl.output()[-1500:])
+    assert set(replayed) == set(recorded)
+    worst = max(float(np.max(np.abs(replayed[s] - recorded[s]))) for s in recorded)
+    active = sum(bool(np.any(v[:5] > 0)) for v in recorded.values())
+    sys.stderr.write(f"\n[controller regression] {rc['strategy']}: {len(recorded)} stamps "
+                     f"({active} with stimulation), largest difference {worst!r} (us / Hz / mA)\n")
+    assert active > 50                          # the comparison saw real commands
+    assert worst <= 1e-9, f"replayed controller differs from the recording by {worst}"
+    node.destroy_node()
+
+
+def test_bag_info_shows_the_run_configuration():
+    info = subprocess.run(_script("fes-bag-info", "bags.info", str(GRAPH_BAG)), capture_output=True,
+                          text=True, timeout=60)
+    assert info.returncode == 0, info.stderr
+    text = info.stdout
+    assert "Metadata 'run_config':" in text
+    for line in ("strategy: pdmr", "mode: lockstep", "rate_hz: 100.0", "launched_by: fes-launch"):
+        assert f"  {line}" in text, text
+    js = subprocess.run(_script("fes-bag-info", "bags.info", "--json", str(GRAPH_BAG)),
+                        capture_output=True, text=True, timeout=60)
+    s = json.loads(js.stdout)
+    assert s["complete"] and s["metadata"]["run_config"]["strategy"] == "pdmr"
+    counts = {t["topic"]: t["count"] for t in s["topics"]}
+    assert all(counts[t] == 150 for t in TICK_TOPICS + ("/clock",)), counts
+
+
+def test_recorder_ready_when_matched_arguments():
+    from bags.recorder import parse_ready_args
+    assert parse_ready_args(["handle_wrench=1", "/diagnostics=4"]) == {"handle_wrench": 1,
+                                                                        "/diagnostics": 4}
+    for bad in ("handle_wrench", "=1", "x=one", "x=-1"):
+        with pytest.raises(ValueError, match="ready-when-matched"):
+            parse_ready_args([bad])
