@@ -22,8 +22,9 @@ from rclpy.node import Node
 from arm_model_node.arm import VELOCITY_INPUTS, ArmParams
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
+from fes_msgs_py.counting import counted
 from fes_msgs_py.qos import qos_for
-from fes_sim.graph import (ARM_NODE, ArmCore, ConfigError, DiagnosticsReporter, Param, counted,
+from fes_sim.graph import (ARM_NODE, ArmCore, ConfigError, DiagnosticsReporter, Param,
                            declare_params, default_arm, one_line, run_node)
 
 _DEFAULTS = ArmParams()

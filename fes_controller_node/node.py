@@ -19,9 +19,10 @@ from rclpy.node import Node
 from fes_controller_node.strategies import STRATEGY_NAMES, make_strategy
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
+from fes_msgs_py.counting import counted
 from fes_msgs_py.qos import qos_for
 from fes_sim.graph import (CONTROLLER_NODE, ConfigError, ControllerCore, DiagnosticsReporter, Param,
-                           counted, declare_params, one_line, run_node)
+                           declare_params, one_line, run_node)
 
 H_CHOICES = ("one", "integrator")    # fes_controller_node.closed_loop.H_CHOICES
 

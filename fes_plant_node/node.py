@@ -38,10 +38,11 @@ from rclpy.node import Node
 
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
+from fes_msgs_py.counting import counted
 from fes_msgs_py.qos import qos_for
 from fes_plant_node.params import MUSCLE_GROUPS
 from fes_sim.graph import (MODES, PLANT_NODE, ConfigError, DiagnosticsReporter, Param, PlantLoop,
-                           counted, declare_params, fmt_ms, one_line, run_node)
+                           declare_params, fmt_ms, one_line, run_node)
 
 PARAMETERS: tuple[Param, ...] = (
     Param("mode", "lockstep", "lockstep (the plant is the clock and waits for its inputs) or realtime "

@@ -35,6 +35,7 @@ from fes_plant_node.interface import N_CHANNELS, ShoulderLoad, ShoulderState
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_sim.runner import RunConfig, make_arm, stimulation_command, tick_ns
+from fes_msgs_py.counting import counted, published_lines, subscriber_report, wait_for_all_acked
 from fes_stimulator.command import StimulationCommand, zero_command
 
 MODES: tuple[str, ...] = ("lockstep", "realtime")
@@ -460,8 +461,7 @@ def declare_params(node, params: tuple[Param, ...]) -> dict[str, object]:
 
 # ========================================================================= publish counts
 
-from fes_msgs_py.counting import (CountingPublisher, counted, published_lines,  # noqa: E402,F401
-                                  subscriber_report, wait_for_all_acked)
+
 
 
 # ============================================================================= diagnostics

@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import signal
 import sys
-from dataclasses import dataclass
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -34,6 +31,8 @@ from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
 from fes_msgs_py.counting import counted, published_lines, subscriber_report, wait_for_all_acked
 
+from fes_sim.graph import ConfigError, Param, declare_params, one_line
+
 from .backend import BACKENDS, make_backend
 from .command import StimulationCommand
 from .driver import StimulatorDriver
@@ -43,67 +42,26 @@ from .safety import ON_REJECT_CHOICES, SafetyGate
 NODE_NAME = "stimulator_driver"
 
 
-@dataclass(frozen=True)
-class _Param:
-    name: str
-    default: object
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    choices: tuple[str, ...] = ()
-
-
 _LIM = DeviceLimits()
-PARAMETERS: tuple[_Param, ...] = (
-    _Param("pulse_width_max_us", _LIM.pulse_width_max_us, "largest pulse width [us] (RehaStim 2: 500)", 0.0, 500.0),
-    _Param("pulse_width_min_nonzero_us", _LIM.pulse_width_min_nonzero_us,
+PARAMETERS: tuple[Param, ...] = (
+    Param("pulse_width_max_us", _LIM.pulse_width_max_us, "largest pulse width [us] (RehaStim 2: 500)", 0.0, 500.0),
+    Param("pulse_width_min_nonzero_us", _LIM.pulse_width_min_nonzero_us,
            "smallest non-zero pulse width [us] (RehaStim 2: 20; sim: 0)", 0.0, 500.0),
-    _Param("current_max_ma", _LIM.current_max_ma, "largest current [mA] (RehaStim 2: 130)", 0.0, 130.0),
-    _Param("frequency_min_hz", _LIM.frequency_min_hz, "lowest non-zero frequency [Hz]; 0 Hz = channel off",
+    Param("current_max_ma", _LIM.current_max_ma, "largest current [mA] (RehaStim 2: 130)", 0.0, 130.0),
+    Param("frequency_min_hz", _LIM.frequency_min_hz, "lowest non-zero frequency [Hz]; 0 Hz = channel off",
            0.001, 50.0),
-    _Param("frequency_max_hz", _LIM.frequency_max_hz, "highest frequency [Hz] (RehaStim 2: 50)", 0.001, 50.0),
-    _Param("min_update_period_s", _LIM.min_update_period_s,
+    Param("frequency_max_hz", _LIM.frequency_max_hz, "highest frequency [Hz] (RehaStim 2: 50)", 0.001, 50.0),
+    Param("min_update_period_s", _LIM.min_update_period_s,
            "shortest time between device updates [s]; faster valid commands are deferred "
            "(RehaStim 2: 0.02; sim: 0)", 0.0, 1.0),
-    _Param("watchdog_s", 0.1, "longest time without a valid command before all channels go to zero "
+    Param("watchdog_s", 0.1, "longest time without a valid command before all channels go to zero "
            "[s, node clock]", 0.001, 10.0),
-    _Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
-    _Param("on_reject", "hold", "output after a rejected command: 'hold' the last valid one "
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    Param("on_reject", "hold", "output after a rejected command: 'hold' the last valid one "
            "(until the watchdog) or 'zero'", choices=ON_REJECT_CHOICES),
-    _Param("backend", "sim", f"stimulator backend: one of {sorted(BACKENDS)}", choices=tuple(sorted(BACKENDS))),
-    _Param("autostart", True, "configure and activate at start (no lifecycle manager needed)"),
+    Param("backend", "sim", f"stimulator backend: one of {sorted(BACKENDS)}", choices=tuple(sorted(BACKENDS))),
+    Param("autostart", True, "configure and activate at start (no lifecycle manager needed)"),
 )
-
-
-class ConfigError(ValueError):
-    """A parameter value the node cannot start with (one-line message)."""
-
-
-def _declare(node: LifecycleNode) -> dict[str, object]:
-    values: dict[str, object] = {}
-    for p in PARAMETERS:
-        desc = ParameterDescriptor(description=p.description, read_only=True)
-        if p.choices:
-            desc.additional_constraints = f"one of {', '.join(p.choices)}"
-        if p.lo is not None:
-            desc.floating_point_range = [FloatingPointRange(from_value=float(p.lo), to_value=float(p.hi), step=0.0)]
-        try:
-            param = node.declare_parameter(p.name, p.default, desc)
-        except ParameterException as exc:
-            raise ConfigError(f"parameter {p.name}: {_one_line(exc)} (expected "
-                              f"{type(p.default).__name__}{_range(p)}, default {p.default!r})") from None
-        if p.choices and param.value not in p.choices:
-            raise ConfigError(f"parameter {p.name}: must be one of {list(p.choices)}, got {param.value!r}")
-        values[p.name] = param.value
-    return values
-
-
-def _range(p: _Param) -> str:
-    return f" in [{p.lo:g}, {p.hi:g}]" if p.lo is not None else ""
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
 
 
 def build_driver(values: dict[str, object], on_apply) -> StimulatorDriver:
@@ -118,7 +76,7 @@ def build_driver(values: dict[str, object], on_apply) -> StimulatorDriver:
         gate = SafetyGate(limits, float(values["watchdog_s"]), str(values["on_reject"]),
                           extra_check=backend.problems)
     except ValueError as exc:
-        raise ConfigError(_one_line(exc)) from None
+        raise ConfigError(one_line(exc)) from None
     return StimulatorDriver(gate, backend)
 
 
@@ -127,7 +85,7 @@ class StimulatorDriverNode(LifecycleNode):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        self.params = _declare(self)
+        self.params = declare_params(self, PARAMETERS)
         self.driver = build_driver(self.params, self._publish_applied)
         self._applied_pub = None
         self._drv_subs: list = []
@@ -234,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         # can still publish its final zero output before the context shuts down.
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # bad --ros-args syntax etc.
-        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     node = None
@@ -261,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 node.stop_output()
             except Exception as exc:  # never mask the exit path
-                print(f"{prog}: warning: stopping output: {_one_line(exc)}", file=sys.stderr)
+                print(f"{prog}: warning: stopping output: {one_line(exc)}", file=sys.stderr)
             wait_for_all_acked(node)
             for line in published_lines(prog, node):
                 print(line, flush=True)

@@ -221,7 +221,7 @@ def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
     ("watchdog_s:=-1.0", "watchdog_s"),
     ("current_max_ma:=200.0", "current_max_ma"),
     ("backend:=rehastim9", "backend"),
-    ("watchdog_s:=1", "DOUBLE"),
+    ("watchdog_s:=fast", "watchdog_s: expected float"),   # an int (1) is accepted as 1.0 s
 ])
 def test_bad_parameters_fail_at_start(ros_domain, param, needle):
     proc = ros_domain.start(python_module_argv("fes_stimulator.node", "--ros-args", "-p", param), name="stim-bad")
