@@ -25,14 +25,14 @@ from .seat import seat_force
 from .segments import bias_and_gravity, solve_mass
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def joint_kinematics(th, om):
     """phi = T theta and phid = T omega (interface.py): ankle -th1, knee th1-th2, hip th2-th3."""
     return ((-th[0], th[0] - th[1], th[1] - th[2]),
             (-om[0], om[0] - om[1], om[1] - om[2]))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _uses_exp_sin(ma: np.ndarray, j: int) -> bool:
     for i in range(ma.shape[0]):
         if ma[i, j, 3] != 0.0:
@@ -40,7 +40,7 @@ def _uses_exp_sin(ma: np.ndarray, j: int) -> bool:
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _exp_sin_terms(phi, ma: np.ndarray):
     """Per joint: exp_sin(phi_j) and its integral, computed only where a moment arm uses them."""
     u0, u1, u2 = _uses_exp_sin(ma, 0), _uses_exp_sin(ma, 1), _uses_exp_sin(ma, 2)
@@ -51,7 +51,7 @@ def _exp_sin_terms(phi, ma: np.ndarray):
     return es, es_int
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def channel_drive(pw_us: np.ndarray, f_hz: np.ndarray, pv: np.ndarray, drive: np.ndarray,
                   lam: np.ndarray) -> None:
     """Per channel: drive = a_r(d) a_f(f), (A1)-(A2), and lambda(f), (A4), for the rhs."""
@@ -60,7 +60,7 @@ def channel_drive(pw_us: np.ndarray, f_hz: np.ndarray, pv: np.ndarray, drive: np
         lam[c] = fatigue_lambda(f_hz[c], pv)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rhs(x, drive, lam, load, anchor_x, pv, mus, ma, gch, a_co, b_co, xdot, aux):
     """Fill xdot (layout of layout.py) and aux at state x.  Allocation-free (hot path)."""
     th = (x[TH], x[TH + 1], x[TH + 2])
@@ -120,7 +120,7 @@ def rhs(x, drive, lam, load, anchor_x, pv, mus, ma, gch, a_co, b_co, xdot, aux):
     aux[AUX_ANCHOR] = anchor_target
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ground_reaction(x, load, pv, aux) -> None:
     """Ground reaction on the massless foot, COP and the checks (A14), (A15), into aux.
 

@@ -21,7 +21,7 @@ from .segments import chain_lengths, point, point_velocity
 OMEGA_LIMIT_RAD_S = 200.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rk4_step(x, dt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, aux, k1, k2, k3, k4, xt):
     rhs(x, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, k1, aux)
     for i in range(N_STATE):
@@ -37,7 +37,7 @@ def _rk4_step(x, dt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, aux
         x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _anchor_after_step(x, anchor, pv) -> float:
     th = x[0:3]
     om = x[OM:OM + 3]
@@ -47,7 +47,7 @@ def _anchor_after_step(x, anchor, pv) -> float:
     return seat_force(xh, yh, vxh, vyh, anchor, pv)[4]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
             pv, mus, ma, gch, a_co, b_co, aux) -> int:
     """Integrate n_steps of dt holding (pw, fr, load); returns -1, or the failing step index.
@@ -88,7 +88,7 @@ def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate_output(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, pv, mus, ma, gch, a_co, b_co,
                     aux, xdot, dpw, dfr) -> None:
     """Fill aux (and the delayed input dpw, dfr) for the output record at the current state."""
@@ -102,7 +102,7 @@ def evaluate_output(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, pv, mus, ma
     ground_reaction(x, load, pv, aux)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tick(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, ma, gch, a_co, b_co,
          aux, xdot, dpw, dfr) -> int:
     """advance() then evaluate_output() in one compiled call (one dispatch per control tick)."""
@@ -114,7 +114,7 @@ def tick(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, 
     return fail
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def delayed_input(buf_pw, buf_f, buf_pos, pw, fr):
     """The channel input the muscles see during the next step (for the output record)."""
     if buf_pw.shape[0] == 0:

@@ -22,7 +22,7 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(20)
 _CHEB_LO, _CHEB_HI = -1.0, 3.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def recruitment(d_us: float, pv: np.ndarray) -> float:
     """(A1) recruited fraction a_r(d) in [0, 1] (clipped; MODEL.md)."""
     x1 = d_us - pv[P_DTHR]
@@ -31,7 +31,7 @@ def recruitment(d_us: float, pv: np.ndarray) -> float:
     return min(max(ar, 0.0), 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def frequency_activation(f_hz: float, pv: np.ndarray) -> float:
     """(A2) a_f(f) = (alpha f)^2 / (1 + (alpha f)^2)."""
     af = pv[P_ALPHA] * f_hz
@@ -39,27 +39,27 @@ def frequency_activation(f_hz: float, pv: np.ndarray) -> float:
     return af / (1.0 + af)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fatigue_lambda(f_hz: float, pv: np.ndarray) -> float:
     """(A4) lambda(f) = 1 - beta + beta (f/100)^2 (defined for f < 100 Hz)."""
     r = f_hz / 100.0
     return 1.0 - pv[P_BETA] + pv[P_BETA] * r * r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fitness_rate(fit: float, a: float, lam: float, i: int, mus: np.ndarray, pv: np.ndarray) -> float:
     """(A3) d fit / dt [1/s] of group i."""
     return ((mus[i, M_FITMIN] - fit) * a * lam / mus[i, M_TFAT]
             + (1.0 - fit) * (1.0 - a * lam) / pv[P_TREC])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def exp_sin(phi: float) -> float:
     """exp(-2 phi^2) sin(phi): the shape of the knee moment arms of groups 5, 6 (A10)."""
     return math.exp(-2.0 * phi * phi) * math.sin(phi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def exp_sin_quadrature(phi: float) -> float:
     """int_0^phi exp(-2 s^2) sin(s) ds by 20-point Gauss-Legendre."""
     half = 0.5 * phi
@@ -80,7 +80,7 @@ def _chebyshev_fit(degree: int = 36) -> np.ndarray:
 _CHEB = _chebyshev_fit()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def exp_sin_integral(phi: float) -> float:
     """int_0^phi exp(-2 s^2) sin(s) ds: Chebyshev fit (Clenshaw) in range, else quadrature."""
     if phi < _CHEB_LO or phi > _CHEB_HI:
@@ -93,7 +93,7 @@ def exp_sin_integral(phi: float) -> float:
     return t * b1 - b2 + _CHEB[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def moment_arm(ma: np.ndarray, i: int, j: int, phi: float, es: float) -> float:
     """(A10) moment arm [m] of group i at joint j, angle phi [rad]; es = exp_sin(phi).
 
@@ -102,27 +102,27 @@ def moment_arm(ma: np.ndarray, i: int, j: int, phi: float, es: float) -> float:
     return (ma[i, j, 0] * phi + ma[i, j, 1]) * phi + ma[i, j, 2] + ma[i, j, 3] * es
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def moment_arm_integral(ma: np.ndarray, i: int, j: int, phi: float, es_int: float) -> float:
     """int_0^phi ma_ij(s) ds [m]; es_int = exp_sin_integral(phi).  Polynomial part analytically."""
     return (((ma[i, j, 0] / 3.0 * phi + ma[i, j, 1] / 2.0) * phi + ma[i, j, 2]) * phi
             + ma[i, j, 3] * es_int)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_length(l_norm: float, eps: float) -> float:
     """(A6) f_fl = exp(-((l/l_opt - 1)/eps)^2)."""
     z = (l_norm - 1.0) / eps
     return math.exp(-z * z)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_velocity(v_norm: float) -> float:
     """(A7) f_fv = 0.54 atan(5.69 v/v_m + 0.51) + 0.745, clipped at 0 (MODEL.md)."""
     return max(0.54 * math.atan(5.69 * v_norm + 0.51) + 0.745, 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def muscle_state(i: int, phi, phid, es, es_int, mus: np.ndarray, ma: np.ndarray):
     """(A8), (A9) with MODEL.md's [resolved] sign: length [m] and velocity [m/s] of group i.
 
@@ -137,7 +137,7 @@ def muscle_state(i: int, phi, phid, es, es_int, mus: np.ndarray, ma: np.ndarray)
     return length, vel
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def muscle_force(i: int, a_fat: float, length: float, vel: float, mus: np.ndarray, pv: np.ndarray) -> float:
     """F_i = F_max s_F a_fat f_fl f_fv >= 0 [N] (MODEL.md "Muscles" 7)."""
     f = (mus[i, M_FMAX] * pv[P_SF] * a_fat * force_length(length / mus[i, M_LOPT], mus[i, M_EPS])

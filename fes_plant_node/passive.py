@@ -15,7 +15,7 @@ from .layout import P_ELA, P_KA, P_KH, P_KK
 _DEG = 180.0 / math.pi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def elastic_moments(phi, pv: np.ndarray):
     """(A12): (ankle, knee, hip) [N m] from phi [rad] (converted to degrees)."""
     a, k, h = phi[0] * _DEG, phi[1] * _DEG, phi[2] * _DEG
@@ -28,7 +28,7 @@ def elastic_moments(phi, pv: np.ndarray):
     return m_a, m_k, m_h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def viscous_moments(phid, pv: np.ndarray):
     """(A11) with MODEL.md's [resolved] sign: M_vis = -k phid [N m], phid in rad/s."""
     return -pv[P_KA] * phid[0], -pv[P_KK] * phid[1], -pv[P_KH] * phid[2]

@@ -20,7 +20,7 @@ from .layout import (P_SEAT_C, P_SEAT_CG, P_SEAT_EXP, P_SEAT_KX, P_SEAT_KY, P_SE
                      P_SEAT_ON, P_SEAT_Y)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def seat_force(xh: float, yh: float, vxh: float, vyh: float, anchor_x: float, pv: np.ndarray):
     """(fx, fy, penetration, sliding, anchor_target) with forces [N] on the hip."""
     pen = pv[P_SEAT_Y] - yh

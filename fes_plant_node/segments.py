@@ -20,7 +20,7 @@ from .layout import (P_D1, P_D2, P_D3, P_I1, P_I2, P_I3, P_L1, P_L2, P_LSH, P_M1
                      P_M3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inertia_coefficients(pv: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
     """a[3, 3]: M_ij = a_ij cos(th_i - th_j) [kg m^2]; b[3]: gravity moments g b_i sin th_i [kg m]."""
     l1, l2 = pv[P_L1], pv[P_L2]
@@ -37,7 +37,7 @@ def inertia_coefficients(pv: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
     b[2] = m3 * d3
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mass_matrix(th: np.ndarray, a: np.ndarray, out: np.ndarray) -> None:
     """M(theta) [kg m^2] into out[3, 3]."""
     for i in range(3):
@@ -45,7 +45,7 @@ def mass_matrix(th: np.ndarray, a: np.ndarray, out: np.ndarray) -> None:
             out[i, j] = a[i, j] * math.cos(th[i] - th[j])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bias_and_gravity(sn, cs, om, a: np.ndarray, b: np.ndarray, g: float):
     """Q_gravity - h(theta, omega) [N m] (3-tuple); sn, cs = sin, cos of theta (3-tuples).
 
@@ -61,7 +61,7 @@ def bias_and_gravity(sn, cs, om, a: np.ndarray, b: np.ndarray, g: float):
     return q0, q1, q2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def point_jacobian(th: np.ndarray, lengths: np.ndarray, n: int, out: np.ndarray) -> None:
     """J (2 x 3) of the point at sum_{k<n} lengths[k] u(th_k): column k = lengths[k] du/dth."""
     for k in range(3):
@@ -73,13 +73,13 @@ def point_jacobian(th: np.ndarray, lengths: np.ndarray, n: int, out: np.ndarray)
             out[1, k] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chain_lengths(pv: np.ndarray) -> np.ndarray:
     """(l1, l2, l_sh) [m]: the chain ankle -> knee -> hip -> shoulder."""
     return np.array([pv[P_L1], pv[P_L2], pv[P_LSH]])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def point(th: np.ndarray, lengths: np.ndarray, n: int) -> tuple[float, float]:
     """Position [m] of the chain point after n segments (1 knee, 2 hip, 3 shoulder)."""
     x = 0.0
@@ -90,7 +90,7 @@ def point(th: np.ndarray, lengths: np.ndarray, n: int) -> tuple[float, float]:
     return x, y
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def point_velocity(th: np.ndarray, om: np.ndarray, lengths: np.ndarray, n: int) -> tuple[float, float]:
     """Velocity [m/s] of the chain point after n segments."""
     vx = 0.0
@@ -101,7 +101,7 @@ def point_velocity(th: np.ndarray, om: np.ndarray, lengths: np.ndarray, n: int) 
     return vx, vy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_mass(sn, cs, a: np.ndarray, q0: float, q1: float, q2: float):
     """theta_ddot = M(theta)^-1 Q by an inline Cholesky of the SPD mass matrix (no allocation).
 
