@@ -16,7 +16,7 @@ import sys
 
 from rclpy.node import Node
 
-from fes_controller_node.strategies import STRATEGY_NAMES, make_strategy
+from fes_controller_node.strategies import STRATEGY_NAMES, make_strategy, warm_up
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_msgs_py.counting import counted
@@ -56,6 +56,7 @@ class ControllerNode(Node):
         self.params = declare_params(self, PARAMETERS)
         try:
             strategy = make_strategy(self.params["strategy"], **strategy_options(self.params))
+            warm_up(self.params["strategy"], **strategy_options(self.params))  # before we can be matched
         except (ValueError, ImportError) as exc:
             raise ConfigError(f"strategy {self.params['strategy']}: {one_line(exc)}") from None
         self.core = ControllerCore(strategy)

@@ -1,7 +1,10 @@
 """Strategies by name: `make_strategy("pdmr", ...)` (paper Sec. III, MODEL.md "Strategies")."""
 from __future__ import annotations
 
-from fes_controller_node.strategy import NoStimulation, OpenLoop, Strategy
+import math
+
+from fes_controller_node.strategy import Measurement, NoStimulation, OpenLoop, Strategy
+from fes_plant_node.interface import ShoulderLoad
 
 STRATEGY_NAMES: tuple[str, ...] = ("none", "open_loop", "chrelms", "pdmr")
 
@@ -21,3 +24,10 @@ def make_strategy(name: str, **options) -> Strategy:
     from fes_controller_node.closed_loop import Chrelms, Pdmr
     cls = Chrelms if name == "chrelms" else Pdmr
     return cls(**options)
+
+
+def warm_up(name: str, **options) -> None:
+    """Ask a throwaway instance once (seated pose, arms lifting) so that its compiled kernels
+    are loaded, or compiled on a fresh checkout, before the first real tick of a run."""
+    seated = Measurement(0.0, (0.0, math.pi / 2, -math.pi / 2), (0.0, 0.0, 0.0), ShoulderLoad(0.0, 100.0, 0.0))
+    make_strategy(name, **options).command(seated)

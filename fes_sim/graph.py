@@ -89,6 +89,9 @@ class PlantLoop:
         self.total_ticks = round(duration_s * rate_hz) if duration_s > 0 else 0   # 0: run until stopped
         self.tick_s = 1.0 / self.rate_hz
         self.plant = Plant(plant_params, dt_s=dt_s)
+        # a throwaway tick loads (or compiles) the integrator before the first real tick
+        Plant(plant_params, dt_s=dt_s).step(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS), ShoulderLoad(),
+                                            1.0 / rate_hz)
         self.k = 0
         self.out: PlantOutput = self.plant.output()
         self.finished = False
