@@ -15,23 +15,19 @@ and activates the node itself, so no lifecycle manager is needed.
 """
 from __future__ import annotations
 
-import signal
 import sys
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
-from fes_msgs_py.counting import counted, published_lines, subscriber_report, wait_for_all_acked
+from fes_msgs_py.counting import counted, subscriber_report
 
-from fes_sim.graph import ConfigError, Param, declare_params, one_line
+from fes_sim.graph import ConfigError, Param, declare_params, one_line, run_node
 
 from .backend import BACKENDS, make_backend
 from .command import StimulationCommand
@@ -164,6 +160,8 @@ class StimulatorDriverNode(LifecycleNode):
         """Final zero (if active) and backend stop; safe to call more than once."""
         self.driver.deactivate(self._now_ns())
 
+    close = stop_output        # what run_node calls on the way out
+
     # -- callbacks (one line each) ----------------------------------------------------------
     def _on_command(self, msg) -> None:
         self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns())
@@ -179,53 +177,22 @@ class StimulatorDriverNode(LifecycleNode):
         return response
 
 
-def _sigterm_as_interrupt(signum, frame):
-    raise KeyboardInterrupt
+def make_node() -> StimulatorDriverNode:
+    """The driver node, configured and activated when `autostart` (no lifecycle manager)."""
+    node = StimulatorDriverNode()
+    if node.params["autostart"]:
+        for step in (node.trigger_configure, node.trigger_activate):
+            if step() != TransitionCallbackReturn.SUCCESS:
+                raise ConfigError(f"lifecycle transition {step.__name__} failed")
+    node.get_logger().info(f"ready: backend={node.driver.backend.name} "
+                           f"active={node.driver.active} watchdog_s={node.driver.gate.watchdog_s:g}")
+    return node
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``fes-stimulator-driver`` / ``python -m fes_stimulator.node``."""
-    args = sys.argv if argv is None else argv
-    prog = "fes-stimulator-driver"
-    try:
-        # Own signal handling: SIGINT/SIGTERM -> KeyboardInterrupt between spins, so the node
-        # can still publish its final zero output before the context shuts down.
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # bad --ros-args syntax etc.
-        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-        return 2
-    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
-    node = None
-    code = 0
-    try:
-        node = StimulatorDriverNode()
-        if node.params["autostart"]:
-            for step in (node.trigger_configure, node.trigger_activate):
-                if step() != TransitionCallbackReturn.SUCCESS:
-                    raise ConfigError(f"lifecycle transition {step.__name__} failed")
-        node.get_logger().info(f"ready: backend={node.driver.backend.name} "
-                               f"active={node.driver.active} watchdog_s={node.driver.gate.watchdog_s:g}")
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-    except ConfigError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.stop_output()
-            except Exception as exc:  # never mask the exit path
-                print(f"{prog}: warning: stopping output: {one_line(exc)}", file=sys.stderr)
-            wait_for_all_acked(node)
-            for line in published_lines(prog, node):
-                print(line, flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Entry point of ``fes-stimulator-driver`` / ``python -m fes_stimulator.node``: the graph's
+    node main (own SIGINT/SIGTERM handling, so `close()` publishes the final zero output)."""
+    return run_node("fes-stimulator-driver", make_node, argv)
 
 
 if __name__ == "__main__":
