@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 
+from fes_sim.argtypes import positive_float
+
 #: The constant pattern of `fes-bench plant`: pulse width [µs] per channel (gluteal, quadriceps,
 #: hamstrings, triceps surae, tibialis) at 30 Hz.
 BENCH_PULSE_WIDTH_US = (250.0, 300.0, 150.0, 250.0, 150.0)
@@ -39,20 +41,13 @@ def bench_plant(duration_s: float, rate_hz: float) -> dict:
             "internal_step_s": plant.dt_s, "integrator": "RK4 fixed step"}
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fes-bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="which", required=True)
     p = sub.add_parser("plant", help="the plant model alone, constant stimulation")
-    p.add_argument("--duration", type=_positive, default=5.0, help="simulated seconds (default 5)")
-    p.add_argument("--rate-hz", type=_positive, default=100.0, help="control tick rate (default 100)")
+    p.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
+    p.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate (default 100)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a sentence")
     args = ap.parse_args(argv)
     result = bench_plant(args.duration, args.rate_hz)

@@ -19,6 +19,8 @@ import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+from fes_sim.argtypes import nonnegative_float, nonnegative_int, positive_float
+
 #: Exit status: bad input (arguments, CSV, output path) or an unavailable strategy.
 EXIT_USAGE = 2
 #: Exit status: the simulation itself failed (diverged, or a core check rejected a value).
@@ -41,40 +43,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    value = _finite(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
-
-
-def _nonnegative(text: str) -> float:
-    value = _finite(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     from fes_controller_node.strategies import STRATEGY_NAMES
     strategies = "; ".join(f"{n}: {STRATEGY_HELP.get(n, '')}" for n in STRATEGY_NAMES)
@@ -85,10 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
                 "on stderr; 3 the simulation failed (e.g. diverged)."))
     p.add_argument("--strategy", choices=STRATEGY_NAMES, default="none", metavar="NAME",
                    help=f"stimulation strategy (default none). {strategies}")
-    p.add_argument("--duration", type=_positive, default=5.0, metavar="S",
+    p.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
                    help="simulated time [s] (default 5); must be a whole number of ticks, at "
                         "least 2")
-    p.add_argument("--rate-hz", type=_positive, default=100.0, metavar="HZ",
+    p.add_argument("--rate-hz", type=positive_float, default=100.0, metavar="HZ",
                    help="control tick rate [Hz] (default 100); the tick 1000/HZ ms must be a "
                         "whole number of the plant's 1 ms steps (e.g. 50, 100, 200, 250, 500, 1000)")
     p.add_argument("--json", type=Path, metavar="FILE",
@@ -100,11 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "shoulder_x_m, shoulder_y_m, trunk_inclination_rad (t_s strictly "
                         "increasing, all finite, >= 2 rows); default: the minimum-jerk reference "
                         "started at the plant's seated pose (MODEL.md)")
-    p.add_argument("--force-scale", type=_nonnegative, default=None, metavar="S_F",
+    p.add_argument("--force-scale", type=nonnegative_float, default=None, metavar="S_F",
                    help="muscle force scale s_F of the plant (default 0.45, the paraplegic "
                         "patient of Appendix II; 1.0 = able-bodied check); chrelms and pdmr's "
                         "inverse model is given the same plant parameters and tick rate")
-    p.add_argument("--seed", type=_seed, default=0, metavar="N",
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N",
                    help="integer recorded in the JSON configuration (default 0); the run is "
                         "deterministic (no component draws random numbers), so it does not "
                         "change the results")

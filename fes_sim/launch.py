@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shutil
 import signal
@@ -35,6 +34,7 @@ import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+from fes_sim.argtypes import positive_float
 from fes_sim.processes import (DomainLease, ManagedProcess, ProcessGroup, console_script_argv,
                                python_module_argv, ros_env)
 
@@ -79,23 +79,13 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--strategy", choices=STRATEGIES, default="none")
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
-    ap.add_argument("--rate-hz", type=_positive, default=100.0, help="control tick rate [Hz] (default 100)")
-    ap.add_argument("--duration", type=_positive, default=5.0, help="simulated seconds (default 5)")
+    ap.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate [Hz] (default 100)")
+    ap.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
     ap.add_argument("--params-file", help="ROS 2 parameter YAML passed to every node")
     ap.add_argument("--summary-json", metavar="PATH", help="write the summary as JSON")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101)")
@@ -107,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tick-log", metavar="PATH.npz", help="keep the plant's per-tick log (NPZ)")
     ap.add_argument("--log-dir", metavar="DIR", help="keep every process's output here "
                     "(default: a temporary directory, removed unless something failed)")
-    ap.add_argument("--graph-timeout", type=_positive, default=GRAPH_UP_TIMEOUT_S,
+    ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node (default {GRAPH_UP_TIMEOUT_S:g})")
     return ap
 
