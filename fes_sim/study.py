@@ -2,7 +2,7 @@
 
 Writes DIR/study.json (metrics of every run, and `claims`: one entry per finding of Sec. IV-V
 with `id`, `text`, `pass`, `measured`), DIR/study.md (a strategy x metric table and the claims)
-and the figures of the paper's Figs. 7, 8, 9 (via fes_sim.plots when available).
+and the figures of the paper's Figs. 3 (the arm's control plane), 7, 8 and 9.
 
 Variations (all seeded, documented in `study.json["protocol"]`):
 * robustness: the *inverse model's* segment masses, COM distances, inertias and every muscle
@@ -326,7 +326,9 @@ def run_study(out: Path, workers: int) -> dict:
 
 
 def _figures(out: Path, traces: dict) -> None:
+    from arm_model_node.plots import plot_control_plane
     from fes_sim.study_plots import plot_paper_figures
+    plot_control_plane(out / "fig3_control_plane.png")
     plot_paper_figures(traces, out)
 
 
