@@ -63,10 +63,8 @@ class Chrelms(_InverseStrategy):
         else:
             wanted = deficit.copy()
         f_gr = seg.ground_reaction(th, om, np.zeros(3), seg.seat(th, om))
-        passive_ankle = wanted[0] - self.model.active_moments(m.joint_angle_rad, m.joint_rate_rad_s,
-                                                              wanted, np.array([0.0, 1e12]))[0]
-        lo, hi = seg.cop_interval(f_gr)
-        wanted[0] = min(max(wanted[0], lo - passive_ankle), hi - passive_ankle)     # (A14)
+        passive_ankle = self.model.passive_moments(m.joint_angle_rad, m.joint_rate_rad_s)[0]
+        wanted = self.model.truncate_ankle(wanted, passive_ankle, f_gr)          # (A14)
         return self._stimulation(m, wanted, {"moment_deficit_nm": deficit, "requested_moment_nm": wanted})
 
 

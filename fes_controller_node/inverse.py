@@ -29,7 +29,7 @@ from scipy.linalg import expm
 
 from fes_controller_node.lp import distribute_moments
 from fes_plant_node import layout as L
-from fes_plant_node.dynamics import _exp_sin_terms
+from fes_plant_node.dynamics import exp_sin_terms
 from fes_plant_node.interface import N_CHANNELS
 from fes_plant_node.muscle import frequency_activation, moment_arm, muscle_force, muscle_state, recruitment
 from fes_plant_node.params import GROUP_CHANNEL, PlantParams
@@ -145,7 +145,7 @@ class MuscleModel:
 
     def moment_matrix(self, phi, phid) -> np.ndarray:
         """A (3 x 5) [N m]: joint moments of each channel at activation 1, (A6)-(A10)."""
-        es, es_int = _exp_sin_terms(phi, self.ma)
+        es, es_int = exp_sin_terms(phi, self.ma)
         A = np.zeros((3, N_CHANNELS))
         for ch, groups in enumerate(self.groups):
             for i in groups:
@@ -203,13 +203,23 @@ class InverseModel:
         mus = self.muscles.mus
         return np.array([mus[max(g, key=lambda i: mus[i, L.M_FMAX]), L.M_TCA] for g in self.muscles.groups])
 
+    def passive_moments(self, phi, phid) -> np.ndarray:
+        """Passive elastic (A12) plus viscous (A11) joint moments [N m] at the measured state."""
+        pv = self.segments.pv
+        return np.array(elastic_moments(phi, pv)) + np.array(viscous_moments(phid, pv))
+
+    def truncate_ankle(self, active: np.ndarray, passive_ankle_nm: float, f_ground: np.ndarray) -> np.ndarray:
+        """active with its ankle moment limited so that the total ankle moment (active +
+        passive) keeps the COP under the foot, (A14)."""
+        lo, hi = self.segments.cop_interval(f_ground)
+        active = active.copy()
+        active[0] = min(max(active[0], lo - passive_ankle_nm), hi - passive_ankle_nm)
+        return active
+
     def active_moments(self, phi, phid, joint_moments: np.ndarray, f_ground: np.ndarray) -> np.ndarray:
         """Required active moments: minus passive (A11, A12), ankle truncated to (A14)."""
-        passive = np.array(elastic_moments(phi, self.segments.pv)) + np.array(viscous_moments(phid, self.segments.pv))
-        active = joint_moments - passive
-        lo, hi = self.segments.cop_interval(f_ground)
-        active[0] = min(max(active[0], lo - passive[0]), hi - passive[0])
-        return active
+        passive = self.passive_moments(phi, phid)
+        return self.truncate_ankle(joint_moments - passive, passive[0], f_ground)
 
     def activations(self, phi, phid, active: np.ndarray):
         """LP distribution over the channels (lp.py) at the measured state."""

@@ -41,7 +41,7 @@ def _uses_exp_sin(ma: np.ndarray, j: int) -> bool:
 
 
 @njit(cache=True, error_model="numpy")
-def _exp_sin_terms(phi, ma: np.ndarray):
+def exp_sin_terms(phi, ma: np.ndarray):
     """Per joint: exp_sin(phi_j) and its integral, computed only where a moment arm uses them."""
     u0, u1, u2 = _uses_exp_sin(ma, 0), _uses_exp_sin(ma, 1), _uses_exp_sin(ma, 2)
     es = (exp_sin(phi[0]) if u0 else 0.0, exp_sin(phi[1]) if u1 else 0.0,
@@ -66,7 +66,7 @@ def rhs(x, drive, lam, load, anchor_x, pv, mus, ma, gch, a_co, b_co, xdot, aux):
     th = (x[TH], x[TH + 1], x[TH + 2])
     om = (x[OM], x[OM + 1], x[OM + 2])
     phi, phid = joint_kinematics(th, om)
-    es, es_int = _exp_sin_terms(phi, ma)
+    es, es_int = exp_sin_terms(phi, ma)
     ma0 = ma1 = ma2 = 0.0
     for i in range(9):
         c = gch[i]

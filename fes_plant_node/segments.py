@@ -62,18 +62,6 @@ def bias_and_gravity(sn, cs, om, a: np.ndarray, b: np.ndarray, g: float):
 
 
 @njit(cache=True, error_model="numpy")
-def point_jacobian(th: np.ndarray, lengths: np.ndarray, n: int, out: np.ndarray) -> None:
-    """J (2 x 3) of the point at sum_{k<n} lengths[k] u(th_k): column k = lengths[k] du/dth."""
-    for k in range(3):
-        if k < n:
-            out[0, k] = lengths[k] * math.cos(th[k])
-            out[1, k] = -lengths[k] * math.sin(th[k])
-        else:
-            out[0, k] = 0.0
-            out[1, k] = 0.0
-
-
-@njit(cache=True, error_model="numpy")
 def chain_lengths(pv: np.ndarray) -> np.ndarray:
     """(l1, l2, l_sh) [m]: the chain ankle -> knee -> hip -> shoulder."""
     return np.array([pv[P_L1], pv[P_L2], pv[P_LSH]])

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import sys
@@ -35,8 +36,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from fes_sim.argtypes import positive_float
-from fes_sim.processes import (DomainLease, ManagedProcess, ProcessGroup, console_script_argv,
-                               python_module_argv, ros_env)
+from fes_sim.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env, script_argv
 
 NODES = ("plant", "arm", "controller", "stimulator")
 #: node key -> (console script, module, ROS node name as in /diagnostics)
@@ -61,12 +61,18 @@ class LaunchError(RuntimeError):
         self.code = code
 
 
+#: The line printed for every child started (parsed back by `launched_children`).
+STARTED_LINE = re.compile(r"started (\w+) \(pid (\d+)\)")
+
+
+def launched_children(output: str) -> dict[str, int]:
+    """{node key: pid} of the children a fes-launch output says it started."""
+    return {name: int(pid) for name, pid in STARTED_LINE.findall(output)}
+
+
 def _argv(key: str, *args: str) -> list[str]:
     script, module, _ = _EXEC[key]
-    try:
-        return console_script_argv(script, *args)
-    except FileNotFoundError:
-        return python_module_argv(module, *args)
+    return script_argv(script, module, *args)
 
 
 def _versions() -> dict[str, str]:

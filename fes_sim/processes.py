@@ -87,6 +87,23 @@ def console_script_argv(script: str, *args: str) -> list[str]:
     return [str(path), *args]
 
 
+def script_argv(script: str, module: str, *args: str) -> list[str]:
+    """The console script's argv if installed, else ``python -m module`` (same program)."""
+    try:
+        return console_script_argv(script, *args)
+    except FileNotFoundError:
+        return python_module_argv(module, *args)
+
+
+def pid_alive(pid: int) -> bool:
+    """Running: not gone and not a zombie (a container's PID 1 may never reap orphans)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 class ManagedProcess:
     """One child process in its own process group, stopped by its own pgid.
 

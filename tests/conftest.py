@@ -14,6 +14,7 @@ from __future__ import annotations
 import atexit
 import itertools
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -23,8 +24,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from fes_sim.launch import launched_children  # noqa: E402
 from fes_sim.processes import (DOMAIN_ID_MAX, DOMAIN_ID_MIN, DomainLease,  # noqa: E402
-                               ManagedProcess, ProcessGroup, ros_env)
+                               ManagedProcess, ProcessGroup, pid_alive, ros_env, script_argv)
 
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
@@ -94,6 +96,31 @@ def ros_domain(monkeypatch, tmp_path, request):
                 sys.stderr.write(f"\n----- output of {p.name} (pid {p.pid}, rc {p.returncode}) -----\n")
                 sys.stderr.write(p.output()[-4000:])
         lease.release()
+
+
+@pytest.fixture
+def launch(ros_domain):
+    """Start ``fes-launch --domain-id <the test's domain> ARGS`` (returns the ManagedProcess);
+    at the end stop it and kill its children's leftovers by pid (each leads its own group)."""
+    started: list[ManagedProcess] = []
+
+    def start(*args: str, name: str = "fes-launch") -> ManagedProcess:
+        proc = ros_domain.start(script_argv("fes-launch", "fes_sim.launch", "--domain-id",
+                                            str(ros_domain.domain_id), *args), name=name)
+        started.append(proc)
+        return proc
+
+    try:
+        yield start
+    finally:
+        for proc in started:
+            proc.stop(sigint_timeout_s=15.0, sigterm_timeout_s=3.0)
+            for pid in launched_children(proc.output()).values():
+                if pid_alive(pid):
+                    try:
+                        os.killpg(pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
 
 
 @pytest.fixture

@@ -18,9 +18,6 @@ discovery) and stopped by its pgid at teardown, also on failure; the nodes fes-l
 from __future__ import annotations
 
 import json
-import os
-import re
-import signal
 import subprocess
 import sys
 import time
@@ -29,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fes_sim.processes import console_script_argv, python_module_argv
+from fes_sim.processes import script_argv
 
 ROOT = Path(__file__).resolve().parent.parent
 GRAPH_BAG = ROOT / "tests" / "data" / "graph_pdmr_lockstep_100hz_1p5s.mcap"
@@ -38,50 +35,14 @@ GRAPH_BAG = ROOT / "tests" / "data" / "graph_pdmr_lockstep_100hz_1p5s.mcap"
 PLANT_TOPICS = ("/joint_states", "/shoulder_state", "/plant/ground_reaction", "/plant/seat_reaction",
                 "/plant/muscles", "/plant/stick_figure")
 TICK_TOPICS = PLANT_TOPICS + ("/handle_wrench", "/stimulation/command")
-_STARTED = re.compile(r"started (\w+) \(pid (\d+)\)")
-
-
-def _script(name: str, module: str, *args: str) -> list[str]:
+def _run_launch(launch, *args: str, timeout_s: float = 90.0) -> tuple[int, str]:
+    """Run fes-launch (conftest's `launch`) to completion: (exit code, output)."""
+    proc = launch(*args)
     try:
-        return console_script_argv(name, *args)
-    except FileNotFoundError:
-        return python_module_argv(module, *args)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
-    except OSError:
-        return False
-
-
-@pytest.fixture
-def launch(ros_domain):
-    """Run fes-launch to completion in the isolated domain; kill its children's leftovers by pid."""
-    started = []
-
-    def run(*args: str, timeout_s: float = 90.0):
-        proc = ros_domain.start(_script("fes-launch", "fes_sim.launch", "--domain-id",
-                                        str(ros_domain.domain_id), *args), name="fes-launch")
-        started.append(proc)
-        try:
-            code = proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"fes-launch did not finish within {timeout_s} s:\n{proc.output()[-3000:]}")
-        return code, proc.output()
-
-    try:
-        yield run
-    finally:
-        for proc in started:
-            proc.stop(sigint_timeout_s=15.0, sigterm_timeout_s=3.0)
-            for _name, pid in _STARTED.findall(proc.output()):
-                if _alive(int(pid)):
-                    try:
-                        os.killpg(int(pid), signal.SIGKILL)   # each child leads its own group
-                    except ProcessLookupError:
-                        pass
+        code = proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"fes-launch did not finish within {timeout_s} s:\n{proc.output()[-3000:]}")
+    return code, proc.output()
 
 
 def _read_with_rosbags(path: Path) -> dict[str, list]:
@@ -146,7 +107,7 @@ def test_recorded_run_has_every_published_message(launch, tmp_path, mode, durati
     from fes_sim.graph import read_plant_log
 
     bag, summary, ticks = tmp_path / "run.mcap", tmp_path / "summary.json", tmp_path / "ticks.npz"
-    code, out = launch("--mode", mode, "--strategy", "open_loop", "--duration", str(duration_s),
+    code, out = _run_launch(launch, "--mode", mode, "--strategy", "open_loop", "--duration", str(duration_s),
                        "--record", str(bag), "--summary-json", str(summary), "--tick-log", str(ticks))
     assert code == 0, out[-3000:]
     assert "recording connected after" in out and "the bag holds every one of" in out, out[-3000:]
@@ -184,7 +145,7 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
               for bm, m in reader.decoded(["/joint_states"])}
     assert len(recorded) == len(states) == 150 and set(recorded) == states
 
-    ctl = ros_domain.start(_script("fes-controller-node", "fes_controller_node.node", "--ros-args",
+    ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
                                    "-p", f"strategy:={rc['strategy']}", "-p",
                                    f"rate_hz:={float(rc['rate_hz'])!r}", "-p", "use_sim_time:=true"),
                            name="controller")
@@ -199,7 +160,7 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
     while sub.get_publisher_count() < 1:        # the controller's publisher matched us
         assert ctl.running() and time.monotonic() < deadline, ctl.output()[-2000:]
         ex.spin_once(timeout_sec=0.05)
-    play = ros_domain.start(_script("fes-replay", "bags.replay", str(GRAPH_BAG), "--topics",
+    play = ros_domain.start(script_argv("fes-replay", "bags.replay", str(GRAPH_BAG), "--topics",
                                     "/joint_states", "/handle_wrench", "--clock", "--rate", "0.5",
                                     "--wait-for-subscribers", "30", "-q"), name="replay")
     deadline = time.monotonic() + 40.0
@@ -219,14 +180,14 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
 
 
 def test_bag_info_shows_the_run_configuration():
-    info = subprocess.run(_script("fes-bag-info", "bags.info", str(GRAPH_BAG)), capture_output=True,
+    info = subprocess.run(script_argv("fes-bag-info", "bags.info", str(GRAPH_BAG)), capture_output=True,
                           text=True, timeout=60)
     assert info.returncode == 0, info.stderr
     text = info.stdout
     assert "Metadata 'run_config':" in text
     for line in ("strategy: pdmr", "mode: lockstep", "rate_hz: 100.0", "launched_by: fes-launch"):
         assert f"  {line}" in text, text
-    js = subprocess.run(_script("fes-bag-info", "bags.info", "--json", str(GRAPH_BAG)),
+    js = subprocess.run(script_argv("fes-bag-info", "bags.info", "--json", str(GRAPH_BAG)),
                         capture_output=True, text=True, timeout=60)
     s = json.loads(js.stdout)
     assert s["complete"] and s["metadata"]["run_config"]["strategy"] == "pdmr"

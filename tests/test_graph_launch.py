@@ -17,56 +17,8 @@ import time
 import numpy as np
 import pytest
 
-from fes_sim.processes import console_script_argv, python_module_argv
-
-
-_STARTED = re.compile(r"started (\w+) \(pid (\d+)\)")
-
-
-def _script(name: str, module: str, *args: str) -> list[str]:
-    try:
-        return console_script_argv(name, *args)
-    except FileNotFoundError:
-        return python_module_argv(module, *args)
-
-
-def _launch_argv(domain_id: int, *args: str) -> list[str]:
-    return _script("fes-launch", "fes_sim.launch", "--domain-id", str(domain_id), *args)
-
-
-def _children(output: str) -> dict[str, int]:
-    return {name: int(pid) for name, pid in _STARTED.findall(output)}
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-@pytest.fixture
-def launch(ros_domain):
-    """Start fes-launch in the isolated domain; kill leftovers of its children by pid at the end."""
-    started = []
-
-    def start(*args: str, name: str = "fes-launch"):
-        proc = ros_domain.start(_launch_argv(ros_domain.domain_id, *args), name=name)
-        started.append(proc)
-        return proc
-
-    try:
-        yield start
-    finally:
-        for proc in started:
-            proc.stop(sigint_timeout_s=15.0, sigterm_timeout_s=3.0)
-            for name, pid in _children(proc.output()).items():
-                if _alive(pid):
-                    try:
-                        os.killpg(pid, signal.SIGKILL)   # each child leads its own group
-                    except ProcessLookupError:
-                        pass
+from fes_sim.launch import launched_children
+from fes_sim.processes import pid_alive, script_argv
 
 
 def _wait(proc, timeout_s: float) -> int:
@@ -136,7 +88,7 @@ def test_launch_names_a_node_that_dies_and_exits_nonzero(launch):
         assert proc.running(), proc.output()[-3000:]
         assert time.monotonic() < deadline, f"graph not up:\n{proc.output()[-3000:]}"
         time.sleep(0.1)
-    children = _children(proc.output())
+    children = launched_children(proc.output())
     assert set(children) == {"plant", "arm", "controller", "stimulator"}
     os.killpg(children["controller"], signal.SIGKILL)
     code = _wait(proc, 30.0)
@@ -144,7 +96,7 @@ def test_launch_names_a_node_that_dies_and_exits_nonzero(launch):
     assert code != 0
     assert re.search(rf"error: controller \(pid {children['controller']}\) died", out), out[-3000:]
     time.sleep(0.2)
-    assert [n for n, pid in children.items() if _alive(pid)] == []   # the rest was stopped
+    assert [n for n, pid in children.items() if pid_alive(pid)] == []   # the rest was stopped
 
 
 _BAD_PARAMETERS = [
@@ -158,7 +110,7 @@ _BAD_PARAMETERS = [
 
 
 def test_invalid_parameter_is_a_clean_error_exit(ros_domain):
-    procs = [(ros_domain.start(_script(*argv), name=argv[0]), argv, needle) for argv, needle in _BAD_PARAMETERS]
+    procs = [(ros_domain.start(script_argv(*argv), name=argv[0]), argv, needle) for argv, needle in _BAD_PARAMETERS]
     for proc, argv, needle in procs:             # all started at once: one startup time
         code = proc.wait(30.0)
         out = proc.output()

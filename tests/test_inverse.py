@@ -60,8 +60,7 @@ def test_ankle_moment_never_violates_cop(th1, th2, th3, m_ankle, fx, fy):
     theta = (th1, th2, th3)
     phi = phi_of(theta)
     active = MODEL.active_moments(phi, (0.0, 0.0, 0.0), np.array([m_ankle, 0.0, 0.0]), np.array([fx, fy]))
-    passive = m_ankle - MODEL.active_moments(phi, (0.0, 0.0, 0.0), np.array([m_ankle, 0.0, 0.0]),
-                                             np.array([0.0, 1e12]))[0]
+    passive = MODEL.passive_moments(phi, (0.0, 0.0, 0.0))[0]
     lo, hi = MODEL.segments.cop_interval(np.array([fx, fy]))
     assert lo - 1e-9 <= active[0] + passive <= hi + 1e-9
 
@@ -89,8 +88,7 @@ def test_pdmr_static_pose_gives_static_holding_moments(theta):
     pdmr = Pdmr()
     m = Measurement(0.0, phi_of(theta), (0.0, 0.0, 0.0))
     active = pdmr.command(m).debug["required_moment_nm"]
-    passive = np.array(MODEL.active_moments(m.joint_angle_rad, (0, 0, 0), np.zeros(3), np.array([0.0, 1e12])))
-    total = active - passive
+    total = active + MODEL.passive_moments(m.joint_angle_rad, (0, 0, 0))
     assert T_MATRIX.T @ total == pytest.approx(potential_gradient(theta), abs=1e-5)
 
 
