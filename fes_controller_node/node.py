@@ -36,6 +36,8 @@ PARAMETERS: tuple[Param, ...] = (
           "integrators)", 1.0, 1000.0),
     PATIENT_PARAM,
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
+          "stimulation messages; fes-launch makes one; required"),
 ) + tuple(p for s in registry().values() if s.options is not None
           for p in params_from_dataclass(s.options, f"{s.name}_"))
 

@@ -69,6 +69,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("recorder_node", "fes_recorder", "wait_for_recorder: the recorder's node name"),
     Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
+          "stimulation messages; fes-launch makes one; required"),
 )
 
 def _mono_ns() -> int:

@@ -47,6 +47,10 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + (
            "(until the watchdog) or 'zero'", choices=ON_REJECT_CHOICES),
     Param("backend", "sim", f"stimulator backend: one of {sorted(BACKENDS)}", choices=tuple(sorted(BACKENDS))),
     Param("autostart", True, "configure and activate at start (no lifecycle manager needed)"),
+    Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
+          "stimulation messages; fes-launch makes one; required"),
+    Param("estop_state_file", "", "file that keeps a latched emergency stop across driver restarts "
+          "until an authorised reset; '' = <$FES_RUN_DIR or ~/.local/state/fes_standing_up>/<node>.estop"),
     # backend rehastim2 (fes_stimulator/rehastim2.py); limits are tightened to the device's
     Param("rehastim2.port", "", "serial port of the RehaStim 2, e.g. /dev/ttyUSB0"),
     Param("rehastim2.electrodes", "gluteal:1,quadriceps:2,hamstrings:3,triceps_surae:4,tibialis:5",
