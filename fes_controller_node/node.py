@@ -3,7 +3,8 @@
 Subscribes ``joint_states`` and ``handle_wrench``; once joint_states of stamp t_k (and, for a
 strategy that reads the handle load, i.e. chrelms, handle_wrench of t_k) are there, asks the strategy (``make_strategy(strategy, ...)``) with
 t_s = t_k * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
-channels, as ``fes_sim.runner``).  A repeated stamp gets the cached answer (a stateful strategy
+channels, as ``fes_sim.runner``), signed with the run's key (``auth_key_file``,
+``fes_msgs_py.auth``: seq, the node clock's time of sending, HMAC) - the driver takes nothing else.  A repeated stamp gets the cached answer (a stateful strategy
 is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_controller_node.core.ControllerCore``.
 
 Run alone::
@@ -24,6 +25,7 @@ from fes_msgs_py import topics as T
 from fes_graph.counting import PublishCounts
 from fes_msgs_py.qos import qos_for
 from fes_controller_node.core import ControllerCore
+from fes_msgs_py import auth
 from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.main import run_node
 from fes_graph.names import CONTROLLER_NODE
@@ -60,6 +62,10 @@ class ControllerNode(Node):
             warm_up(self.params["strategy"], **kwargs)  # before we can be matched
         except (ValueError, ImportError) as exc:
             raise ConfigError(f"strategy {self.params['strategy']}: {one_line(exc)}") from None
+        try:
+            self._signer = auth.Signer(auth.load_key(str(self.params["auth_key_file"])), auth.COMMAND)
+        except ValueError as exc:
+            raise ConfigError(one_line(exc)) from None
         self.core = ControllerCore(strategy)
         self._cmd_pub = self.publish_counts.counted(self, self.create_publisher(convert.JointState, T.STIM_COMMAND,
                                                             qos_for(T.STIM_COMMAND)))
@@ -80,7 +86,8 @@ class ControllerNode(Node):
 
     def _send(self, cmd) -> None:
         if cmd is not None:
-            self._cmd_pub.publish(convert.stim_command_msg(cmd))
+            tag = auth.sign_stimulation(self._signer, cmd, self.get_clock().now().nanoseconds)
+            self._cmd_pub.publish(convert.stim_command_msg(cmd, tag))
 
     def _status(self) -> tuple[int, str, dict]:
         c = self.core

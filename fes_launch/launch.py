@@ -172,6 +172,8 @@ class Launch:
         self.plant_log = self.run_dir / "plant_ticks.npz"
         self.patient_file = self.run_dir / "patient.json"      # the whole set, given to every node
         self.patient_file.write_text(json.dumps(self.patient.as_dict()["params"]))
+        from fes_msgs_py.auth import new_key_file
+        self.key_file = new_key_file(self.run_dir / "auth.key")
         self.group = ProcessGroup()
         self.procs: dict[str, ManagedProcess] = {}
         self.diag: dict[str, dict] = {}          # ROS node name -> last status values
@@ -207,6 +209,10 @@ class Launch:
                 post += ["-p", f"seated_{f.name}:={_yaml_float(getattr(pose, f.name))}"]
         if key in ("plant", "controller", "arm"):
             post += ["-p", f"patient:={self.patient_file}"]
+        if key in ("plant", "controller", "stimulator"):
+            post += ["-p", f"auth_key_file:={self.key_file}"]
+        if key == "stimulator":
+            post += ["-p", f"estop_state_file:={self.run_dir / 'stimulator_driver.estop'}"]
         params = ["--params-file", str(Path(self.args.params_file).resolve())] if self.args.params_file else []
         return ["--ros-args", *pre, *params, *post]
 

@@ -38,7 +38,9 @@ import re
 import secrets
 import struct
 import time
-from typing import Iterable, Sequence
+from typing import Sequence
+
+from fes_msgs_py.stimulation import StimulationCommand
 
 TAG_PREFIX = "fes-auth1"
 KEY_BYTES = 32
@@ -200,6 +202,17 @@ class Verifier:
             return f"future: sent {-age / 1e9:.3f} s ahead of this clock (max {self.max_future_ns / 1e9:g} s)"
         self.last_seq = seq
         return None
+
+
+def sign_stimulation(signer: Signer, cmd: StimulationCommand, sent_ns: int) -> str:
+    """The tag of a stimulation command / applied message (stamp, channels and every value)."""
+    return signer.sign(cmd.stamp_ns, cmd.channels, (cmd.pulse_width_us, cmd.frequency_hz, cmd.current_ma), sent_ns)
+
+
+def stimulation_problem(verifier: Verifier, cmd: StimulationCommand, tag: str, now_ns: int) -> str | None:
+    """Why the tag does not authorise this stimulation message now (None: it does)."""
+    return verifier.problem(tag, cmd.stamp_ns, cmd.channels, (cmd.pulse_width_us, cmd.frequency_hz,
+                                                                cmd.current_ma), now_ns)
 
 
 CONTROL_OPS = ("reset_estop", "activate", "deactivate")

@@ -18,7 +18,7 @@ from geometry_msgs.msg import Point, WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, ColorRGBA
+from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fes_msgs_py.channels import MUSCLE_GROUPS
@@ -277,9 +277,10 @@ def reaction_from_msg(msg: WrenchStamped) -> Reaction:
 # ----------------------------------------------------------------------------- stimulation
 
 
-def stim_command_msg(cmd: StimulationCommand) -> JointState:
+def stim_command_msg(cmd: StimulationCommand, tag: str = "") -> JointState:
     """stimulation/command or /applied: name CHANNELS, position pulse width [us],
-    velocity frequency [Hz], effort current [mA], stamp = the tick answered.
+    velocity frequency [Hz], effort current [mA], stamp = the tick answered,
+    ``header.frame_id`` = the authentication tag (``fes_msgs_py.auth``; '' = unsigned).
 
     Raises ValueError if cmd is not well formed (names, lengths, finite, stamp); device limits
     are the SafetyGate's business, not the message's.
@@ -289,6 +290,7 @@ def stim_command_msg(cmd: StimulationCommand) -> JointState:
         raise ValueError("StimulationCommand: " + "; ".join(problems))
     msg = JointState()
     msg.header.stamp = ns_to_time(cmd.stamp_ns)
+    msg.header.frame_id = tag
     msg.name = list(cmd.channels)
     msg.position = list(cmd.pulse_width_us)
     msg.velocity = list(cmd.frequency_hz)
@@ -321,6 +323,17 @@ def stim_command_from_msg(msg: JointState, *, check: bool = True,
         if problems:
             raise ValueError("stimulation command: " + "; ".join(problems))
     return cmd
+
+
+def auth_tag(msg) -> str:
+    """The authentication tag a stimulation JointState carries (``header.frame_id``)."""
+    tag = msg.header.frame_id
+    return tag if isinstance(tag, str) else ""
+
+
+def control_msg(text: str) -> String:
+    """fes/stimulator_control: ``"<op> <tag>"`` (``fes_msgs_py.auth.control_text``)."""
+    return String(data=text)
 
 
 # --------------------------------------------------------------------------------- muscles

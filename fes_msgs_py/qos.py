@@ -6,6 +6,7 @@
 * ``/clock``: RELIABLE, KEEP_LAST depth 1, VOLATILE - only the newest time matters; reliable
   so a lockstep graph never misses a step.  (rclpy's own /clock subscription uses the
   ``qos_profile_clock`` = BEST_EFFORT depth 1, which is compatible with a reliable publisher.)
+* ``fes/stimulator_control``: as tick data (RELIABLE, depth 10, VOLATILE).
 * ``fes/estop``: RELIABLE, KEEP_LAST depth 1, TRANSIENT_LOCAL - a latched stop is seen by a
   driver that (re)starts after it was sent.
 * ``/diagnostics``: RELIABLE, KEEP_LAST depth 10, VOLATILE (as diagnostic_updater).
@@ -34,6 +35,7 @@ VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         durability=DurabilityPolicy.VOLATILE)
 
 _SPECIAL = {
+    t.STIM_CONTROL: TICK_QOS,
     t.CLOCK: CLOCK_QOS,
     t.ESTOP: ESTOP_QOS,
     t.DIAGNOSTICS: DIAGNOSTICS_QOS,
@@ -51,7 +53,7 @@ def qos_for(topic: str) -> QoSProfile:
     if topic in t.GRAPH_TOPICS:
         return TICK_QOS
     # namespaced form, e.g. '/run1/stimulation/command'
-    for name in sorted(t.GRAPH_TOPICS, key=len, reverse=True):
+    for name in sorted(list(t.GRAPH_TOPICS) + [t.STIM_CONTROL], key=len, reverse=True):
         rel = name.lstrip("/")
         if topic.endswith("/" + rel):
             return _SPECIAL.get(name, TICK_QOS)

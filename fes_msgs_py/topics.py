@@ -54,7 +54,16 @@ Mappings (SI units; the paper's sign conventions, see ``fes_msgs_py/joints.py``)
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): every node's health.
 
 ``fes/estop`` (std_msgs/Bool): ``data = true`` latches zero stimulation output until an
-    explicit reset (``data = false`` does *not* reset; see fes_stimulator.safety).
+    explicit reset (``data = false`` does *not* reset; see fes_stimulator.safety).  Anyone may
+    stop; only an authorised ``reset_estop`` on ``fes/stimulator_control`` resumes.
+
+``fes/stimulator_control`` (std_msgs/String, not recorded): ``"<op> <tag>"`` with op one of
+    ``reset_estop``, ``activate``, ``deactivate`` and an authentication tag
+    (``fes_msgs_py.auth.control_text``; command ``fes-stim-control``).  Unauthorised: ignored,
+    counted.
+
+Authentication: ``stimulation/command`` (signed by the controller) and ``stimulation/applied``
+(signed by the driver) carry an HMAC tag in ``header.frame_id`` (``fes_msgs_py.auth``).
 """
 from __future__ import annotations
 
@@ -72,6 +81,9 @@ MUSCLES = "plant/muscles"
 STICK_FIGURE = "plant/stick_figure"
 DIAGNOSTICS = "/diagnostics"
 ESTOP = "fes/estop"
+#: The stimulator driver's authorised control input (not a GRAPH_TOPICS member: never recorded).
+STIM_CONTROL = "fes/stimulator_control"
+STIM_CONTROL_TYPE = "std_msgs/msg/String"
 
 #: Hidden topic (not in GRAPH_TOPICS, never recorded) on which ``fes-launch --record`` creates
 #: a subscription once the recording is connected both ways: the recorder has matched every

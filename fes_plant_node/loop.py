@@ -15,12 +15,18 @@ import time
 
 import numpy as np
 
+from fes_msgs_py import auth
 from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
+from fes_stimulator.limits import DeviceLimits
+from fes_stimulator.safety import command_problems
+
+#: What any stimulator may deliver (RehaStim 2 ceilings): applied stimulation outside is refused.
+DEVICE_LIMITS = DeviceLimits()
 
 MODES: tuple[str, ...] = ("lockstep", "realtime")
 
@@ -51,17 +57,41 @@ class PlantLoop:
 
     Latency = arrival (first, by stamp) of ``stimulation/applied`` for t_k minus the publish of
     t_k's state, both on the plant's monotonic clock; tick 0 (the start handshake) is excluded.
+
+    Inputs are trusted only when valid: ``stimulation/applied`` must carry the driver's tag
+    (``applied_verifier``, ``fes_msgs_py.auth``) and lie within the device limits
+    (``fes_stimulator.safety.command_problems``); anything else is counted and ignored
+    (:meth:`on_applied`), like an undecodable handle_wrench (:meth:`reject_input`).
+
+    **The emulated device stops by itself** (realtime): with no valid ``stimulation/applied``
+    for ``device_timeout_s`` of the monotonic clock, the stimulation integrated is zero (as a
+    RehaStim 2 stops when its host goes silent) until a valid one arrives; counted in
+    ``device_timeouts`` (events) and ``device_timeout_ticks``.  In lockstep the plant does not
+    advance without its inputs, so no time passes for the patient.
     """
 
     def __init__(self, mode: str, rate_hz: float, duration_s: float = 0.0,
-                 plant_params: PlantParams | None = None, dt_s: float = 0.001) -> None:
+                 plant_params: PlantParams | None = None, dt_s: float = 0.001, *,
+                 applied_verifier: auth.Verifier | None = None, device_timeout_s: float = 1.0) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
         check_rate_hz(rate_hz)
         if not (math.isfinite(duration_s) and duration_s >= 0):
             raise ValueError(f"duration_s must be >= 0 s, got {duration_s!r}")
+        if not (math.isfinite(device_timeout_s) and device_timeout_s > 0):
+            raise ValueError(f"device_timeout_s must be > 0 s, got {device_timeout_s!r}")
         self.rate_hz = float(rate_hz)
+        self.applied_verifier = applied_verifier
+        self.device_timeout_ns = round(device_timeout_s * 1e9)
+        self._last_valid_applied_ns: int | None = None
+        self._device_stopped = False
+        self.device_timeouts = 0
+        self.device_timeout_ticks = 0
+        self.applied_rejected = 0
+        self.applied_last_rejection = ""
+        self.inputs_rejected: dict[str, int] = {}
+        self.last_input_rejection = ""
         self.total_ticks = round(duration_s * rate_hz) if duration_s > 0 else 0   # 0: run until stopped
         self.tick_s = 1.0 / self.rate_hz
         self.plant = Plant(plant_params, dt_s=dt_s)
@@ -110,8 +140,16 @@ class PlantLoop:
             self._held_load = (stamp_ns, load)
         return self.ready()
 
-    def on_applied(self, cmd: StimulationCommand, now_ns: int) -> bool:
-        """stimulation/applied arrived; returns :meth:`ready`."""
+    def on_applied(self, cmd: StimulationCommand, now_ns: int, tag: str = "", clock_ns: int = 0) -> bool:
+        """stimulation/applied arrived (tag: its authentication tag; clock_ns: the time base the
+        driver signs with - plant time in lockstep, wall time in realtime); returns :meth:`ready`.
+        An invalid or unauthorised message is counted and changes nothing."""
+        problem = self._applied_problem(cmd, tag, clock_ns)
+        if problem is not None:
+            self.applied_rejected += 1
+            self.applied_last_rejection = problem
+            return self.ready()
+        self._last_valid_applied_ns = now_ns
         stamp = cmd.stamp_ns
         sent = self._published_ns.get(stamp)
         if sent is not None and stamp not in self._latency_by_stamp and stamp != 0:
@@ -122,6 +160,31 @@ class PlantLoop:
         if self.mode == "realtime":
             self._held_applied = cmd
         return self.ready()
+
+    def _applied_problem(self, cmd: StimulationCommand, tag: str, clock_ns: int) -> str | None:
+        if self.applied_verifier is not None:
+            problem = auth.stimulation_problem(self.applied_verifier, cmd, tag, clock_ns)
+            if problem is not None:
+                return problem
+        problems = command_problems(cmd, DEVICE_LIMITS)
+        return "; ".join(problems) if problems else None
+
+    def reject_input(self, topic: str, reason: str) -> None:
+        """An input that could not be decoded (e.g. a NaN in handle_wrench): counted, ignored."""
+        self.inputs_rejected[topic] = self.inputs_rejected.get(topic, 0) + 1
+        self.last_input_rejection = f"{topic}: {reason}"
+
+    def _device_applied(self, applied: StimulationCommand, now_ns: int) -> StimulationCommand:
+        """realtime: zero once no valid stimulation/applied came for device_timeout_s."""
+        last = self._last_valid_applied_ns
+        silent = self.mode == "realtime" and last is not None and now_ns - last > self.device_timeout_ns
+        if silent and not self._device_stopped:
+            self.device_timeouts += 1
+        self._device_stopped = silent
+        if not silent:
+            return applied
+        self.device_timeout_ticks += 1
+        return zero_command(applied.stamp_ns)
 
     def _accept(self, stamp_ns: int) -> bool:
         """Does an input stamped stamp_ns answer the current tick (after its publish)?"""
@@ -179,6 +242,7 @@ class PlantLoop:
             self.misses_applied += 1
         if miss_l or miss_a:
             self.deadline_misses += 1
+        applied = self._device_applied(applied, now_ns)
         self._log(self.out, load, applied, miss_l, miss_a, t)
         self._load = {s: v for s, v in self._load.items() if s > t}
         self._applied = {s: v for s, v in self._applied.items() if s > t}
@@ -215,7 +279,12 @@ class PlantLoop:
                 "latency_p99_ms": _percentile_ms(lat, 99),
                 "latency_max_ms": max(lat) / 1e6 if lat else None,
                 "republished": self.republished, "overruns": self.overruns, "stale_inputs": self.stale, "wall_s": wall,
-                "realtime_factor": rtf}
+                "realtime_factor": rtf, "applied_rejected": self.applied_rejected,
+                "applied_last_rejection": self.applied_last_rejection,
+                "inputs_rejected": sum(self.inputs_rejected.values()),
+                "last_input_rejection": self.last_input_rejection,
+                "device_timeouts": self.device_timeouts, "device_timeout_ticks": self.device_timeout_ticks,
+                "device_stopped": self._device_stopped}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         rows = self._rows

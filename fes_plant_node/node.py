@@ -36,7 +36,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from fes_msgs_py import convert
+from fes_msgs_py import auth, convert
 from fes_msgs_py import topics as T
 from fes_graph.counting import PublishCounts
 from fes_msgs_py.qos import qos_for
@@ -69,6 +69,12 @@ PARAMETERS: tuple[Param, ...] = (
     Param("recorder_node", "fes_recorder", "wait_for_recorder: the recorder's node name"),
     Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    Param("device_timeout_s", 1.0, "realtime: the emulated stimulator stops (zero stimulation) after this "
+          "long without a valid stimulation/applied [s, monotonic clock] (RehaStim 2: about 1 s)", 0.01, 60.0),
+    Param("max_applied_age_s", 0.25, "refuse a stimulation/applied signed longer ago than this [s; plant time "
+          "in lockstep, wall time in realtime]", 0.001, 10.0),
+    Param("max_applied_future_s", 0.5, "refuse a stimulation/applied signed further ahead than this [s]",
+          0.001, 10.0),
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
 )
@@ -87,7 +93,9 @@ class PlantNode(Node):
         p = self.params
         try:
             self.loop = PlantLoop(p["mode"], p["rate_hz"], p["duration_s"], patient_from_param(p).params,
-                                  dt_s=p["dt_s"])
+                                  dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"])
+            self.loop.applied_verifier = auth.Verifier(auth.load_key(str(p["auth_key_file"])), auth.APPLIED,
+                                                       float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
         self._plant_started = False
@@ -144,10 +152,19 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------------- callbacks
     def _on_wrench(self, msg) -> None:
-        self._after_input(self.loop.on_load(*convert.shoulder_load_from_msg(msg), _mono_ns()))
+        try:
+            load, stamp = convert.shoulder_load_from_msg(msg)
+        except ValueError as exc:        # a bad packet is counted, never fatal
+            return self.loop.reject_input(T.HANDLE_WRENCH, one_line(exc))
+        self._after_input(self.loop.on_load(load, stamp, _mono_ns()))
 
     def _on_applied(self, msg) -> None:
-        self._after_input(self.loop.on_applied(convert.stim_command_from_msg(msg), _mono_ns()))
+        self._after_input(self.loop.on_applied(convert.stim_command_from_msg(msg, check=False), _mono_ns(),
+                                               convert.auth_tag(msg), self._signing_clock_ns()))
+
+    def _signing_clock_ns(self) -> int:
+        """The driver's clock as the plant sees it: plant time (lockstep), wall time (realtime)."""
+        return self.loop.t_ns if self.loop.mode == "lockstep" else time.time_ns()
 
     def _after_input(self, ready: bool) -> None:
         if ready and (self.loop.mode == "lockstep" or self.loop.k == 0):
@@ -199,10 +216,12 @@ class PlantNode(Node):
         state = "finished" if s["finished"] else ("running" if self._plant_started else "waiting for the graph")
         values = {k: ("-" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in s.items()}
         values["state"] = state
-        level = convert.DIAG_WARN if s["deadline_misses"] else convert.DIAG_OK
+        level = convert.DIAG_WARN if (s["deadline_misses"] or s["applied_rejected"] or s["inputs_rejected"]
+                                      or s["device_timeouts"]) else convert.DIAG_OK
         msg = (f"{state}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
                f"latency p50/p99/max {fmt_ms(s['latency_p50_ms'])}/{fmt_ms(s['latency_p99_ms'])}/"
-               f"{fmt_ms(s['latency_max_ms'])} ms")
+               f"{fmt_ms(s['latency_max_ms'])} ms; rejected applied {s['applied_rejected']}, "
+               f"other inputs {s['inputs_rejected']}; device timeouts {s['device_timeouts']}")
         return level, msg, values
 
     def _on_finished(self) -> None:

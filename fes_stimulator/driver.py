@@ -1,17 +1,30 @@
-"""StimulatorDriver: SafetyGate + backend, the whole logic of the driver node (no ROS).
+"""StimulatorDriver: authority + SafetyGate + backend, the whole logic of the driver node (no ROS).
 
 The node's callbacks call exactly one method each with a converted input and the node
 clock's time in int nanoseconds; everything the backend receives has passed the gate.
 While inactive (lifecycle), commands are ignored and nothing is applied.
+
+Authority (``fes_msgs_py.auth``, :class:`Authority`): a command whose tag does not authorise it
+(unsigned, bad MAC, replayed, stale, future) never reaches the gate - no output, no watchdog
+feed - and is counted per reason.  Every output is signed for the plant.  Control operations
+(``reset_estop``, ``activate``, ``deactivate``) need an authorised tag on the wall clock.
+A latched emergency stop is kept in an :class:`~fes_stimulator.estop_store.EstopStore` and
+restored by a restarted driver.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import time
 from typing import Callable
 
+from fes_msgs_py import auth
 from .backend import StimulatorBackend
+from .estop_store import EstopStore
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from .safety import GateOutput, SafetyGate
+
+#: Age window of control operations [s, wall clock] (a person or a script sends them).
+CONTROL_MAX_AGE_S = 5.0
 
 # diagnostic levels (same numbers as diagnostic_msgs/DiagnosticStatus)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -26,16 +39,46 @@ class Health:
     values: dict[str, str] = field(default_factory=dict)
 
 
+class Authority:
+    """The per-run key in use: checks commands and control operations, signs applied outputs.
+
+    max_command_age_s / max_command_future_s: the accepted age of a command's ``sent`` time on
+    the driver's clock [s]."""
+
+    def __init__(self, key: bytes, max_command_age_s: float = 0.25, max_command_future_s: float = 0.5) -> None:
+        self.commands = auth.Verifier(key, auth.COMMAND, max_command_age_s, max_command_future_s)
+        self.control = auth.Verifier(key, auth.CONTROL, CONTROL_MAX_AGE_S, CONTROL_MAX_AGE_S)
+        self.applied = auth.Signer(key, auth.APPLIED)
+
+    def command_problem(self, cmd: StimulationCommand, tag: str, now_ns: int) -> str | None:
+        return auth.stimulation_problem(self.commands, cmd, tag, now_ns)
+
+    def control_problem(self, op: str, tag: str, wall_ns: int) -> str | None:
+        return self.control.problem(tag, 0, (op,), (), wall_ns)
+
+    def applied_tag(self, out: StimulationCommand, now_ns: int) -> str:
+        return auth.sign_stimulation(self.applied, out, now_ns)
+
+
 class StimulatorDriver:
-    """Composes a SafetyGate and a StimulatorBackend; see fes_stimulator.safety for rules."""
+    """Composes a SafetyGate and a StimulatorBackend; see fes_stimulator.safety for rules.
+
+    authority None: every command is taken as authorised (in-process tests of the gate only;
+    the node always has one).  estop_store: where a latched stop survives a restart."""
 
     def __init__(self, gate: SafetyGate, backend: StimulatorBackend,
-                 on_output: Callable[[StimulationCommand], None] | None = None) -> None:
+                 on_output: Callable[[StimulationCommand], None] | None = None, *,
+                 authority: Authority | None = None, estop_store: EstopStore | None = None) -> None:
         self.gate = gate
         self.backend = backend
         self._on_output = on_output      # every delivered output (the node publishes it as applied)
+        self.authority = authority
+        self.estop_store = estop_store
         self.active = False
         self.last_result: GateOutput | None = None
+        self.last_control = ""
+        if estop_store is not None and estop_store.latched():
+            gate.restore_latch()
 
     def activate(self, now_ns: int) -> None:
         """Start delivering: output zero, watchdog counts from now."""
@@ -49,9 +92,12 @@ class StimulatorDriver:
         self.active = False
         self.backend.stop()
 
-    def on_command(self, cmd: StimulationCommand, now_ns: int) -> GateOutput | None:
-        """A command arrived: gate it and apply the result (one output per command)."""
+    def on_command(self, cmd: StimulationCommand, now_ns: int, tag: str = "") -> GateOutput | None:
+        """A command arrived: check its authority, gate it and apply the result (one output per
+        authorised command; None when inactive or unauthorised)."""
         if not self.active:
+            return None
+        if self.authority is not None and self.authority.command_problem(cmd, tag, now_ns) is not None:
             return None
         self.last_result = self.gate.submit(cmd, now_ns)
         self._deliver(self.last_result.output)
@@ -69,17 +115,43 @@ class StimulatorDriver:
     def on_estop(self, asserted: bool, now_ns: int) -> StimulationCommand | None:
         """Emergency-stop input; latches zero output when asserted (also while inactive)."""
         out = self.gate.set_estop(asserted, now_ns)
+        if out is not None and self.estop_store is not None:
+            self.estop_store.latch("fes/estop asserted")
         if out is not None and self.active:
             self._deliver(out)
         return out
+
+    def on_control(self, op: str, tag: str, wall_ns: int | None = None) -> tuple[bool, str]:
+        """An operation on fes/stimulator_control: (authorised and done, message).  reset_estop is
+        done here; activate / deactivate are only authorised here (the node runs the lifecycle
+        transition)."""
+        wall = time.time_ns() if wall_ns is None else wall_ns
+        if not op:
+            ok, msg = False, "unknown operation"
+        elif self.authority is None:
+            ok, msg = False, "no authority configured"
+        else:
+            problem = self.authority.control_problem(op, tag, wall)
+            ok, msg = (False, problem) if problem else self._control(op)
+        self.last_control = f"{op or '?'}: {'done' if ok else 'refused'}: {msg}"
+        return ok, msg
+
+    def _control(self, op: str) -> tuple[bool, str]:
+        if op != "reset_estop":
+            return True, "authorised"
+        ok, msg = self.gate.reset_estop()
+        if ok and self.estop_store is not None:
+            self.estop_store.clear()
+        return ok, msg
+
+    def applied_tag(self, out: StimulationCommand, now_ns: int) -> str:
+        """The tag the plant checks on stimulation/applied ('' without authority)."""
+        return "" if self.authority is None else self.authority.applied_tag(out, now_ns)
 
     def _deliver(self, out: StimulationCommand) -> None:
         self.backend.apply(out)
         if self._on_output is not None:
             self._on_output(out)
-
-    def reset_estop(self) -> tuple[bool, str]:
-        return self.gate.reset_estop()
 
     def health(self) -> Health:
         s = self.gate.status()
@@ -99,7 +171,15 @@ class StimulatorDriver:
             "last_rejection": s.last_rejection,
             "last_rejection_stamp_ns": str(s.last_rejection_stamp_ns),
             "on_reject": self.gate.on_reject,
+            "ramping_down": str(s.ramping_down).lower(),
+            "rise_limited": str(s.rise_limited),
+            "last_control": self.last_control,
         }
+        if self.authority is not None:
+            values.update(self.authority.commands.counts.as_values("auth_"))
+            values.update(self.authority.control.counts.as_values("control_"))
+        if self.estop_store is not None:
+            values["estop_state_file"] = str(self.estop_store.path)
         values.update(self.backend.status())
         for key, n in sorted(s.reasons_seen.items()):
             values[f"rejected[{key}]"] = str(n)
@@ -109,6 +189,10 @@ class StimulatorDriver:
             return Health(WARN, "inactive: no output", values)
         if s.watchdog_tripped:
             return Health(ERROR, f"watchdog: no valid command for {self.gate.watchdog_s:g} s, output zero", values)
+        unauthorised = self.authority.commands.counts.last_reason if self.authority is not None else ""
         if self.last_result is not None and not self.last_result.accepted:
             return Health(WARN, f"last command rejected ({s.rejected} in total): {s.last_rejection}", values)
+        if unauthorised:
+            n = values["auth_rejected"]
+            return Health(WARN, f"{n} unauthorised command(s) ignored, last: {unauthorised}", values)
         return Health(OK, "ok", values)

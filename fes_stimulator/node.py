@@ -1,9 +1,14 @@
 """Stimulator-driver node (rclpy lifecycle node; console script ``fes-stimulator-driver``).
 
-Subscribes ``stimulation/command`` and ``fes/estop``; publishes ``stimulation/applied`` (one
-message per command, same header stamp, only while *active*) and ``/diagnostics``.  Service
-``~/reset_estop`` (std_srvs/Trigger) clears a latched emergency stop once ``fes/estop`` is
-false.  All logic is in ``fes_stimulator.driver`` / ``safety``; callbacks are one line.
+Subscribes ``stimulation/command``, ``fes/estop`` and ``fes/stimulator_control``; publishes
+``stimulation/applied`` (one message per authorised command and per ramp step, same header
+stamp, signed for the plant, only while *active*) and ``/diagnostics``.  Commands must carry
+the controller's tag (key file ``auth_key_file``, ``fes_msgs_py.auth``); anything else is
+ignored and counted.  The lifecycle's own ROS services are switched off: configure/activate
+happen at start (``autostart``) or by an authorised ``activate`` / ``deactivate`` on
+``fes/stimulator_control``, and ``reset_estop`` there clears a latched emergency stop once
+``fes/estop`` is false (``fes-stim-control``).  All logic is in ``fes_stimulator.driver`` /
+``safety``; callbacks are one line.
 
 Run::
 
@@ -15,12 +20,12 @@ and activates the node itself, so no lifecycle manager is needed.
 """
 from __future__ import annotations
 
+import os
 import sys
 
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
-from std_srvs.srv import Trigger
 
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
@@ -29,17 +34,21 @@ from fes_graph.counting import PublishCounts
 
 from fes_graph.main import run_node
 from fes_graph.params import ConfigError, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
+from fes_graph.run_records import RUN_DIR_ENV
+from fes_msgs_py import auth
 
 from .backend import BACKENDS, make_backend
 from fes_msgs_py.stimulation import StimulationCommand
-from .driver import StimulatorDriver
+from .driver import Authority, StimulatorDriver
+from .estop_store import EstopStore, default_path
 from .limits import DeviceLimits
+from .ramps import RampParams
 from .safety import ON_REJECT_CHOICES, SafetyGate
 
 NODE_NAME = "stimulator_driver"
 
 
-PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + (
+PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_from_dataclass(RampParams) + (
     Param("watchdog_s", 0.1, "longest time without a valid command before all channels go to zero "
            "[s, node clock]", 0.001, 10.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
@@ -49,6 +58,10 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + (
     Param("autostart", True, "configure and activate at start (no lifecycle manager needed)"),
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
+    Param("max_command_age_s", 0.25, "reject a command signed longer ago than this on the driver's clock "
+          "[s] (stale)", 0.001, 10.0),
+    Param("max_command_future_s", 0.5, "reject a command signed further ahead of the driver's clock than "
+          "this [s]", 0.001, 10.0),
     Param("estop_state_file", "", "file that keeps a latched emergency stop across driver restarts "
           "until an authorised reset; '' = <$FES_RUN_DIR or ~/.local/state/fes_standing_up>/<node>.estop"),
     # backend rehastim2 (fes_stimulator/rehastim2.py); limits are tightened to the device's
@@ -66,39 +79,49 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + (
 )
 
 
-def build_driver(values: dict[str, object], on_apply) -> StimulatorDriver:
+def estop_path(values: dict[str, object], node_name: str) -> str:
+    """The e-stop latch file: the parameter, else the run directory's, else the state directory's."""
+    return str(values["estop_state_file"]) or str(default_path(node_name, os.environ.get(RUN_DIR_ENV)))
+
+
+def build_driver(values: dict[str, object], on_apply, node_name: str = NODE_NAME) -> StimulatorDriver:
     """Core objects from parameter values; ConfigError (one line) when inconsistent."""
     try:
+        key = auth.load_key(str(values["auth_key_file"]))
+        authority = Authority(key, float(values["max_command_age_s"]), float(values["max_command_future_s"]))
         limits = dataclass_from_params(DeviceLimits, values)
+        ramps = dataclass_from_params(RampParams, values)
         if values["on_reject"] not in ON_REJECT_CHOICES:
             raise ValueError(f"on_reject must be one of {ON_REJECT_CHOICES}, got {values['on_reject']!r}")
         backend = make_backend(str(values["backend"]), settings={
             k.split(".", 1)[1]: v for k, v in values.items() if k.startswith(f"{values['backend']}.")})
         gate = SafetyGate(backend.limits(limits), float(values["watchdog_s"]), str(values["on_reject"]),
-                          extra_check=backend.problems)
+                          extra_check=backend.problems, ramps=ramps)
     except ValueError as exc:
         raise ConfigError(one_line(exc)) from None
-    return StimulatorDriver(gate, backend, on_output=on_apply)
+    return StimulatorDriver(gate, backend, on_output=on_apply, authority=authority,
+                            estop_store=EstopStore(estop_path(values, node_name)))
 
 
 class StimulatorDriverNode(LifecycleNode):
     """Thin shell around StimulatorDriver; kwargs go to rclpy's Node (e.g. context)."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, enable_communication_interface=False, **kwargs)
         self.publish_counts = PublishCounts()
         self.params = declare_params(self, PARAMETERS)
-        self.driver = build_driver(self.params, self._publish_applied)
+        self.driver = build_driver(self.params, self._publish_applied, node_name)
         self._applied_pub = None
         self._drv_subs: list = []
         self._drv_timers: list = []
-        self._drv_service = None
         self._last_level: tuple[int, str] | None = None
         self.configure_error = ""
         self._diag_pub = self.publish_counts.counted(self, self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
                                                              qos_for(T.DIAGNOSTICS)))
         self._diag_timer = self.create_timer(float(self.params["diagnostics_period_s"]), self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._control_sub = self.create_subscription(convert.String, T.STIM_CONTROL, self._on_control,
+                                                     qos_for(T.STIM_CONTROL))
 
     # -- helpers ----------------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -106,7 +129,7 @@ class StimulatorDriverNode(LifecycleNode):
 
     def _publish_applied(self, cmd: StimulationCommand) -> None:
         if self._applied_pub is not None:
-            self._applied_pub.publish(convert.stim_command_msg(cmd))
+            self._applied_pub.publish(convert.stim_command_msg(cmd, self.driver.applied_tag(cmd, self._now_ns())))
         self._diagnostics_on_change()
 
     def _diagnostics_on_change(self) -> None:
@@ -137,7 +160,6 @@ class StimulatorDriverNode(LifecycleNode):
             self.create_subscription(convert.Bool, T.ESTOP, self._on_estop, qos_for(T.ESTOP)),
         ]
         self._drv_timers = [self.create_timer(self.driver.gate.watchdog_s / 5.0, self._on_tick)]
-        self._drv_service = self.create_service(Trigger, "~/reset_estop", self._on_reset_estop)
         return super().on_configure(state)
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -163,11 +185,9 @@ class StimulatorDriverNode(LifecycleNode):
             self.destroy_subscription(s)
         for t in self._drv_timers:
             self.destroy_timer(t)
-        if self._drv_service is not None:
-            self.destroy_service(self._drv_service)
         if self._applied_pub is not None:
             self.destroy_lifecycle_publisher(self._applied_pub._pub)   # the CountingPublisher's
-        self._drv_subs, self._drv_timers, self._drv_service, self._applied_pub = [], [], None, None
+        self._drv_subs, self._drv_timers, self._applied_pub = [], [], None
 
     def final_state(self) -> dict:
         """The exit record's final state: the driver's health values."""
@@ -181,7 +201,7 @@ class StimulatorDriverNode(LifecycleNode):
 
     # -- callbacks (one line each) ----------------------------------------------------------
     def _on_command(self, msg) -> None:
-        self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns())
+        self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns(), convert.auth_tag(msg))
 
     def _on_estop(self, msg) -> None:
         self.driver.on_estop(convert.estop_from_msg(msg), self._now_ns())
@@ -189,9 +209,21 @@ class StimulatorDriverNode(LifecycleNode):
     def _on_tick(self) -> None:
         self.driver.on_tick(self._now_ns())
 
-    def _on_reset_estop(self, request, response):
-        response.success, response.message = self.driver.reset_estop()
-        return response
+    def _on_control(self, msg) -> None:
+        self.control(*auth.parse_control(msg.data))
+
+    def control(self, op: str, tag: str) -> None:
+        """An operation from fes/stimulator_control: authorised by the driver core, then the
+        lifecycle transition of an activate / deactivate; every outcome is logged and reported."""
+        authorised, _ = self.driver.on_control(op, tag)
+        if authorised and op == "activate" and not self.driver.active:
+            if self._state_machine.current_state[1] == "unconfigured":
+                self.trigger_configure()
+            self.trigger_activate()
+        elif authorised and op == "deactivate" and self.driver.active:
+            self.trigger_deactivate()
+        self.get_logger().info(f"control: {self.driver.last_control}")
+        self.publish_diagnostics()
 
 
 def make_node() -> StimulatorDriverNode:

@@ -10,19 +10,26 @@ Nothing unsafe leaves the gate, whatever the controller sends:
   output - a single corrupt packet must not drop a standing patient - but only until the
   watchdog expires; ``"zero"`` switches every channel off at once.
 * **Watchdog.**  No *valid* command for ``watchdog_s`` (default 0.1 s) of the caller's clock
-  (the node's clock, so sim time works) -> every channel zero, reported as tripped.  It is
-  evaluated on every :meth:`submit` and :meth:`tick`.  The next valid command clears it.  The
-  reference time is set by :meth:`reset` (activation); time running backwards (a restarted
-  sim clock) restarts the reference at the new time.
+  (the node's clock, so sim time works) -> every channel **ramps** to zero over
+  ``ramps.ramp_down_s`` (``fes_stimulator.ramps``; :meth:`tick` returns each ramp step),
+  reported as tripped.  It is evaluated on every :meth:`submit` and :meth:`tick`.  The next
+  valid command clears it and output ramps up again.  The reference time is set by
+  :meth:`reset` (activation); time running backwards (a restarted sim clock) restarts the
+  reference at the new time.
+* **Ramp up and rate of rise.**  Every output rises at most at ``rise_rate_max_us_per_s``; for
+  ``ramp_up_s`` after a start (:meth:`reset`), an e-stop reset or a watchdog recovery, at most
+  at ``pulse_width_max_us / ramp_up_s``.  Timed by command stamps (``fes_stimulator.ramps``).
 * **Emergency stop**, latched: :meth:`set_estop` (True) -> zero immediately and on every later
   command until :meth:`reset_estop` - which succeeds only once the estop input is released
   (the last :meth:`set_estop` was False).  A False estop input alone never resumes output.
+  The stop is immediate (no ramp); the resume ramps up.
 * **Update period.**  A valid command arriving less than ``limits.min_update_period_s`` after
   the last device update is *deferred*: counted, feeds the watchdog, but the output holds the
   previous update (the device could not take it).  Default period 0 (simulation).
 
 Every output of :meth:`submit` carries the stamp of the command it answers; output values are
-always either a command that passed :meth:`check` or all zeros.
+always a command that passed :meth:`check` with pulse widths lowered by a ramp or rise limit
+(never raised), or all zeros.
 """
 from __future__ import annotations
 
@@ -32,6 +39,7 @@ from typing import Callable
 
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems, zero_command
 from .limits import DeviceLimits
+from .ramps import RampParams, ramped_down, rise_limited
 
 ON_REJECT_CHOICES = ("hold", "zero")
 
@@ -97,6 +105,8 @@ class GateStatus:
     blocked: int = 0
     watchdog_trips: int = 0
     watchdog_tripped: bool = False
+    ramping_down: bool = False
+    rise_limited: int = 0
     estop_latched: bool = False
     estop_input: bool = False
     last_rejection: str = ""
@@ -112,12 +122,13 @@ class SafetyGate:
     limits: DeviceLimits; watchdog_s: longest gap between valid commands [s] (> 0);
     on_reject: "hold" or "zero" (see module docstring); extra_check: more reasons to reject
     (e.g. a backend's device-specific ``problems``).  Times are int nanoseconds of the
-    caller's clock.
+    caller's clock.  ramps: RampParams (ramp down, ramp up, rate of rise).
     """
 
     def __init__(self, limits: DeviceLimits | None = None, watchdog_s: float = 0.1,
                  on_reject: str = "hold",
-                 extra_check: Callable[[StimulationCommand], list[str]] | None = None) -> None:
+                 extra_check: Callable[[StimulationCommand], list[str]] | None = None,
+                 ramps: RampParams | None = None) -> None:
         if isinstance(watchdog_s, bool) or not isinstance(watchdog_s, (int, float)) \
                 or not math.isfinite(watchdog_s) or watchdog_s <= 0:
             raise ValueError(f"watchdog_s must be a finite number > 0 [s], got {watchdog_s!r}")
@@ -132,6 +143,13 @@ class SafetyGate:
         self._ref_ns: int | None = None      # last valid command (or reset) time
         self._last_update_ns: int | None = None
         self._output = zero_command(0)
+        self.ramps = ramps if ramps is not None else RampParams()
+        self._ramp_down_ns = round(self.ramps.ramp_down_s * 1e9)
+        self._ramp_up_ns = round(self.ramps.ramp_up_s * 1e9)
+        self._resume_pending = True                  # the first valid command starts a ramp up
+        self._resume_stamp: int | None = None
+        self._shaped_stamp = 0                       # stamp of the last rise-limited output
+        self._trip: tuple[int, StimulationCommand] | None = None   # (t_trip, output then): ramping down
 
     # -- pure check -------------------------------------------------------------------------
     def check(self, cmd: StimulationCommand) -> Verdict:
@@ -154,7 +172,7 @@ class SafetyGate:
     def status(self) -> GateStatus:
         s = self._status
         return GateStatus(**{**s.__dict__, "reasons_seen": dict(s.reasons_seen),
-                             "output_is_zero": self._output.is_zero(),
+                             "output_is_zero": self._output.is_zero(), "ramping_down": self._trip is not None,
                              "last_valid_ns": self._ref_ns if s.accepted else None})
 
     def reset(self, now_ns: int) -> StimulationCommand:
@@ -162,6 +180,8 @@ class SafetyGate:
         self._ref_ns = int(now_ns)
         self._last_update_ns = None
         self._status.watchdog_tripped = False
+        self._trip = None
+        self._resume_pending = True
         self._output = zero_command(int(now_ns))
         return self._output
 
@@ -173,8 +193,39 @@ class SafetyGate:
         return now_ns - self._ref_ns >= self.watchdog_ns
 
     def _zero(self, stamp_ns: int) -> StimulationCommand:
+        self._trip = None
         self._output = zero_command(stamp_ns)
         return self._output
+
+    def _ramp_output(self, now_ns: int, stamp_ns: int) -> StimulationCommand:
+        """The ramp-down output at now_ns (zero once the ramp is over), stamped stamp_ns."""
+        assert self._trip is not None
+        t_trip, start = self._trip
+        if now_ns - t_trip >= self._ramp_down_ns or start.is_zero():
+            return self._zero(stamp_ns)
+        pw = ramped_down(start.pulse_width_us, (now_ns - t_trip) / 1e9, self.ramps.ramp_down_s,
+                         self.limits.pulse_width_min_nonzero_us)
+        self._output = StimulationCommand(pw, start.frequency_hz, start.current_ma, stamp_ns)
+        return self._output
+
+    def _shaped(self, cmd: StimulationCommand, stamp: int) -> StimulationCommand:
+        """cmd with its pulse widths rise-limited from the last output (ramp up after a resume)."""
+        if self._resume_pending:
+            self._resume_pending = False
+            self._resume_stamp = stamp
+            self._shaped_stamp = stamp
+        rate = self.ramps.rise_rate_max_us_per_s
+        if self._resume_stamp is not None and stamp - self._resume_stamp < self._ramp_up_ns:
+            rate = min(rate, self.limits.pulse_width_max_us / self.ramps.ramp_up_s)
+        pw = rise_limited(cmd.pulse_width_us, self._output.pulse_width_us, (stamp - self._shaped_stamp) / 1e9,
+                          rate, self.limits.pulse_width_min_nonzero_us)
+        self._shaped_stamp = max(self._shaped_stamp, stamp)
+        if pw == cmd.pulse_width_us:
+            if type(cmd) is StimulationCommand and cmd.stamp_ns == stamp:
+                return cmd                 # immutable and valid: deliver it as it is
+            return StimulationCommand(cmd.pulse_width_us, cmd.frequency_hz, cmd.current_ma, stamp)
+        self._status.rise_limited += 1
+        return StimulationCommand(pw, cmd.frequency_hz, cmd.current_ma, stamp)
 
     def _reject(self, reasons: list[str], stamp_ns: int) -> None:
         s = self._status
@@ -200,9 +251,11 @@ class SafetyGate:
                               reasons=("emergency stop latched",) + tuple(reasons))
         if reasons:
             self._reject(reasons, stamp)
-            if self.on_reject == "zero" or self._expired(now_ns):
+            if self.on_reject == "zero":
                 self._trip_if_expired(now_ns)
                 out = self._zero(stamp)
+            elif self._trip_if_expired(now_ns) or self._trip is not None:
+                out = self._ramp_output(now_ns, stamp)
             else:
                 out = self._output.with_stamp(stamp)
                 self._output = out
@@ -211,6 +264,9 @@ class SafetyGate:
         s.accepted += 1
         self._ref_ns = now_ns
         s.watchdog_tripped = False
+        if self._trip is not None:           # recovery during the ramp down: ramp up from here
+            self._ramp_output(now_ns, stamp)
+            self._trip = None
         period_ns = self.limits.min_update_period_ns
         if (period_ns > 0 and self._last_update_ns is not None
                 and 0 <= now_ns - self._last_update_ns < period_ns):
@@ -218,24 +274,26 @@ class SafetyGate:
             self._output = self._output.with_stamp(stamp)
             return GateOutput(self._output, accepted=True, deferred=True)
         self._last_update_ns = now_ns
-        if type(cmd) is StimulationCommand and cmd.stamp_ns == stamp:
-            self._output = cmd             # immutable and valid: deliver it as it is
-        else:
-            self._output = StimulationCommand(cmd.pulse_width_us, cmd.frequency_hz, cmd.current_ma, stamp)
+        self._output = self._shaped(cmd, stamp)
         return GateOutput(self._output, accepted=True)
 
     def _trip_if_expired(self, now_ns: int) -> bool:
+        """Trip the watchdog if it expired (starts the ramp down); True when it trips now."""
         if self._expired(now_ns) and not self._status.watchdog_tripped:
             self._status.watchdog_tripped = True
             self._status.watchdog_trips += 1
+            self._resume_pending = True
+            assert self._ref_ns is not None
+            self._trip = (self._ref_ns + self.watchdog_ns, self._output)   # the ramp starts at the deadline
             return True
         return False
 
     def tick(self, now_ns: int) -> StimulationCommand | None:
-        """Watchdog check at now_ns: returns the zero output when it trips now, else None."""
+        """Watchdog check at now_ns: returns the output to deliver when the watchdog trips now
+        or its ramp down is in progress (the last ramp step is the zero output), else None."""
         now_ns = int(now_ns)
-        if self._trip_if_expired(now_ns):
-            return self._zero(now_ns)
+        if self._trip_if_expired(now_ns) or self._trip is not None:
+            return self._ramp_output(now_ns, now_ns)
         return None
 
     def set_estop(self, asserted: bool, now_ns: int) -> StimulationCommand | None:
@@ -247,6 +305,11 @@ class SafetyGate:
             return self._zero(int(now_ns))
         return None
 
+    def restore_latch(self) -> None:
+        """A latch persisted by an earlier driver (input unknown: taken as released)."""
+        self._status.estop_latched = True
+        self._zero(self._output.stamp_ns)
+
     def reset_estop(self) -> tuple[bool, str]:
         """Clear the latch if the estop input is released; returns (done, message)."""
         s = self._status
@@ -256,4 +319,5 @@ class SafetyGate:
             return False, "emergency stop input still asserted (publish false on fes/estop first)"
         s.estop_latched = False
         self._ref_ns = None  # watchdog restarts at the next submit/tick
-        return True, "emergency stop reset; output stays zero until the next valid command"
+        self._resume_pending = True
+        return True, "emergency stop reset; output stays zero until the next valid command, then ramps up"

@@ -69,6 +69,18 @@ class RosIsolation:
     def stop_all(self) -> dict:
         return self.group.stop_all(sigint_timeout_s=3.0, sigterm_timeout_s=1.0)
 
+    @property
+    def key_file(self) -> Path:
+        """This test's run key (fes_msgs_py.auth, mode 0600), made on first use."""
+        from fes_msgs_py.auth import new_key_file
+        path = self.log_dir / "auth.key"
+        return path if path.exists() else new_key_file(path)
+
+    @property
+    def key(self) -> bytes:
+        from fes_msgs_py.auth import load_key
+        return load_key(self.key_file)
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _kill_leftovers_at_session_end():

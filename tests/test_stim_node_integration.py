@@ -1,6 +1,7 @@
-"""The stimulator-driver node as a separate process: only valid pulses reach
+"""The stimulator-driver node as a separate process: only valid, authorised pulses reach
 stimulation/applied, rejections show in /diagnostics, the watchdog runs on sim time,
-the emergency stop latches, bad parameters fail at start.
+the emergency stop latches and survives a restart, only the key holder resets it, rogue
+publishers change nothing, bad parameters fail at start.
 
 Every test uses conftest's ``ros_domain`` (own ROS_DOMAIN_ID, localhost discovery) and its
 processes are stopped by PID at teardown, also on failure.
@@ -13,6 +14,7 @@ import time
 
 import pytest
 
+from fes_msgs_py import auth
 from fes_msgs_py import convert as c
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
@@ -25,22 +27,29 @@ from fes_stimulator.safety import command_problems
 MS = 1_000_000
 
 
-def start_driver(ros_domain, *params: str):
-    args = ["--ros-args", "-p", "diagnostics_period_s:=0.1"]
+#: Ramps too fast to matter, for the tests of limits, watchdog and e-stop (ramps: test_stim_ramps).
+INSTANT = ("ramp_down_s:=0.000001", "ramp_up_s:=0.000001", "rise_rate_max_us_per_s:=10000000.0")
+
+
+def start_driver(ros_domain, *params: str, name: str = "stim"):
+    args = ["--ros-args", "-p", "diagnostics_period_s:=0.1", "-p", f"auth_key_file:={ros_domain.key_file}",
+            "-p", f"estop_state_file:={ros_domain.log_dir / 'driver.estop'}"]
     for p in params:
         args += ["-p", p]
-    proc = ros_domain.start(python_module_argv("fes_stimulator.node", *args), name="stim")
+    proc = ros_domain.start(python_module_argv("fes_stimulator.node", *args), name=name)
     return proc
 
 
 class Probe:
     """Test-side rclpy node: publishes commands/clock/estop, records applied and diagnostics."""
 
-    def __init__(self, ctx):
+    def __init__(self, ctx, key: bytes | None = None):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from std_srvs.srv import Trigger
 
+        self.signer = auth.Signer(key, auth.COMMAND) if key is not None else None
+        self.sim_ns: int | None = None
+        self.control_signer = auth.Signer(key, auth.CONTROL) if key is not None else None
         self.node = rclpy.create_node("probe", context=ctx)
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
@@ -51,7 +60,7 @@ class Probe:
         self.diags: list = []
         self.node.create_subscription(c.JointState, T.STIM_APPLIED, self.applied.append, qos_for(T.STIM_APPLIED))
         self.node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS, self._on_diag, qos_for(T.DIAGNOSTICS))
-        self.reset_cli = self.node.create_client(Trigger, "/stimulator_driver/reset_estop")
+        self.control_pub = self.node.create_publisher(c.String, T.STIM_CONTROL, qos_for(T.STIM_CONTROL))
 
     def _on_diag(self, msg):
         for d in c.diagnostics_from_msg(msg):
@@ -75,18 +84,31 @@ class Probe:
                              timeout_s, proc)
         assert ok, f"driver not connected/active; output:\n{proc.output()}"
 
-    def send(self, cmd: StimulationCommand | None = None, msg=None):
-        self.cmd_pub.publish(msg if msg is not None else c.stim_command_msg(cmd))
+    def now_ns(self) -> int:
+        """The time the probe signs with: its wall clock, or the sim time it set (sim_ns)."""
+        return self.sim_ns if self.sim_ns is not None else self.node.get_clock().now().nanoseconds
+
+    def signed(self, msg):
+        """msg with the controller's tag (as fes-controller-node signs: the node clock's time)."""
+        cmd = c.stim_command_from_msg(msg, check=False)
+        msg.header.frame_id = auth.sign_stimulation(self.signer, cmd, self.now_ns())
+        return msg
+
+    def send(self, cmd: StimulationCommand | None = None, msg=None, sign: bool = True):
+        m = msg if msg is not None else c.stim_command_msg(cmd)
+        self.cmd_pub.publish(self.signed(m) if sign and self.signer is not None else m)
 
     def applied_with_stamp(self, t_ns):
         return [m for m in self.applied if c.time_to_ns(m.header.stamp) == t_ns]
 
-    def call_reset(self):
-        from std_srvs.srv import Trigger
-        assert self.reset_cli.wait_for_service(timeout_sec=3.0)
-        fut = self.reset_cli.call_async(Trigger.Request())
-        assert self.spin_until(fut.done, 3.0)
-        return fut.result()
+    def control(self, op: str, signer=None):
+        """Publish an operation on fes/stimulator_control; returns the driver's report of it."""
+        assert self.spin_until(lambda: self.control_pub.get_subscription_count() > 0, 3.0)
+        n = len(self.diags)
+        text = auth.control_text(signer or self.control_signer, op, time.time_ns())
+        self.control_pub.publish(c.control_msg(text))
+        assert self.spin_until(lambda: any(d.values.get("last_control", "").startswith(op) for d in self.diags[n:]), 3.0)
+        return next(d for d in self.diags[n:] if d.values.get("last_control", "").startswith(op)).values["last_control"]
 
     def close(self):
         self.ex.shutdown()
@@ -110,12 +132,13 @@ def raw(k: int, name=CHANNELS, pw=None, f=None, i=None):
 
 def test_driver_passes_only_valid_pulses(ros_domain, rclpy_context):
     t0 = time.monotonic()
-    proc = start_driver(ros_domain, "watchdog_s:=5.0")
-    probe = Probe(rclpy_context)
+    proc = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
     try:
         probe.wait_connected(proc)
         t_ready = time.monotonic() - t0
         marks = {}
+        probe.send(good(0, pw=0.0))              # consumes the start ramp
         sent = [
             ("valid", good(1)),
             ("nan", raw(2, pw=[math.nan, 0, 0, 0, 0])),
@@ -133,16 +156,18 @@ def test_driver_passes_only_valid_pulses(ros_domain, rclpy_context):
         assert probe.spin_until(lambda: all(probe.applied_with_stamp(t) for t in stamps), 5.0, proc), \
             f"missing applied stamps; got {[c.time_to_ns(m.header.stamp) for m in probe.applied]}\n{proc.output()}"
         # everything ever applied is valid under the device limits
+        plant_side = auth.Verifier(ros_domain.key, auth.APPLIED, 10.0, 10.0)
         for m in probe.applied:
             cmd = c.stim_command_from_msg(m)
             assert not command_problems(cmd, DeviceLimits()), (cmd, command_problems(cmd, DeviceLimits()))
+            assert auth.stimulation_problem(plant_side, cmd, c.auth_tag(m), probe.now_ns()) is None  # signed
         by = {c.time_to_ns(m.header.stamp): c.stim_command_from_msg(m) for m in probe.applied}
         assert by[stamps[0]].pulse_width_us == good(1).pulse_width_us
         for t in stamps[1:8]:  # rejected: held the last valid command
             assert by[t].pulse_width_us == good(1).pulse_width_us and by[t].current_ma == good(1).current_ma
         assert by[stamps[8]].pulse_width_us == good(9, 400.0).pulse_width_us
         # /diagnostics reports 7 rejections with a reason
-        seven = lambda: [d for d in probe.diags if (d.values.get("rejected"), d.values.get("accepted")) == ("7", "2")]  # noqa: E731
+        seven = lambda: [d for d in probe.diags if (d.values.get("rejected"), d.values.get("accepted")) == ("7", "3")]  # noqa: E731
         assert probe.spin_until(seven, 3.0, proc)
         d = seven()[-1]
         assert "frequency_hz[gluteal]" in d.values["last_rejection"]
@@ -157,15 +182,16 @@ def test_driver_passes_only_valid_pulses(ros_domain, rclpy_context):
         probe.send(good(10))
         assert probe.spin_until(lambda: probe.applied_with_stamp(100 * MS), 3.0, proc)
         assert c.stim_command_from_msg(probe.applied_with_stamp(100 * MS)[0]).is_zero()
-        assert not probe.call_reset().success
+        assert "refused" in probe.control("reset_estop")            # input still asserted
         probe.estop_pub.publish(c.estop_msg(False))
         assert probe.spin_until(lambda: any(x.values.get("estop_input") == "false" and x.values.get("estop_latched") == "true"
                                             for x in probe.diags[-3:]), 3.0, proc), \
             ([(x.values.get("estop_input"), x.values.get("estop_latched")) for x in probe.diags[-5:]], len(probe.diags), proc.running(), proc.output())
-        assert probe.call_reset().success
-        probe.send(good(11))
-        assert probe.spin_until(lambda: probe.applied_with_stamp(110 * MS), 3.0, proc)
-        assert not c.stim_command_from_msg(probe.applied_with_stamp(110 * MS)[0]).is_zero()
+        assert "done" in probe.control("reset_estop")
+        probe.send(good(11))                                           # resume: ramps up from zero
+        probe.send(good(12))
+        assert probe.spin_until(lambda: probe.applied_with_stamp(120 * MS), 3.0, proc)
+        assert not c.stim_command_from_msg(probe.applied_with_stamp(120 * MS)[0]).is_zero()
 
         marks["estop"] = time.monotonic() - t0
         # SIGINT: clean exit 0 with a final all-zero output
@@ -182,19 +208,21 @@ def test_driver_passes_only_valid_pulses(ros_domain, rclpy_context):
 
 
 def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
-    proc = start_driver(ros_domain, "use_sim_time:=true", "watchdog_s:=0.1")
-    probe = Probe(rclpy_context)
+    proc = start_driver(ros_domain, "use_sim_time:=true", "watchdog_s:=0.1", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
     try:
         probe.wait_connected(proc)
         assert probe.spin_until(lambda: probe.node.count_subscribers(T.CLOCK) > 0, 3.0, proc)
         probe.clock_pub.publish(c.clock_msg(1_000 * MS))
+        probe.sim_ns = 1_000 * MS                     # the probe signs on sim time, as the controller would
         probe.spin_until(lambda: False, 0.1)
+        probe.send(good(99))             # stamp 0.99 s: consumes the start ramp
         cmd = good(100)  # stamp 1.0 s
         probe.send(cmd)
         # (the jump of sim time from 0 to 1 s may trip the watchdog first: a zero stamped 1 s)
         assert probe.spin_until(lambda: any(not c.stim_command_from_msg(m).is_zero()
                                             for m in probe.applied_with_stamp(1_000 * MS)), 3.0, proc), proc.output()
-        assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values["accepted"] == "1", 3.0, proc)
+        assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values["accepted"] == "2", 3.0, proc)
         n_applied, n_diag = len(probe.applied), len(probe.diags)
         # wall time passes, sim time does not: no watchdog
         probe.spin_until(lambda: False, 0.4)
@@ -209,8 +237,8 @@ def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
         assert probe.spin_until(lambda: any(c.time_to_ns(m.header.stamp) > 1_000 * MS for m in probe.applied), 3.0, proc), \
             proc.output()
         late = [m for m in probe.applied if c.time_to_ns(m.header.stamp) > 1_000 * MS]
-        assert c.time_to_ns(late[0].header.stamp) == 1_200 * MS
-        assert c.stim_command_from_msg(late[0]).is_zero()
+        assert c.time_to_ns(late[-1].header.stamp) == 1_200 * MS
+        assert c.stim_command_from_msg(late[-1]).is_zero()
         assert probe.spin_until(lambda: any(d.values.get("watchdog_tripped") == "true" and d.level == c.DIAG_ERROR
                                             for d in probe.diags), 3.0, proc)
     finally:
@@ -224,7 +252,8 @@ def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
     ("watchdog_s:=fast", "watchdog_s: expected float"),   # an int (1) is accepted as 1.0 s
 ])
 def test_bad_parameters_fail_at_start(ros_domain, param, needle):
-    proc = ros_domain.start(python_module_argv("fes_stimulator.node", "--ros-args", "-p", param), name="stim-bad")
+    proc = ros_domain.start(python_module_argv("fes_stimulator.node", "--ros-args", "-p", param, "-p",
+                                               f"auth_key_file:={ros_domain.key_file}"), name="stim-bad")
     rc = proc.wait(10)
     out = proc.output()
     assert rc == 2, out

@@ -11,10 +11,20 @@ from fes_stimulator.backend import SimBackend, StimulatorBackend, make_backend
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems, zero_command
 from fes_stimulator.driver import ERROR, OK, WARN, StimulatorDriver
 from fes_stimulator.limits import DeviceLimits
+from fes_stimulator.ramps import RampParams
 from fes_stimulator.safety import SafetyGate, command_problems
 
 MS = 1_000_000
 GOOD = StimulationCommand.from_arrays([200, 300, 0, 100, 50], [30, 30, 0, 20, 50], [60, 80, 0, 40, 130], 0)
+#: Ramps too fast to matter: the tests of limits, watchdog and e-stop see each decision at once.
+INSTANT = RampParams(ramp_down_s=1e-9, ramp_up_s=1e-9, rise_rate_max_us_per_s=1e7)
+
+
+def started(gate: SafetyGate, now_ns: int = 0) -> SafetyGate:
+    """The gate reset at now_ns and its start ramp consumed by a zero command (one accepted)."""
+    gate.reset(now_ns)
+    assert gate.submit(zero_command(now_ns), now_ns).accepted
+    return gate
 
 
 def cmd(pw=None, f=None, i=None, stamp=0, channels=CHANNELS):
@@ -67,8 +77,7 @@ def test_zero_command_is_valid():
     (cmd(stamp=-1), r"stamp_ns"),
 ])
 def test_gate_rejects_whole_command(bad, match):
-    gate = SafetyGate()
-    gate.reset(0)
+    gate = started(SafetyGate(ramps=INSTANT))
     assert not gate.check(bad).accepted
     assert any(__import__("re").search(match, r) for r in gate.check(bad).reasons), gate.check(bad).reasons
     first = gate.submit(GOOD.with_stamp(10 * MS), 10 * MS)
@@ -79,7 +88,7 @@ def test_gate_rejects_whole_command(bad, match):
     assert out.output.pulse_width_us == GOOD.pulse_width_us and out.output.current_ma == GOOD.current_ma
     assert_safe(out.output)
     s = gate.status()
-    assert (s.accepted, s.rejected) == (1, 1) and s.last_rejection
+    assert (s.accepted, s.rejected) == (2, 1) and s.last_rejection
 
 
 def test_min_nonzero_pulse_width_rejected_not_raised():
@@ -90,9 +99,8 @@ def test_min_nonzero_pulse_width_rejected_not_raised():
 
 
 def test_on_reject_zero():
-    gate = SafetyGate(on_reject="zero")
-    gate.reset(0)
-    gate.submit(GOOD, 0)
+    gate = started(SafetyGate(on_reject="zero", ramps=INSTANT))
+    assert not gate.submit(GOOD.with_stamp(10 * MS), 1).output.is_zero()
     out = gate.submit(cmd(pw=[600] * 5, stamp=5), 1 * MS)
     assert out.output.is_zero() and out.output.stamp_ns == 5
 
@@ -117,26 +125,26 @@ def test_gate_constructor_validation():
 # ---------------------------------------------------------------------------- watchdog
 
 def test_watchdog_zeroes_after_timeout_and_recovers():
-    gate = SafetyGate(watchdog_s=0.1)
-    gate.reset(0)
-    gate.submit(GOOD, 0)
+    gate = started(SafetyGate(watchdog_s=0.1, ramps=INSTANT))
+    gate.submit(GOOD.with_stamp(10 * MS), 0)
     assert gate.tick(99 * MS) is None and not gate.output.is_zero()
-    z = gate.tick(100 * MS)
+    assert gate.tick(100 * MS) is not None      # trips: the ramp down starts from the output
+    z = gate.tick(101 * MS)                     # (INSTANT: over after 1 ns)
     assert z is not None and z.is_zero() and gate.output.is_zero()
     assert gate.tick(150 * MS) is None          # trips once
     s = gate.status()
     assert s.watchdog_tripped and s.watchdog_trips == 1
     # invalid commands do not feed the watchdog, and after expiry 'hold' gives zero
-    gate2 = SafetyGate(watchdog_s=0.1)
-    gate2.reset(0)
-    gate2.submit(GOOD, 0)
+    gate2 = started(SafetyGate(watchdog_s=0.1, ramps=INSTANT))
+    gate2.submit(GOOD.with_stamp(10 * MS), 0)
     for k in range(1, 20):
         out = gate2.submit(cmd(pw=[math.nan] * 5, stamp=k * 10 * MS), k * 10 * MS)
-        assert out.output.is_zero() == (k * 10 >= 100)
+        assert out.output.is_zero() == (k * 10 > 100)   # trips at 100 ms, INSTANT ramp over after
     assert gate2.status().watchdog_tripped
-    # a valid command clears it
+    # a valid command clears it; the output ramps up from zero (the next command is through)
     out = gate.submit(GOOD.with_stamp(200 * MS), 200 * MS)
-    assert out.accepted and not gate.status().watchdog_tripped and not out.output.is_zero()
+    assert out.accepted and not gate.status().watchdog_tripped and out.output.is_zero()
+    assert gate.submit(GOOD.with_stamp(210 * MS), 210 * MS).output.pulse_width_us == GOOD.pulse_width_us
 
 
 def test_watchdog_counts_from_reset_and_survives_clock_jump_back():
@@ -152,9 +160,8 @@ def test_watchdog_counts_from_reset_and_survives_clock_jump_back():
 # ------------------------------------------------------------------------------ estop
 
 def test_estop_latches_until_reset_after_release():
-    gate = SafetyGate()
-    gate.reset(0)
-    gate.submit(GOOD, 0)
+    gate = started(SafetyGate(ramps=INSTANT))
+    gate.submit(GOOD.with_stamp(10 * MS), 0)
     z = gate.set_estop(True, 1 * MS)
     assert z is not None and z.is_zero()
     out = gate.submit(GOOD.with_stamp(2 * MS), 2 * MS)
@@ -166,21 +173,23 @@ def test_estop_latches_until_reset_after_release():
     assert gate.status().estop_latched
     ok, _ = gate.reset_estop()
     assert ok and not gate.status().estop_latched
-    out = gate.submit(GOOD.with_stamp(5 * MS), 5 * MS)
-    assert out.accepted and not out.output.is_zero()
+    out = gate.submit(GOOD.with_stamp(5 * MS), 5 * MS)          # resume: ramps up from zero
+    assert out.accepted and out.output.is_zero()
+    assert gate.submit(GOOD.with_stamp(6 * MS), 6 * MS).output.pulse_width_us == GOOD.pulse_width_us
     assert gate.status().blocked == 2
 
 
 # ----------------------------------------------------------------------- update period
 
 def test_min_update_period_defers_not_rejects():
-    gate = SafetyGate(DeviceLimits(min_update_period_s=0.02), watchdog_s=0.1)
+    gate = SafetyGate(DeviceLimits(min_update_period_s=0.02), watchdog_s=0.1, ramps=INSTANT)
     gate.reset(0)
-    a = gate.submit(GOOD.with_stamp(0), 0)
-    b = gate.submit(cmd(pw=[100] * 5, stamp=10 * MS), 10 * MS)
+    assert gate.submit(zero_command(0), 0).output.is_zero()      # the start ramp
+    a = gate.submit(GOOD.with_stamp(20 * MS), 20 * MS)
+    b = gate.submit(cmd(pw=[100] * 5, stamp=30 * MS), 30 * MS)
     assert a.accepted and b.accepted and b.deferred
-    assert b.output.pulse_width_us == GOOD.pulse_width_us and b.output.stamp_ns == 10 * MS
-    c = gate.submit(cmd(pw=[100] * 5, stamp=20 * MS), 20 * MS)
+    assert b.output.pulse_width_us == GOOD.pulse_width_us and b.output.stamp_ns == 30 * MS
+    c = gate.submit(cmd(pw=[100] * 5, stamp=40 * MS), 40 * MS)
     assert not c.deferred and c.output.pulse_width_us == (100.0,) * 5
     assert gate.status().deferred == 1
 
@@ -218,7 +227,7 @@ def test_no_output_ever_violates_limits(evts, on_reject, limits):
         elif kind == "release":
             drv.on_estop(False, now)
         else:
-            drv.reset_estop()
+            drv.gate.reset_estop()
     drv.deactivate(now + 1)
     assert applied and applied[-1].is_zero() and backend.stopped
     for out in applied:
