@@ -284,7 +284,7 @@ class PlantLoop:
                 "inputs_rejected": sum(self.inputs_rejected.values()),
                 "last_input_rejection": self.last_input_rejection,
                 "device_timeouts": self.device_timeouts, "device_timeout_ticks": self.device_timeout_ticks,
-                "device_stopped": self._device_stopped}
+                "device_stopped": self._device_stopped, "started_monotonic_ns": self.started_wall_ns}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         rows = self._rows

@@ -61,3 +61,11 @@ def ramped_down(start_us: Sequence[float], elapsed_s: float, ramp_down_s: float,
     """Pulse widths elapsed_s into a linear ramp from start_us to 0 over ramp_down_s."""
     scale = max(0.0, 1.0 - max(0.0, elapsed_s) / ramp_down_s)
     return tuple(floored(p * scale, floor_us) for p in start_us)
+
+
+def with_pulse_widths(pw_us: Sequence[float], frequency_hz: Sequence[float], current_ma: Sequence[float]
+                      ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """(pw, f, i) with every channel a ramp brought to 0 us switched off entirely (0 Hz, 0 mA)."""
+    f = tuple(fk if p > 0 else 0.0 for p, fk in zip(pw_us, frequency_hz))
+    i = tuple(ik if p > 0 else 0.0 for p, ik in zip(pw_us, current_ma))
+    return tuple(pw_us), f, i

@@ -39,7 +39,7 @@ from typing import Callable
 
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems, zero_command
 from .limits import DeviceLimits
-from .ramps import RampParams, ramped_down, rise_limited
+from .ramps import RampParams, ramped_down, rise_limited, with_pulse_widths
 
 ON_REJECT_CHOICES = ("hold", "zero")
 
@@ -205,7 +205,7 @@ class SafetyGate:
             return self._zero(stamp_ns)
         pw = ramped_down(start.pulse_width_us, (now_ns - t_trip) / 1e9, self.ramps.ramp_down_s,
                          self.limits.pulse_width_min_nonzero_us)
-        self._output = StimulationCommand(pw, start.frequency_hz, start.current_ma, stamp_ns)
+        self._output = StimulationCommand(*with_pulse_widths(pw, start.frequency_hz, start.current_ma), stamp_ns)
         return self._output
 
     def _shaped(self, cmd: StimulationCommand, stamp: int) -> StimulationCommand:
@@ -225,7 +225,7 @@ class SafetyGate:
                 return cmd                 # immutable and valid: deliver it as it is
             return StimulationCommand(cmd.pulse_width_us, cmd.frequency_hz, cmd.current_ma, stamp)
         self._status.rise_limited += 1
-        return StimulationCommand(pw, cmd.frequency_hz, cmd.current_ma, stamp)
+        return StimulationCommand(*with_pulse_widths(pw, cmd.frequency_hz, cmd.current_ma), stamp)
 
     def _reject(self, reasons: list[str], stamp_ns: int) -> None:
         s = self._status

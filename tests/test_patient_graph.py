@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import numpy as np
@@ -58,4 +59,7 @@ def test_other_patient_through_launch_bag_and_report_equals_fes_sim(launch, tmp_
     got = rep["metrics"]
     got.pop("realtime_factor")
     assert rep["source"]["reference"]["from"] == "run_config seated_pose"
-    assert {k: (got[k], sim[k]) for k in sim if got[k] != sim[k]} == {}     # bit-identical
+    # equal; a body point the bag's joint angles are turned back into segment angles for (COM)
+    # may differ in the last bit (1e-16 m seen), so floats are compared to 1e-12 relative
+    assert {k: (got[k], sim[k]) for k in sim if got[k] != sim[k]
+            and not (isinstance(sim[k], float) and math.isclose(got[k], sim[k], rel_tol=1e-12))} == {}

@@ -260,3 +260,74 @@ def test_bad_parameters_fail_at_start(ros_domain, param, needle):
     assert "Traceback" not in out
     lines = [ln for ln in out.splitlines() if ln.startswith("fes-stimulator-driver: error:")]
     assert len(lines) == 1 and needle in lines[0], out
+
+
+def test_estop_latch_survives_a_driver_restart_and_only_the_key_resets_it(ros_domain, rclpy_context):
+    proc = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
+    try:
+        probe.wait_connected(proc)
+        probe.estop_pub.publish(c.estop_msg(True))
+        assert probe.spin_until(lambda: any(x.values.get("estop_latched") == "true" for x in probe.diags), 3.0, proc)
+        probe.estop_pub.publish(c.estop_msg(False))          # released, not reset
+        assert probe.spin_until(lambda: any(x.values.get("estop_input") == "false" for x in probe.diags[-2:]), 3.0, proc)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(5)
+        assert (ros_domain.log_dir / "driver.estop").exists()
+        probe.diags.clear()
+        proc2 = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT, name="stim2")
+        probe.wait_connected(proc2)
+        assert probe.diags[-1].values["estop_latched"] == "true" and probe.diags[-1].level == c.DIAG_ERROR
+        for k in range(1, 4):
+            probe.send(good(k))
+        assert probe.spin_until(lambda: len(probe.applied_with_stamp(30 * MS)) > 0, 3.0, proc2)
+        assert all(c.stim_command_from_msg(m).is_zero() for m in probe.applied)   # still stopped
+        wrong = auth.Signer(b"\x02" * 32, auth.CONTROL)
+        assert "refused: bad_mac" in probe.control("reset_estop", signer=wrong)
+        assert "done" in probe.control("reset_estop")
+        assert not (ros_domain.log_dir / "driver.estop").exists()
+        for k in range(4, 7):
+            probe.send(good(k))
+        assert probe.spin_until(lambda: len(probe.applied_with_stamp(60 * MS)) > 0, 3.0, proc2)
+        assert not c.stim_command_from_msg(probe.applied_with_stamp(60 * MS)[0]).is_zero()
+    finally:
+        probe.close()
+
+
+@pytest.mark.parametrize("kind", ["unsigned", "wrong_key", "replayed", "stale", "future"])
+def test_unauthorised_commands_never_reach_applied(ros_domain, rclpy_context, kind):
+    proc = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
+    try:
+        probe.wait_connected(proc)
+        probe.send(good(0, pw=0.0))
+        probe.send(good(1))
+        assert probe.spin_until(lambda: probe.applied_with_stamp(10 * MS), 3.0, proc)
+        n = 20
+        wrong = auth.Signer(b"\x03" * 32, auth.COMMAND)
+        recorded = probe.signed(c.stim_command_msg(good(2, pw=500.0)))
+        for k in range(n):
+            msg = c.stim_command_msg(good(100 + k, pw=500.0))
+            cmd = c.stim_command_from_msg(msg)
+            if kind == "unsigned":
+                probe.send(msg=msg, sign=False)
+            elif kind == "wrong_key":
+                msg.header.frame_id = auth.sign_stimulation(wrong, cmd, probe.now_ns())
+                probe.send(msg=msg, sign=False)
+            elif kind == "replayed":
+                probe.send(msg=recorded, sign=False)       # the same signed message again
+            else:
+                probe.sim_ns = probe.node.get_clock().now().nanoseconds + (-1 if kind == "stale" else 1) * 2_000_000_000
+                probe.send(msg=msg)
+            probe.spin_until(lambda: False, 0.02)           # paced: the driver's queue (depth 10) keeps every one
+        if kind == "replayed":
+            n -= 1                                          # its first copy is authorised
+        key = {"wrong_key": "bad_mac"}.get(kind, kind)
+        assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values.get(f"auth_rejected[{key}]") == str(n),
+                                5.0, proc), {k: v for k, v in probe.diags[-1].values.items() if "auth" in k}
+        probe.spin_until(lambda: False, 0.2)
+        pw500 = [m for m in probe.applied if max(m.position) >= 500.0]
+        assert len(pw500) == (1 if kind == "replayed" else 0), [list(m.position) for m in pw500]
+        assert probe.diags[-1].level == c.DIAG_WARN and "unauthorised" in probe.diags[-1].message
+    finally:
+        probe.close()

@@ -20,6 +20,7 @@ from fes_msgs_py.stimulation import StimulationCommand
 from fes_stimulator.driver import StimulatorDriver
 from fes_stimulator.limits import DeviceLimits
 from fes_stimulator.rehastim2 import DeviceTimeout, Rehastim2Backend, Rehastim2Settings, parse_electrodes
+from fes_stimulator.ramps import RampParams
 from fes_stimulator.safety import SafetyGate
 from fes_stimulator.sciencemode import DeviceError, frequency_policy
 
@@ -62,8 +63,10 @@ def backend_for(tmp_path):
 
 
 def cmd(pw, f=30.0, i=100.0) -> StimulationCommand:
+    """A command stamped now (the gate times its ramps by the stamps, as a controller's ticks)."""
     pw = list(pw)
-    return StimulationCommand.from_arrays(pw, [f if p > 0 else 0.0 for p in pw], [i if p > 0 else 0.0 for p in pw])
+    return StimulationCommand.from_arrays(pw, [f if p > 0 else 0.0 for p in pw], [i if p > 0 else 0.0 for p in pw],
+                                          now_ns())
 
 
 def on_device(out: StimulationCommand) -> dict[int, tuple[int, int]]:
@@ -144,11 +147,15 @@ def test_bad_settings_are_clear(tmp_path):
 
 # ---------------------------------------------------------------------- against the device
 
-def started_driver(fake, backend_for, watchdog_s=0.1, **params):
+#: Ramps too fast to matter (these tests follow each command to the electrodes).
+INSTANT = RampParams(ramp_down_s=1e-9, ramp_up_s=1e-9, rise_rate_max_us_per_s=1e7)
+
+
+def started_driver(fake, backend_for, watchdog_s=0.1, ramps=INSTANT, **params):
     b = backend_for(fake.port, **params)
     report = b.start()
     delivered: list[StimulationCommand] = []
-    drv = StimulatorDriver(SafetyGate(b.limits(DeviceLimits()), watchdog_s, extra_check=b.problems), b,
+    drv = StimulatorDriver(SafetyGate(b.limits(DeviceLimits()), watchdog_s, extra_check=b.problems, ramps=ramps), b,
                            on_output=delivered.append)
     drv.activate(now_ns())
     assert wait_for(lambda: b.counts["updates_sent"] == 1)      # the activation zero reached the device
@@ -196,7 +203,10 @@ def test_n_commands_in_same_pulses_out(fake, backend_for):
 
 
 def test_watchdog_and_estop_reach_the_device(fake, backend_for):
-    b, drv, delivered, _ = started_driver(fake, backend_for, watchdog_s=0.1)
+    ramp_down_s = 0.3
+    b, drv, delivered, _ = started_driver(fake, backend_for, watchdog_s=0.1,
+                                          ramps=RampParams(ramp_down_s=ramp_down_s, ramp_up_s=1e-9,
+                                                           rise_rate_max_us_per_s=1e7))
     period_ms = fake.main_interval_ms
 
     def stream(seconds):
@@ -212,11 +222,12 @@ def test_watchdog_and_estop_reach_the_device(fake, backend_for):
 
     t_last = stream(0.3)
     zero_at = None
-    while time.monotonic() - t_last < 0.5:       # the node's timer: ticks every watchdog_s / 5
+    while time.monotonic() - t_last < 0.7:       # the node's timer: ticks every watchdog_s / 5
         drv.on_tick(now_ns())
         zero_at = zero_at or fake.first_zero_after(t_last)
         time.sleep(0.02)
     watchdog_ms = 1000 * (fake.first_zero_after(t_last) - t_last)
+    ramp = [u for u in fake.updates if u.why == "update" and t_last < u.t <= t_last + 0.1 + ramp_down_s + 0.1]
     stream(0.2)
     t_estop = time.monotonic()
     drv.on_estop(True, now_ns())
@@ -224,9 +235,12 @@ def test_watchdog_and_estop_reach_the_device(fake, backend_for):
     estop_ms = 1000 * (fake.first_zero_after(t_estop) - t_estop)
     stream(0.1)                                   # latched: nothing but zero reaches the device
     time.sleep(0.05)
-    print(f"\nrehastim2 in-process: watchdog 100 ms -> device zero {watchdog_ms:.1f} ms after the last command "
-          f"(bound {100 + period_ms:.1f}); e-stop -> device zero {estop_ms:.1f} ms")
-    assert 100 <= watchdog_ms <= 100 + period_ms
+    print(f"\nrehastim2 in-process: watchdog 100 ms + ramp {1000 * ramp_down_s:.0f} ms -> device zero "
+          f"{watchdog_ms:.1f} ms after the last command in {len(ramp)} updates "
+          f"(bound {100 + 1000 * ramp_down_s + 20 + period_ms:.1f}); e-stop -> device zero {estop_ms:.1f} ms")
+    # pulses of 100-140 us fall below the device's 20-us floor (then 0) before the ramp's end
+    assert 100 + 1000 * ramp_down_s * (1 - 20 / 150) <= watchdog_ms <= 100 + 1000 * ramp_down_s + 20 + period_ms
+    assert len(ramp) >= 5                         # a ramp of updates, not one step
     assert estop_ms <= 20 + period_ms
     assert fake.output_at(-1) == {e: (0, 0) for e in fake.active}
     assert fake.out_of_limits == []
@@ -305,6 +319,8 @@ def test_example_calibration_loads_and_core_imports_no_ros_nor_pysciencemode():
 
 def test_refused_update_latches_and_the_output_goes_to_zero(fake, backend_for):
     b, drv, delivered, _ = started_driver(fake, backend_for, watchdog_s=0.1)
+    drv.on_command(cmd([0] * 5), now_ns())                     # the start ramp (INSTANT)
+    time.sleep(0.03)                                           # (the rise is timed by the stamps)
     drv.on_command(cmd([120] * 5), now_ns())
     assert wait_for(lambda: b.counts["updates_sent"] == 2)
     fake.refuse_updates = True

@@ -12,7 +12,7 @@ import time
 from fake_rehastim import FakeRehaStim2
 from fes_msgs_py import convert as c
 from fes_msgs_py.channels import CHANNELS
-from test_stim_node_integration import Probe, start_driver
+from test_stim_node_integration import INSTANT, Probe, start_driver
 from test_stim_rehastim2 import CAL, ELECTRODES, cmd, on_device, write_calibration
 
 WATCHDOG_MS = 100.0
@@ -20,13 +20,13 @@ WATCHDOG_MS = 100.0
 
 def rehastim2_params(port: str, calibration: str, *more: str) -> list[str]:
     return ["backend:=rehastim2", f"rehastim2.port:={port}", f"rehastim2.calibration_file:={calibration}",
-            f"rehastim2.electrodes:={ELECTRODES}", f"watchdog_s:={WATCHDOG_MS / 1000}", *more]
+            f"rehastim2.electrodes:={ELECTRODES}", f"watchdog_s:={WATCHDOG_MS / 1000}", *INSTANT, *more]
 
 
 def test_driver_process_drives_the_emulated_device(ros_domain, rclpy_context, tmp_path):
     fake = FakeRehaStim2()
     proc = start_driver(ros_domain, *rehastim2_params(fake.port, write_calibration(tmp_path / "cal.yaml")))
-    probe = Probe(rclpy_context)
+    probe = Probe(rclpy_context, ros_domain.key)
     try:
         probe.wait_connected(proc, timeout_s=15.0)
         assert "frequency 30 Hz -> main interval 33.5 ms (29.85 Hz" in proc.output()

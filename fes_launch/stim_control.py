@@ -1,0 +1,129 @@
+"""``fes-stim-control``: the authorised operator's commands to a running stimulator driver.
+
+    fes-stim-control --key-file RUN_DIR/auth.key [--domain-id N] {reset-estop,activate,deactivate}
+    fes-stim-control [--domain-id N] {estop,release}
+
+``estop`` / ``release`` publish on ``fes/estop`` (anyone may stop: no key; ``release`` alone
+never resumes).  The other operations are signed with the run's key (``fes_msgs_py.auth``) and
+published on ``fes/stimulator_control``; the driver's answer (its ``last_control`` in
+/diagnostics) is printed.  Discovery: localhost only, as ``fes-launch``.
+
+Exit codes: 0 done; 1 refused by the driver or no answer within ``--timeout``; 2 bad options
+or key file.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from fes_launch.processes import ros_env
+
+PROG = "fes-stim-control"
+SIGNED = {"reset-estop": "reset_estop", "activate": "activate", "deactivate": "deactivate"}
+UNSIGNED = {"estop": True, "release": False}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1])
+    ap.add_argument("operation", choices=sorted(SIGNED) + sorted(UNSIGNED))
+    ap.add_argument("--key-file", default="", help="the run's key (fes-launch: <log dir>/auth.key); "
+                    "required for reset-estop, activate, deactivate")
+    ap.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")),
+                    help="ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID or 0)")
+    ap.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the driver [s]")
+    return ap
+
+
+def _watch_controls(node) -> list[str]:
+    """The drivers' ``last_control`` reports in /diagnostics, appended as they arrive."""
+    from fes_msgs_py import convert
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.qos import qos_for
+
+    seen: list[str] = []
+
+    def on_diag(msg) -> None:
+        seen.extend(s.values.get("last_control", "") for s in convert.diagnostics_from_msg(msg)
+                    if s.name.startswith("stimulator_driver"))
+
+    node.create_subscription(convert.DiagnosticArray, T.DIAGNOSTICS, on_diag, qos_for(T.DIAGNOSTICS))
+    return seen
+
+
+def _answer(seen: list[str], ex, op: str, timeout_s: float) -> str:
+    """The driver's report of op ('' when none came within timeout_s)."""
+    n = len(seen)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+        hits = [s for s in seen[n:] if s.startswith(op)]
+        if hits:
+            return hits[-1]
+    return ""
+
+
+def _wait_matched(pub, ex, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+    return pub.get_subscription_count() > 0
+
+
+def run(args: argparse.Namespace) -> int:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fes_msgs_py import auth, convert
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.qos import qos_for
+
+    signer = None
+    if args.operation in SIGNED:
+        try:
+            signer = auth.Signer(auth.load_key(args.key_file), auth.CONTROL)
+        except ValueError as exc:
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            return 2
+    for k, v in ros_env(args.domain_id).items():
+        if k.startswith("ROS_") or k == "AMENT_PREFIX_PATH":
+            os.environ[k] = v
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    ctx = Context()
+    rclpy.init(args=[PROG], context=ctx, domain_id=args.domain_id)
+    try:
+        node = rclpy.create_node("fes_stim_control", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        if signer is None:
+            pub = node.create_publisher(convert.Bool, T.ESTOP, qos_for(T.ESTOP))
+            matched = _wait_matched(pub, ex, args.timeout)
+            pub.publish(convert.estop_msg(UNSIGNED[args.operation]))
+            pub.wait_for_all_acked(Duration(seconds=args.timeout))
+            print(f"{PROG}: {args.operation} published on {T.ESTOP}"
+                  + ("" if matched else " (no driver matched yet: latched for the next one)"))
+            return 0
+        op = SIGNED[args.operation]
+        seen = _watch_controls(node)
+        pub = node.create_publisher(convert.String, T.STIM_CONTROL, qos_for(T.STIM_CONTROL))
+        if not _wait_matched(pub, ex, args.timeout):
+            print(f"{PROG}: error: no stimulator driver on domain {args.domain_id} within {args.timeout:g} s",
+                  file=sys.stderr)
+            return 1
+        pub.publish(convert.control_msg(auth.control_text(signer, op, time.time_ns())))
+        answer = _answer(seen, ex, op, args.timeout)
+        print(f"{PROG}: {answer or 'no answer from the driver'}")
+        return 0 if ": done:" in answer else 1
+    finally:
+        ctx.try_shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
