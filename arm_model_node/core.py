@@ -1,11 +1,14 @@
-"""The arm node's logic without ROS: the arm model answering a shoulder state with a load of
-the same stamp, and the arm model built from the seated pose it is given."""
+"""The arm node's logic without ROS: the arm model answering a valid shoulder state with a load
+of the same stamp (bad ones rejected: ``fes_msgs_py.inputs``), and the arm model built from the
+seated pose it is given."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 from arm_model_node.arm import ArmModel
 from arm_model_node.reference import MinJerkReference, ReferenceParams
+from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
 from fes_msgs_py.seated import SeatedPose
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
 from fes_msgs_py.timebase import tick_seconds
@@ -21,14 +24,40 @@ def reference_from_seated_pose(pose: SeatedPose, params: ReferenceParams | None 
 
 
 class ArmCore:
-    """The arm node's logic: ShoulderState stamped t -> ShoulderLoad stamped t."""
+    """The arm node's logic: ShoulderState stamped t -> ShoulderLoad stamped t.
 
-    def __init__(self, arm: ArmModel) -> None:
+    Messages come through :meth:`on_shoulder_input`: a malformed or implausible shoulder_state
+    (also a stamp more than ``policy.max_stamp_skew_s`` from the node clock) is counted per
+    reason and never reaches the arm model, so no handle_wrench answers it; :meth:`status` is
+    ERROR after ``policy.sensor_timeout_s`` without a valid one.
+    """
+
+    def __init__(self, arm: ArmModel, policy: InputPolicy | None = None, start_steady_ns: int = 0) -> None:
         self.arm = arm
         self.answered = 0
         self.last_stamp_ns: int | None = None
+        policy = policy or InputPolicy()
+        self.shoulder_in = InputGuard("shoulder_state", _stamp, StampCheck(policy.max_stamp_skew_s, policy.sim_time),
+                                      policy, start_steady_ns)
+
+    def on_shoulder_input(self, item: Any, clock_ns: int, steady_ns: int) -> tuple[ShoulderLoad, int] | None:
+        """item: a decoded shoulder_state ((ShoulderState, stamp_ns)) or its InputError; clock_ns:
+        the node clock [ns], steady_ns: the steady clock [ns].  The load to publish, or None."""
+        return self.on_shoulder(*item) if self.shoulder_in.admit(item, clock_ns, steady_ns) else None
+
+    def status(self, steady_ns: int) -> tuple[int, str, dict[str, object]]:
+        """/diagnostics (level, message, values): the input guard's and the answer counts."""
+        level, message, values = combined_status([self.shoulder_in.status(steady_ns)],
+                                                 f"{self.answered} shoulder states answered")
+        return level, message, {"answered": self.answered,
+                                "last_stamp_ns": "-" if self.last_stamp_ns is None else self.last_stamp_ns,
+                                **values}
 
     def on_shoulder(self, state: ShoulderState, stamp_ns: int) -> tuple[ShoulderLoad, int]:
         self.answered += 1
         self.last_stamp_ns = stamp_ns
         return self.arm.load(tick_seconds(stamp_ns), state), stamp_ns
+
+
+def _stamp(item: tuple[ShoulderState, int]) -> int:
+    return item[1]

@@ -7,11 +7,22 @@ fes-launch computes it from the patient) or the patient's seated equilibrium, ex
 ``fes_sim.runner.run`` builds it.  Publishes ``/diagnostics``.  Stateless: a repeated
 stamp gets the same answer.
 
+Bad input is rejected, never answered (``docs/safety_inputs.md``): a shoulder_state that does
+not decode (NaN/inf, position/speed/rate out of range, not a planar unit quaternion, sec < 0 or
+nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` from the node clock is counted
+per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no
+handle_wrench is published for it.  The node clock is sim time in lockstep (use_sim_time true:
+stamps compared directly) and the wall clock in realtime, where the stamps (plant time since
+the start of the run, not wall time) are compared against wall clock - offset, the offset
+learned from the first accepted stamp and re-learned from each accepted one.  No valid
+shoulder_state for ``sensor_timeout_s`` (steady clock) is an ERROR.
+
 Run alone::
 
     fes-arm-model-node --ros-args -p velocity_input:=plain -p force_y_limit_n:=300.0
 
-Parameters: every field of ``ArmParams`` (limits and normalisers, > 0) and ``velocity_input``.
+Parameters: every field of ``ArmParams`` (limits and normalisers, > 0) and ``velocity_input``;
+``max_stamp_skew_s`` (1.0 s) and ``sensor_timeout_s`` (0.5 s).
 """
 from __future__ import annotations
 
@@ -30,6 +41,7 @@ from fes_msgs_py.seated import SeatedPose
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_plant_node.seated_pose import patient_seated_pose
 from fes_graph.diagnostics import DiagnosticsReporter
+from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ARM_NODE
 from fes_graph.params import Param, dataclass_from_params, declare_params
@@ -47,6 +59,7 @@ PARAMETERS: tuple[Param, ...] = tuple(
     *(Param(f"seated_{f.name}", 0.0, f"seated pose given: SeatedPose.{f.name} (fes_msgs_py/seated.py)", -10.0, 10.0)
       for f in fields(SeatedPose)),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    *INPUT_PARAMS,
 )
 
 
@@ -58,7 +71,8 @@ class ArmModelNode(Node):
         arm_params = dataclass_from_params(ArmParams, self.params)
         pose = (patient_seated_pose(patient_from_param(self.params).params) if self.params["seated_pose_from_patient"]
                 else dataclass_from_params(SeatedPose, self.params, "seated_"))
-        self.core = ArmCore(ArmModel(arm_params, reference_from_seated_pose(pose)))
+        self.core = ArmCore(ArmModel(arm_params, reference_from_seated_pose(pose)), input_policy(self, self.params),
+                            steady_ns())
         self._wrench_pub = self.publish_counts.counted(self, self.create_publisher(convert.WrenchStamped, T.HANDLE_WRENCH,
                                                                qos_for(T.HANDLE_WRENCH)))
         self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
@@ -68,12 +82,14 @@ class ArmModelNode(Node):
         self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")
 
     def _on_shoulder(self, msg) -> None:
-        self._wrench_pub.publish(convert.shoulder_load_msg(*self.core.on_shoulder(*convert.shoulder_state_from_msg(msg))))
+        self._send(self.core.on_shoulder_input(convert.decoded(convert.shoulder_state_from_msg, msg), *clocks(self)))
+
+    def _send(self, answer) -> None:
+        if answer is not None:
+            self._wrench_pub.publish(convert.shoulder_load_msg(*answer))
 
     def _status(self) -> tuple[int, str, dict]:
-        c = self.core
-        return convert.DIAG_OK, f"ready: {c.answered} shoulder states answered", {
-            "answered": c.answered, "last_stamp_ns": "-" if c.last_stamp_ns is None else c.last_stamp_ns}
+        return self.core.status(steady_ns())
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

@@ -1,10 +1,12 @@
-"""The controller node's logic without ROS: pairs ``joint_states`` and ``handle_wrench`` of one
-stamp, asks the strategy once per stamp and caches the answer."""
+"""The controller node's logic without ROS: rejects bad ``joint_states`` and ``handle_wrench``
+(``fes_msgs_py.inputs``), pairs the valid ones of one stamp, asks the strategy once per stamp
+and caches the answer."""
 from __future__ import annotations
 
 from typing import Any
 
 from fes_controller_node.strategy import Measurement, Strategy
+from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
 from fes_msgs_py.timebase import tick_seconds
@@ -19,9 +21,18 @@ class ControllerCore:
     republishes a tick nobody answered) gets the cached command again; stamps older than the
     last answered one are ignored (counted).  Partial pairs older than the newest answered
     stamp are dropped.
+
+    Inputs from messages come through :meth:`on_joints_input` / :meth:`on_load_input`: a
+    decoded value or the ``InputError`` of its decoder.  A malformed or implausible one (also a
+    stamp more than ``policy.max_stamp_skew_s`` from the node clock: ``StampCheck``) is counted
+    per reason and dropped before it reaches the pairing, the cache or the strategy, so a
+    far-future stamp never becomes the last answered one.  Only a valid input is answered (a
+    repeated stamp's cached answer too), so no command follows stale or invalid data;
+    :meth:`status` is ERROR after ``policy.sensor_timeout_s`` without valid joint_states (or,
+    for a strategy reading the handle load, without a valid handle_wrench).
     """
 
-    def __init__(self, strategy: Strategy) -> None:
+    def __init__(self, strategy: Strategy, policy: InputPolicy | None = None, start_steady_ns: int = 0) -> None:
         self.strategy = strategy
         self.needs_load = bool(strategy.uses_handle_load)
         self._joints: dict[int, tuple[tuple[float, float, float], tuple[float, float, float]]] = {}
@@ -30,6 +41,25 @@ class ControllerCore:
         self.answered = 0
         self.repeated = 0
         self.ignored = 0
+        policy = policy or InputPolicy()
+        stamps = StampCheck(policy.max_stamp_skew_s, policy.sim_time)   # one plant time base
+        self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns)
+        self.load_in = InputGuard("handle_wrench", _load_stamp, stamps, policy, start_steady_ns)
+
+    def on_joints_input(self, item: Any, clock_ns: int, steady_ns: int) -> StimulationCommand | None:
+        """item: a decoded joint_states (JointSample) or its InputError; clock_ns: the node
+        clock [ns], steady_ns: the steady clock [ns].  The command to publish, or None."""
+        return self.on_joints(item) if self.joints_in.admit(item, clock_ns, steady_ns) else None
+
+    def on_load_input(self, item: Any, clock_ns: int, steady_ns: int) -> StimulationCommand | None:
+        """item: a decoded handle_wrench ((ShoulderLoad, stamp_ns)) or its InputError."""
+        return self.on_load(*item) if self.load_in.admit(item, clock_ns, steady_ns) else None
+
+    def status(self, steady_ns: int) -> tuple[int, str, dict[str, object]]:
+        """/diagnostics (level, message, values): the input guards' and the answer counts."""
+        return combined_status([self.joints_in.status(steady_ns),
+                                self.load_in.status(steady_ns, required=self.needs_load)],
+                               f"strategy {self.strategy.name}, {self.answered} ticks answered")
 
     def on_joints(self, sample: Any) -> StimulationCommand | None:
         """sample: fes_msgs_py.convert.JointSample."""
@@ -66,3 +96,11 @@ class ControllerCore:
         self._joints = {s: v for s, v in self._joints.items() if s > stamp}
         self._loads = {s: v for s, v in self._loads.items() if s > stamp}
         return cmd
+
+
+def _joint_stamp(sample: Any) -> int:
+    return int(sample.stamp_ns)
+
+
+def _load_stamp(item: tuple[ShoulderLoad, int]) -> int:
+    return item[1]

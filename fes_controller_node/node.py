@@ -6,9 +6,24 @@ t_s = t_k * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 
 channels, as ``fes_sim.runner``).  A repeated stamp gets the cached answer (a stateful strategy
 is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_controller_node.core.ControllerCore``.
 
+Bad input is rejected, never answered (``docs/safety_inputs.md``): a joint_states or
+handle_wrench that does not decode (NaN/inf, names not exactly ankle/knee/hip in order, wrong
+lengths, |phi| > pi, rates or loads out of range, sec < 0 or nanosec >= 1e9) or whose stamp is
+more than ``max_stamp_skew_s`` from the node clock is counted per reason in /diagnostics
+(``joint_states_rejected_<reason>``, WARN while recent) and never reaches the strategy.  The
+node clock: in lockstep (use_sim_time true) sim time from the plant's /clock, against which
+the stamps (plant time) are compared directly; in realtime (use_sim_time false) the stamps
+are plant time since the start of the run, not wall time, so they are compared against
+wall clock - offset, the offset (wall - stamp) learned from the first accepted stamp and
+re-learned from each accepted one (this follows the start handshake's republished tick 0; a
+jump beyond the skew is rejected).  No valid joint_states for ``sensor_timeout_s`` (steady
+clock) is an ERROR ("no valid joint_states for X s"); no command is published until valid
+input returns (the stimulator driver's watchdog ramps stimulation down meanwhile).
+
 Run alone::
 
-    fes-controller-node --ros-args -p strategy:=pdmr -p rate_hz:=100
+    fes-controller-node --ros-args -p strategy:=pdmr -p rate_hz:=100 -p max_stamp_skew_s:=1.0 \
+        -p sensor_timeout_s:=0.5
 """
 from __future__ import annotations
 
@@ -25,6 +40,7 @@ from fes_graph.counting import PublishCounts
 from fes_msgs_py.qos import qos_for
 from fes_controller_node.core import ControllerCore
 from fes_graph.diagnostics import DiagnosticsReporter
+from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import CONTROLLER_NODE
 from fes_graph.params import ConfigError, Param, declare_params, one_line, params_from_dataclass
@@ -38,6 +54,7 @@ PARAMETERS: tuple[Param, ...] = (
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
+    *INPUT_PARAMS,
 ) + tuple(p for s in registry().values() if s.options is not None
           for p in params_from_dataclass(s.options, f"{s.name}_"))
 
@@ -60,7 +77,7 @@ class ControllerNode(Node):
             warm_up(self.params["strategy"], **kwargs)  # before we can be matched
         except (ValueError, ImportError) as exc:
             raise ConfigError(f"strategy {self.params['strategy']}: {one_line(exc)}") from None
-        self.core = ControllerCore(strategy)
+        self.core = ControllerCore(strategy, input_policy(self, self.params), steady_ns())
         self._cmd_pub = self.publish_counts.counted(self, self.create_publisher(convert.JointState, T.STIM_COMMAND,
                                                             qos_for(T.STIM_COMMAND)))
         self._ctl_subs = [
@@ -73,10 +90,10 @@ class ControllerNode(Node):
         self.get_logger().info(f"ready: strategy={strategy.name} rate_hz={self.params['rate_hz']:g}")
 
     def _on_joints(self, msg) -> None:
-        self._send(self.core.on_joints(convert.joint_state_from_msg(msg)))
+        self._send(self.core.on_joints_input(convert.decoded(convert.joint_state_from_msg, msg), *clocks(self)))
 
     def _on_wrench(self, msg) -> None:
-        self._send(self.core.on_load(*convert.shoulder_load_from_msg(msg)))
+        self._send(self.core.on_load_input(convert.decoded(convert.shoulder_load_from_msg, msg), *clocks(self)))
 
     def _send(self, cmd) -> None:
         if cmd is not None:
@@ -84,9 +101,9 @@ class ControllerNode(Node):
 
     def _status(self) -> tuple[int, str, dict]:
         c = self.core
-        return convert.DIAG_OK, f"ready: strategy {c.strategy.name}, {c.answered} ticks answered", {
-            "strategy": c.strategy.name, "answered": c.answered, "repeated": c.repeated,
-            "ignored_old_stamps": c.ignored}
+        level, message, inputs = c.status(steady_ns())
+        return level, message, {"strategy": c.strategy.name, "answered": c.answered, "repeated": c.repeated,
+                                "ignored_old_stamps": c.ignored, **inputs}
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

@@ -1,7 +1,9 @@
 """The only place where core values become ROS messages and back (mappings: ``topics``).
 
 ``*_msg(...)`` build messages from core values; ``*_from_msg(msg)`` decode and validate them,
-raising ``ValueError`` naming the field and the value (``validate``).  Times are int
+raising ``validate.InputError`` (a ``ValueError``) naming the field and the value, with the
+reason a node counts (``validate.REASONS``); :func:`decoded` turns that into a return value for
+the nodes' input callbacks.  Times are int
 nanoseconds everywhere (``stamp_ns``); :func:`seconds_to_ns` is the one float -> time step
 (``round(t_s * 1e9)``), so a tick time never drifts.
 """
@@ -9,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -57,9 +59,9 @@ def ns_to_time(t_ns: int) -> Time:
 def time_to_ns(msg: Time) -> int:
     """builtin_interfaces/Time -> int ns, exact; negative or malformed times raise."""
     if msg.sec < 0:
-        raise ValueError(f"stamp.sec must be >= 0, got {msg.sec!r}")
+        raise v.InputError(f"stamp.sec must be >= 0, got {msg.sec!r}", "stamp")
     if not 0 <= msg.nanosec < NS_PER_S:
-        raise ValueError(f"stamp.nanosec must be in [0, 1e9), got {msg.nanosec!r}")
+        raise v.InputError(f"stamp.nanosec must be in [0, 1e9), got {msg.nanosec!r}", "stamp")
     return int(msg.sec) * NS_PER_S + int(msg.nanosec)
 
 
@@ -77,6 +79,21 @@ def clock_msg(t_ns: int) -> Clock:
 
 def clock_from_msg(msg: Clock) -> int:
     return time_to_ns(msg.clock)
+
+
+# -------------------------------------------------------------------------------- decoding
+
+_Decoded = TypeVar("_Decoded")
+
+
+def decoded(decode: Callable[[Any], _Decoded], msg: Any) -> _Decoded | v.InputError:
+    """``decode(msg)`` (a ``*_from_msg``), or the ``InputError`` it raised (reason ``invalid`` for
+    any other ValueError): an input callback hands either to its node's core, which counts the
+    rejection (never raises for message content)."""
+    try:
+        return decode(msg)
+    except ValueError as exc:
+        return v.as_input_error(exc)
 
 
 # ---------------------------------------------------------------------------------- joints
@@ -109,7 +126,10 @@ def joint_state_msg(angles_rad: Sequence[float], rates_rad_s: Sequence[float], s
 
 
 def joint_state_from_msg(msg: JointState) -> JointSample:
-    """Decode joint_states; names must be exactly ('ankle', 'knee', 'hip')."""
+    """Decode joint_states; names must be exactly ('ankle', 'knee', 'hip') in this order (no
+    unknown, missing or duplicated name), position and velocity 3 values each, effort empty or
+    3 values, every value finite, |phi| <= pi, |phi_dot| <= 100 rad/s, |moment| <= 2000 N m,
+    stamp sec >= 0 and nanosec < 1e9."""
     v.names_equal("joint_states.name", msg.name, JOINTS)
     ang = v.array("joint_states.position", msg.position, 3, JOINTS,
                   lo=-v.JOINT_ANGLE_MAX_RAD, hi=v.JOINT_ANGLE_MAX_RAD, unit="rad")
@@ -187,11 +207,12 @@ def shoulder_state_from_msg(msg: Odometry) -> tuple[ShoulderState, int]:
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
     qx, qy, qz, qw = (v.finite(f"shoulder_state.pose.orientation.{n}", getattr(q, n)) for n in "xyzw")
     if abs(qx) > v.QUATERNION_TOL or abs(qy) > v.QUATERNION_TOL:
-        raise ValueError(f"shoulder_state.pose.orientation must be a rotation about z only, "
-                         f"got x={qx!r}, y={qy!r}")
+        raise v.InputError(f"shoulder_state.pose.orientation must be a rotation about z only, "
+                           f"got x={qx!r}, y={qy!r}", "orientation")
     norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if abs(norm - 1.0) > v.QUATERNION_TOL:
-        raise ValueError(f"shoulder_state.pose.orientation must be a unit quaternion, got norm {norm!r}")
+        raise v.InputError(f"shoulder_state.pose.orientation must be a unit quaternion, got norm {norm!r}",
+                           "orientation")
     theta3 = _trunk_from_quaternion(qz, qw)
     state = ShoulderState(
         x_m=v.abs_max("shoulder_state.pose.position.x", p.x, v.SHOULDER_POSITION_MAX_M, "m"),

@@ -1,6 +1,7 @@
 """Checks applied to every value coming in from a message (no ROS imports).
 
-Each check raises ``ValueError`` naming the field and the offending value; nothing is clamped.
+Each check raises :class:`InputError` (a ``ValueError``) naming the field and the offending
+value, with a one-word ``reason`` (:data:`REASONS`) that the nodes count; nothing is clamped.
 The plausibility ranges below catch unit mistakes (degrees for radians, mm for m) and
 corrupt data; they are far outside anything a standing-up movement produces.
 """
@@ -21,14 +22,38 @@ MUSCLE_FORCE_MAX_N = 100000.0          # muscle force [N], >= 0
 QUATERNION_TOL = 1e-6                  # planar rotation about z: |qx|, |qy|, |norm - 1|
 TIME_SEC_MAX = 2**31 - 1               # builtin_interfaces/Time.sec is int32
 
+#: Why an input was rejected (the nodes count each; ``docs/safety_inputs.md``):
+#: not_a_number (not convertible to float), nan_or_inf, names (joint/channel names not exactly the
+#: expected ones in order), lengths (wrong number of values), range (outside the plausibility range
+#: above), orientation (not a planar unit quaternion), stamp (malformed: sec < 0, nanosec >= 1e9),
+#: stamp_far (well formed but too far from the receiving node's clock), invalid (any other
+#: ValueError of a decoder).
+REASONS: tuple[str, ...] = ("not_a_number", "nan_or_inf", "names", "lengths", "range", "orientation",
+                            "stamp", "stamp_far", "invalid")
+
+
+class InputError(ValueError):
+    """A malformed or implausible value from a message; ``reason`` is one of :data:`REASONS`."""
+
+    def __init__(self, message: str, reason: str) -> None:
+        if reason not in REASONS:
+            raise ValueError(f"InputError reason must be one of {', '.join(REASONS)}, got {reason!r}")
+        super().__init__(message)
+        self.reason = reason
+
+
+def as_input_error(exc: ValueError) -> InputError:
+    """exc itself if it is an InputError, else an InputError of reason ``invalid`` with its message."""
+    return exc if isinstance(exc, InputError) else InputError(str(exc), "invalid")
+
 
 def finite(field: str, value: Any) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{field} must be a number, got {value!r}") from None
+        raise InputError(f"{field} must be a number, got {value!r}", "not_a_number") from None
     if not math.isfinite(v):
-        raise ValueError(f"{field} must be finite, got {v!r}")
+        raise InputError(f"{field} must be finite, got {v!r}", "nan_or_inf")
     return v
 
 
@@ -36,7 +61,7 @@ def in_range(field: str, value: Any, lo: float, hi: float, unit: str = "") -> fl
     v = finite(field, value)
     if not lo <= v <= hi:
         u = f" {unit}" if unit else ""
-        raise ValueError(f"{field} must be in [{lo:g}, {hi:g}]{u}, got {v!r}")
+        raise InputError(f"{field} must be in [{lo:g}, {hi:g}]{u}, got {v!r}", "range")
     return v
 
 
@@ -49,8 +74,8 @@ def array(field: str, values: Iterable[Any], n: int, names: Sequence[str] | None
     """n finite values in [lo, hi]; element names (e.g. joints) label the error."""
     vals = list(values)
     if len(vals) != n:
-        raise ValueError(f"{field} must have {n} values (one per {'/'.join(names) if names else 'entry'}), "
-                         f"got {len(vals)}: {vals!r}")
+        raise InputError(f"{field} must have {n} values (one per {'/'.join(names) if names else 'entry'}), "
+                         f"got {len(vals)}: {vals!r}", "lengths")
     out = []
     for k, v in enumerate(vals):
         label = f"{field}[{names[k] if names else k}]"
@@ -62,12 +87,12 @@ def array(field: str, values: Iterable[Any], n: int, names: Sequence[str] | None
 def names_equal(field: str, got: Iterable[str], expected: Sequence[str]) -> None:
     names = list(got)
     if names != list(expected):
-        raise ValueError(f"{field} must be {list(expected)} in this order, got {names!r}")
+        raise InputError(f"{field} must be {list(expected)} in this order, got {names!r}", "names")
 
 
 def stamp_ns(field: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{field} must be an int [ns], got {value!r}")
+        raise InputError(f"{field} must be an int [ns], got {value!r}", "stamp")
     if not 0 <= value <= TIME_SEC_MAX * 10**9 + 999_999_999:
-        raise ValueError(f"{field} must be in [0, {TIME_SEC_MAX}.999999999 s] as ns, got {value!r}")
+        raise InputError(f"{field} must be in [0, {TIME_SEC_MAX}.999999999 s] as ns, got {value!r}", "stamp")
     return value

@@ -1,0 +1,362 @@
+"""Nodes survive bad input (controller, arm model; ``docs/safety_inputs.md``).
+
+Core level (no ROS processes): every malformed or implausible joint_states, handle_wrench and
+shoulder_state is rejected, counted under its reason, never reaches the strategy / arm model,
+and the next valid message gets the answer an undisturbed core gives; a far-future stamp does
+not silence the controller; the sensor timeout is an ERROR.  A property test fuzzes
+joint_states.  ROS level: a real ``fes-controller-node`` process is fed the malformed messages
+and stays up, reports the counts in /diagnostics and answers only the valid ones.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from builtin_interfaces.msg import Time
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from arm_model_node.arm import ArmModel, ArmParams
+from arm_model_node.core import ArmCore
+from arm_model_node.reference import MinJerkReference
+from fes_controller_node.core import ControllerCore
+from fes_controller_node.strategy import Stimulation
+from fes_msgs_py import convert as c
+from fes_msgs_py.inputs import InputPolicy
+from fes_msgs_py.joints import JOINTS
+from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
+from fes_msgs_py.validate import REASONS
+
+MS = 1_000_000
+S = 1_000 * MS
+T1, T2 = 5 * S, 5 * S + 20 * MS          # two valid ticks [ns]
+WALL0 = 1_000 * S                        # realtime: the node's wall clock at stamp 0 [ns]
+POS, VEL = (0.1, 1.2, -1.3), (0.0, 0.5, 0.2)
+
+
+class Spy:
+    """A stateful strategy whose answer depends on the measurement and on how often it was asked
+    (a bad message reaching it changes every later answer)."""
+
+    name = "spy"
+
+    def __init__(self, uses_handle_load: bool = False) -> None:
+        self.uses_handle_load = uses_handle_load
+        self.calls: list = []
+
+    def command(self, m) -> Stimulation:
+        self.calls.append(m)
+        pw = 100.0 + 50.0 * m.joint_angle_rad[1] + 10.0 * m.joint_rate_rad_s[2] + len(self.calls) \
+            + 0.01 * m.handle.force_y_n
+        return Stimulation(np.full(5, pw), np.full(5, 30.0))
+
+
+def _clock(stamp_ns: int, sim_time: bool) -> int:
+    """The node clock [ns] when a message stamped stamp_ns arrives on time."""
+    return stamp_ns if sim_time else WALL0 + stamp_ns
+
+
+def joints_msg(stamp_ns: int = T1, names=JOINTS, pos=POS, vel=VEL, eff=(), sec: int | None = None,
+               nanosec: int | None = None) -> c.JointState:
+    msg = c.JointState()
+    msg.header.stamp = c.ns_to_time(stamp_ns) if sec is None else Time(sec=sec, nanosec=nanosec)
+    msg.name, msg.position, msg.velocity, msg.effort = list(names), list(pos), list(vel), list(eff)
+    return msg
+
+
+BAD = 5 * S + 7 * MS    # the stamp of a bad message: between the valid ticks (answered if it leaked)
+NAN, INF = math.nan, math.inf
+MALFORMED_JOINTS = [
+    ("nan_position", dict(pos=(0.1, NAN, -1.3)), "nan_or_inf"),
+    ("nan_velocity", dict(vel=(NAN, 0.5, 0.2)), "nan_or_inf"),
+    ("plus_inf", dict(pos=(INF, 1.2, -1.3)), "nan_or_inf"),
+    ("minus_inf", dict(vel=(0.0, -INF, 0.2)), "nan_or_inf"),
+    ("nan_effort", dict(eff=(1.0, NAN, 2.0)), "nan_or_inf"),
+    ("names_reordered", dict(names=("knee", "ankle", "hip")), "names"),
+    ("unknown_name", dict(names=("ankle", "knee", "elbow")), "names"),
+    ("missing_name", dict(names=("ankle", "knee")), "names"),
+    ("duplicated_name", dict(names=("ankle", "knee", "knee")), "names"),
+    ("position_too_short", dict(pos=(0.1, 1.2)), "lengths"),
+    ("velocity_too_long", dict(vel=(0.0, 0.5, 0.2, 0.3)), "lengths"),
+    ("velocity_empty", dict(vel=()), "lengths"),
+    ("effort_wrong_length", dict(eff=(1.0, 2.0)), "lengths"),
+    ("angle_beyond_pi", dict(pos=(0.1, 1.2, -3.2)), "range"),
+    ("angle_in_degrees", dict(pos=(5.7, 68.8, -74.5)), "range"),
+    ("rate_too_high", dict(vel=(0.0, 150.0, 0.2)), "range"),
+    ("effort_too_large", dict(eff=(0.0, 1e5, 0.0)), "range"),
+    ("nanosec_1e9", dict(sec=5, nanosec=1_000_000_000), "stamp"),
+    ("negative_sec", dict(sec=-1, nanosec=0), "stamp"),
+    ("far_future_stamp", dict(stamp_ns=BAD + 1_000 * S), "stamp_far"),
+    ("far_past_stamp", dict(stamp_ns=BAD - 3 * S), "stamp_far"),
+]
+
+
+def _controller(sim_time: bool, uses_handle_load: bool = False) -> tuple[ControllerCore, Spy]:
+    spy = Spy(uses_handle_load)
+    return ControllerCore(spy, InputPolicy(sim_time=sim_time), start_steady_ns=0), spy
+
+
+def _feed(core: ControllerCore, msg, clock_ns: int, steady_ns: int = 0):
+    return core.on_joints_input(c.decoded(c.joint_state_from_msg, msg), clock_ns, steady_ns)
+
+
+@pytest.mark.parametrize("sim_time", [True, False], ids=["lockstep", "realtime"])
+@pytest.mark.parametrize("kwargs, reason", [(k, r) for _, k, r in MALFORMED_JOINTS],
+                         ids=[n for n, _, _ in MALFORMED_JOINTS])
+def test_malformed_joint_states_are_rejected_counted_and_leave_the_strategy_alone(kwargs, reason, sim_time):
+    assert len(MALFORMED_JOINTS) >= 14
+    core, spy = _controller(sim_time)
+    ref, ref_spy = _controller(sim_time)
+    assert _feed(core, joints_msg(T1), _clock(T1, sim_time)) == _feed(ref, joints_msg(T1), _clock(T1, sim_time))
+    bad = {"stamp_ns": BAD, **kwargs}
+    assert _feed(core, joints_msg(**bad), _clock(BAD, sim_time)) is None
+    assert core.joints_in.rejected == {r: int(r == reason) for r in REASONS}
+    assert core.joints_in.last_rejection.startswith(f"{reason}: ")
+    assert len(spy.calls) == 1 and core.answered == 1
+    cmd, expected = (_feed(k, joints_msg(T2), _clock(T2, sim_time)) for k in (core, ref))
+    assert cmd is not None and cmd == expected and cmd.stamp_ns == T2
+    assert [m.t_s for m in spy.calls] == [m.t_s for m in ref_spy.calls]
+
+
+@pytest.mark.parametrize("sim_time", [True, False], ids=["lockstep", "realtime"])
+def test_a_far_future_stamp_does_not_silence_the_controller(sim_time):
+    core, spy = _controller(sim_time)
+    assert _feed(core, joints_msg(T1), _clock(T1, sim_time)) is not None
+    far = T1 + 10_000 * S
+    assert _feed(core, joints_msg(far), _clock(T1 + 10 * MS, sim_time)) is None
+    for k in range(1, 4):                                     # the next normal ticks are answered
+        t = T1 + k * 20 * MS
+        cmd = _feed(core, joints_msg(t), _clock(t, sim_time))
+        assert cmd is not None and cmd.stamp_ns == t
+    assert core.joints_in.rejected["stamp_far"] == 1 and core.ignored == 0 and len(spy.calls) == 4
+
+
+def test_stamp_skew_limits_in_lockstep_and_realtime():
+    core, _ = _controller(True)
+    assert _feed(core, joints_msg(T1 + S), T1) is not None              # exactly max skew ahead
+    assert _feed(core, joints_msg(T1 + S + 40 * MS), T1) is None        # beyond it
+    rt, _ = _controller(False)
+    assert _feed(rt, joints_msg(T1), 123 * S) is not None               # the first stamp sets the offset
+    # the start handshake: tick T1 again 0.5 s later (accepted: re-learns the offset), then T2
+    assert _feed(rt, joints_msg(T1), 123 * S + 500 * MS) is not None
+    assert _feed(rt, joints_msg(T2), 123 * S + 520 * MS) is not None
+    assert _feed(rt, joints_msg(T2 + 1_500 * MS), 123 * S + 540 * MS) is None   # 1.5 s ahead
+    assert "ahead of" in rt.joints_in.last_rejection and "learned offset" in rt.joints_in.last_rejection
+
+
+def test_a_repeated_stamp_gets_the_cached_answer_only_when_valid():
+    core, spy = _controller(True)
+    cmd = _feed(core, joints_msg(T1), T1)
+    assert _feed(core, joints_msg(T1, pos=(NAN, 1.2, -1.3)), T1) is None
+    assert _feed(core, joints_msg(T1), T1) is cmd and len(spy.calls) == 1 and core.repeated == 1
+
+
+def test_diagnostics_warn_on_recent_rejections_and_error_on_sensor_timeout():
+    core, _ = _controller(True)
+    level, message, values = core.status(100 * MS)
+    assert level == 0 and values["joint_states_rejected"] == 0 and values["joint_states_last_rejection"] == "-"
+    _feed(core, joints_msg(T1), T1, steady_ns=200 * MS)
+    _feed(core, joints_msg(T1, pos=(0.1, 1.2, 9.0)), T1, steady_ns=300 * MS)
+    level, message, values = core.status(400 * MS)
+    assert level == 1 and "1 joint_states rejected, last range: joint_states.position[hip]" in message
+    assert values["joint_states_rejected"] == 1 and values["joint_states_rejected_range"] == 1
+    level, message, _ = core.status(200 * MS + 600 * MS)               # 0.6 s without valid input
+    assert level == 2 and message.startswith("no valid joint_states for 0.6 s")
+    _feed(core, joints_msg(T2), T2, steady_ns=900 * MS)               # valid input returns
+    assert core.status(1_000 * MS)[0] == 1                            # the rejection is still recent
+    assert core.status(5_400 * MS)[0] == 2                            # silent again
+    fresh, _ = _controller(True)
+    assert fresh.status(600 * MS)[1].startswith("no valid joint_states for 0.6 s (none yet)")
+
+
+def _wrench(stamp_ns: int, fy: float = 100.0, tz: float = 0.0) -> c.WrenchStamped:
+    msg = c.shoulder_load_msg(ShoulderLoad(1.0, 50.0, 2.0), stamp_ns)
+    msg.wrench.force.y, msg.wrench.torque.z = fy, tz
+    return msg
+
+
+@pytest.mark.parametrize("msg, reason", [
+    (_wrench(T1, fy=NAN), "nan_or_inf"),
+    (_wrench(T1, fy=-INF), "nan_or_inf"),
+    (_wrench(T1, fy=2e4), "range"),
+    (_wrench(T1 + 100 * S), "stamp_far"),
+], ids=["nan", "minus_inf", "force_range", "far_stamp"])
+def test_malformed_handle_wrench_is_rejected_before_the_pairing(msg, reason):
+    core, spy = _controller(True, uses_handle_load=True)
+    assert _feed(core, joints_msg(T1), T1) is None                   # waits for the load
+    assert core.on_load_input(c.decoded(c.shoulder_load_from_msg, msg), T1, 0) is None
+    assert core.load_in.rejected[reason] == 1 and spy.calls == []
+    cmd = core.on_load_input(c.decoded(c.shoulder_load_from_msg, _wrench(T1)), T1, 0)
+    assert cmd is not None and spy.calls[0].handle.force_y_n == 100.0
+
+
+def test_unused_handle_wrench_silence_is_no_error_but_its_rejections_are_reported():
+    core, _ = _controller(True)                                      # pdmr-like: no handle load
+    _feed(core, joints_msg(T1), T1, steady_ns=1_000 * MS)
+    assert core.status(1_100 * MS)[0] == 0
+    core.on_load_input(c.decoded(c.shoulder_load_from_msg, _wrench(T1, fy=NAN)), T1, 1_100 * MS)
+    level, _, values = core.status(1_200 * MS)
+    assert level == 1 and values["handle_wrench_rejected_nan_or_inf"] == 1
+
+
+def _shoulder(stamp_ns: int = T1, **fields) -> c.Odometry:
+    msg = c.shoulder_state_msg(ShoulderState(0.3, 1.1, 0.4), stamp_ns)
+    for path, value in fields.items():
+        obj = msg
+        *parents, leaf = path.split(".")
+        for p in parents:
+            obj = getattr(obj, p)
+        setattr(obj, leaf, value)
+    return msg
+
+
+MALFORMED_SHOULDER = [
+    ("nan_x", dict(**{"pose.pose.position.x": NAN}), "nan_or_inf"),
+    ("inf_rate", dict(**{"twist.twist.angular.z": INF}), "nan_or_inf"),
+    ("y_in_mm", dict(**{"pose.pose.position.y": 1100.0}), "range"),
+    ("speed", dict(**{"twist.twist.linear.x": 50.0}), "range"),
+    ("tilted", dict(**{"pose.pose.orientation.x": 0.3}), "orientation"),
+    ("not_unit", dict(**{"pose.pose.orientation.w": 2.0}), "orientation"),
+    ("nanosec", dict(**{"header.stamp.nanosec": 1_000_000_000}), "stamp"),
+    ("far_future", dict(**{"header.stamp.sec": 5 + 1_000}), "stamp_far"),
+]
+
+
+@pytest.mark.parametrize("sim_time", [True, False], ids=["lockstep", "realtime"])
+@pytest.mark.parametrize("fields, reason", [(f, r) for _, f, r in MALFORMED_SHOULDER],
+                         ids=[n for n, _, _ in MALFORMED_SHOULDER])
+def test_malformed_shoulder_state_is_rejected_and_never_answered(fields, reason, sim_time):
+    cores = [ArmCore(ArmModel(ArmParams(), MinJerkReference()), InputPolicy(sim_time=sim_time)) for _ in range(2)]
+
+    def feed(core, msg, stamp):
+        return core.on_shoulder_input(c.decoded(c.shoulder_state_from_msg, msg), _clock(stamp, sim_time), 0)
+
+    first = [feed(k, _shoulder(T1), T1) for k in cores]
+    assert first[0] is not None and first[0] == first[1]
+    assert feed(cores[0], _shoulder(T1 + 10 * MS, **fields), T1 + 10 * MS) is None
+    assert cores[0].shoulder_in.rejected == {r: int(r == reason) for r in REASONS} and cores[0].answered == 1
+    after = [feed(k, _shoulder(T2), T2) for k in cores]
+    assert after[0] is not None and after[0] == after[1]
+    level, _, values = cores[0].status(0)
+    assert level == 1 and values["shoulder_state_rejected"] == 1
+
+
+# --------------------------------------------------------------------------------- fuzzing
+
+_NAMES = st.sampled_from(JOINTS + ("elbow", "", "Knee", "hip "))
+_FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-4.0, 4.0),
+                    st.sampled_from([1e308, -1e308, 5e-324, 101.0, -3.1416, 2000.5]))
+_LISTS = st.lists(_FLOATS, max_size=5)
+CLOCK = 5 * S
+
+
+def _valid(names, pos, vel, eff, sec, nanosec) -> bool:
+    """An independent statement of a valid joint_states (the node clock at CLOCK, lockstep)."""
+    finite = all(math.isfinite(x) for x in (*pos, *vel, *eff))
+    return (list(names) == list(JOINTS) and len(pos) == 3 and len(vel) == 3 and len(eff) in (0, 3)
+            and finite and all(abs(x) <= math.pi for x in pos) and all(abs(x) <= 100.0 for x in vel)
+            and all(abs(x) <= 2000.0 for x in eff) and sec >= 0 and nanosec < 10**9
+            and abs(sec * S + nanosec - CLOCK) <= S)
+
+
+@settings(max_examples=400, deadline=None)
+@given(names=st.one_of(st.just(JOINTS), st.lists(_NAMES, max_size=5)),
+       pos=st.one_of(_LISTS, st.lists(st.floats(-3.2, 3.2), min_size=3, max_size=3)),
+       vel=st.one_of(_LISTS, st.lists(st.floats(-120.0, 120.0), min_size=3, max_size=3)),
+       eff=st.one_of(st.just([]), _LISTS),
+       sec=st.one_of(st.integers(3, 7), st.integers(-2**31, 2**31 - 1)),
+       nanosec=st.one_of(st.integers(0, 10**9 - 1), st.integers(0, 2**32 - 1)))
+def test_fuzzed_joint_states_never_raise_and_only_valid_ones_are_answered(names, pos, vel, eff, sec, nanosec):
+    core, spy = _controller(True)
+    msg = joints_msg(names=names, pos=pos, vel=vel, eff=eff, sec=sec, nanosec=nanosec)
+    cmd = _feed(core, msg, CLOCK)
+    valid = _valid(names, pos, vel, eff, sec, nanosec)
+    assert (cmd is not None) == valid == (len(spy.calls) == 1)
+    assert sum(core.joints_in.rejected.values()) == (0 if valid else 1)
+
+
+# ------------------------------------------------------------------------------- ROS level
+
+def test_controller_process_survives_malformed_joint_states(ros_domain, rclpy_context, tmp_path):
+    """A real fes-controller-node (pdmr, realtime, 50 Hz) fed every malformed joint_states."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fes_launch.processes import script_argv
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.auth import new_key_file
+    from fes_msgs_py.qos import qos_for
+
+    key = new_key_file(tmp_path / "k")
+    proc = ros_domain.start(script_argv(
+        "fes-controller-node", "fes_controller_node.node", "--ros-args", "-p", "strategy:=pdmr",
+        "-p", "use_sim_time:=false", "-p", "rate_hz:=50", "-p", "diagnostics_period_s:=0.2",
+        "-p", f"auth_key_file:={key}"), name="controller")
+    node = rclpy.create_node("input_probe", context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    pub = node.create_publisher(c.JointState, T.JOINT_STATES, qos_for(T.JOINT_STATES))
+    commands: list = []
+    diags: list = []
+    node.create_subscription(c.JointState, T.STIM_COMMAND, commands.append, qos_for(T.STIM_COMMAND))
+    node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS,
+                             lambda m: diags.extend(d for d in c.diagnostics_from_msg(m)
+                                                    if d.name.startswith("controller")), qos_for(T.DIAGNOSTICS))
+
+    def spin_until(pred, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not pred():
+            assert proc.running(), f"controller died:\n{proc.output()[-3000:]}"
+            ex.spin_once(timeout_sec=0.02)
+        return pred()
+
+    t0 = time.monotonic()
+
+    def now_stamp() -> int:
+        """Plant-like stamps: 100 s + wall time since t0, on a 20 ms tick."""
+        return (100 * S + round((time.monotonic() - t0) * 1e9)) // (20 * MS) * (20 * MS)
+
+    def answered(stamp):
+        return any(c.time_to_ns(m.header.stamp) == stamp for m in commands)
+
+    try:
+        assert spin_until(lambda: pub.get_subscription_count() > 0 and node.count_publishers(T.STIM_COMMAND) > 0
+                          and diags, 20.0), f"controller not up:\n{proc.output()[-3000:]}"
+        first = now_stamp()
+        pub.publish(joints_msg(first))                           # the first valid stamp: learns the offset
+        assert spin_until(lambda: answered(first), 5.0), proc.output()[-3000:]
+        n_before = len(commands)
+        sent: dict[str, int] = {}
+        for k, (_, kwargs, reason) in enumerate(MALFORMED_JOINTS):
+            base = now_stamp() + 1 + k                           # never a valid tick's stamp
+            bad = {"stamp_ns": base, **kwargs}
+            if reason == "stamp_far":
+                bad["stamp_ns"] = base + (1_000 * S if "stamp_ns" in kwargs and kwargs["stamp_ns"] > BAD else -3 * S)
+            pub.publish(joints_msg(**bad))
+            sent[reason] = sent.get(reason, 0) + 1
+            spin_until(lambda: False, 0.03)
+        valid = []
+        for _ in range(5):
+            spin_until(lambda: False, 0.04)
+            valid.append(now_stamp())
+            pub.publish(joints_msg(valid[-1]))
+        assert spin_until(lambda: all(answered(s) for s in valid), 5.0), proc.output()[-3000:]
+        total = len(MALFORMED_JOINTS)
+
+        def reported():
+            return diags and diags[-1].values.get("joint_states_rejected") == str(total)
+
+        assert spin_until(reported, 5.0), diags[-1] if diags else "no diagnostics"
+        d = diags[-1]
+        assert d.level == 1 and f"{total} joint_states rejected" in d.message
+        assert {r: int(d.values[f"joint_states_rejected_{r}"]) for r in REASONS} == \
+            {r: sent.get(r, 0) for r in REASONS}
+        stamps = [c.time_to_ns(m.header.stamp) for m in commands]
+        assert len(commands) == n_before + len(valid) and stamps[n_before:] == valid   # nothing for a bad one
+        assert proc.running()
+        assert time.monotonic() - t0 < 30.0
+    finally:
+        node.destroy_node()
+        ros_domain.stop_all()
