@@ -4,8 +4,9 @@ Core level (no ROS processes): every malformed or implausible joint_states, hand
 shoulder_state is rejected, counted under its reason, never reaches the strategy / arm model,
 and the next valid message gets the answer an undisturbed core gives; a far-future stamp does
 not silence the controller; the sensor timeout is an ERROR.  A property test fuzzes
-joint_states.  ROS level: a real ``fes-controller-node`` process is fed the malformed messages
-and stays up, reports the counts in /diagnostics and answers only the valid ones.
+joint_states.  ROS level: real ``fes-controller-node`` and ``fes-arm-model-node`` processes
+are fed the malformed messages and stay up, report the counts in /diagnostics and answer only
+the valid ones (processes stopped by pgid at teardown: conftest's ``ros_domain``).
 """
 from __future__ import annotations
 
@@ -280,84 +281,115 @@ def test_fuzzed_joint_states_never_raise_and_only_valid_ones_are_answered(names,
 
 # ------------------------------------------------------------------------------- ROS level
 
-def test_controller_process_survives_malformed_joint_states(ros_domain, rclpy_context, tmp_path):
-    """A real fes-controller-node (pdmr, realtime, 50 Hz) fed every malformed joint_states."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+class _Probe:
+    """Test-side rclpy node: publishes one input topic of a node process, records its answers
+    (by stamp) and its /diagnostics."""
 
-    from fes_launch.processes import script_argv
-    from fes_msgs_py import topics as T
-    from fes_msgs_py.auth import new_key_file
-    from fes_msgs_py.qos import qos_for
+    def __init__(self, ctx, proc, in_topic: str, in_type, out_topic: str, out_type, diag_prefix: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
 
-    key = new_key_file(tmp_path / "k")
-    proc = ros_domain.start(script_argv(
-        "fes-controller-node", "fes_controller_node.node", "--ros-args", "-p", "strategy:=pdmr",
-        "-p", "use_sim_time:=false", "-p", "rate_hz:=50", "-p", "diagnostics_period_s:=0.2",
-        "-p", "sensor_timeout_s:=30.0", "-p", f"auth_key_file:={key}"), name="controller")   # WARN, not ERROR
-    node = rclpy.create_node("input_probe", context=rclpy_context)
-    ex = SingleThreadedExecutor(context=rclpy_context)
-    ex.add_node(node)
-    pub = node.create_publisher(c.JointState, T.JOINT_STATES, qos_for(T.JOINT_STATES))
-    commands: list = []
-    diags: list = []
-    node.create_subscription(c.JointState, T.STIM_COMMAND, commands.append, qos_for(T.STIM_COMMAND))
-    node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS,
-                             lambda m: diags.extend(d for d in c.diagnostics_from_msg(m)
-                                                    if d.name.startswith("controller")), qos_for(T.DIAGNOSTICS))
+        from fes_msgs_py.qos import qos_for
 
-    def spin_until(pred, timeout_s):
+        self.proc = proc
+        self.node = rclpy.create_node(f"probe_{diag_prefix}", context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.pub = self.node.create_publisher(in_type, in_topic, qos_for(in_topic))
+        self.out_topic = out_topic
+        self.answers: list[int] = []
+        self.diags: list = []
+        self.node.create_subscription(out_type, out_topic, lambda m: self.answers.append(c.time_to_ns(m.header.stamp)),
+                                      qos_for(out_topic))
+        self.node.create_subscription(c.DiagnosticArray, "/diagnostics", self._on_diag, qos_for("/diagnostics"))
+        self.prefix = diag_prefix
+
+    def _on_diag(self, msg) -> None:
+        self.diags.extend(d for d in c.diagnostics_from_msg(msg) if d.name.startswith(self.prefix))
+
+    def spin_until(self, pred, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not pred():
-            assert proc.running(), f"controller died:\n{proc.output()[-3000:]}"
-            ex.spin_once(timeout_sec=0.02)
+            assert self.proc.running(), f"{self.prefix} died:\n{self.proc.output()[-3000:]}"
+            self.ex.spin_once(timeout_sec=0.02)
         return pred()
 
-    t0 = time.monotonic()
+    def up(self) -> bool:
+        return (self.pub.get_subscription_count() > 0 and self.node.count_publishers(self.out_topic) > 0
+                and bool(self.diags))
+
+
+def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
+    """A valid message (realtime: it anchors the stamp offset), every malformed case, five valid
+    ones; then: still alive, every valid one answered and nothing else, /diagnostics WARN with
+    the counts sent per reason."""
 
     def now_stamp() -> int:
         """Plant-like stamps: 100 s + wall time since t0, on a 20 ms tick."""
         return (100 * S + round((time.monotonic() - t0) * 1e9)) // (20 * MS) * (20 * MS)
 
-    def answered(stamp):
-        return any(c.time_to_ns(m.header.stamp) == stamp for m in commands)
+    first = now_stamp()
+    probe.pub.publish(valid_msg(first))
+    assert probe.spin_until(lambda: first in probe.answers, 5.0), probe.proc.output()[-3000:]
+    sent: dict[str, int] = {}
+    for k, (make, reason) in enumerate(cases):
+        probe.pub.publish(make(now_stamp() + 1 + k))            # + k ns: never a valid tick's stamp
+        sent[reason] = sent.get(reason, 0) + 1
+        probe.spin_until(lambda: False, 0.03)
+    valid = []
+    for _ in range(5):
+        probe.spin_until(lambda: False, 0.04)
+        valid.append(now_stamp())
+        probe.pub.publish(valid_msg(valid[-1]))
+    assert probe.spin_until(lambda: set(valid) <= set(probe.answers), 5.0), probe.proc.output()[-3000:]
+    assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values.get(f"{topic}_rejected") == str(len(cases)),
+                            5.0), probe.diags[-1] if probe.diags else "no diagnostics"
+    d = probe.diags[-1]
+    assert d.level == 1 and f"{len(cases)} {topic} rejected" in d.message, d
+    assert {r: int(d.values[f"{topic}_rejected_{r}"]) for r in REASONS} == {r: sent.get(r, 0) for r in REASONS}
+    assert probe.answers == [first] + valid                     # nothing answered a bad message
+    assert probe.proc.running()
 
+
+def _bad_joints(kwargs: dict, reason: str):
+    """A malformed joint_states at stamp s (stamp_far cases: 1000 s ahead or 3 s behind)."""
+    def make(s: int):
+        shift = (1_000 * S if kwargs["stamp_ns"] > BAD else -3 * S) if reason == "stamp_far" else 0
+        return joints_msg(**{**kwargs, "stamp_ns": s + shift})
+    return make
+
+
+def _bad_shoulder(fields: dict):
+    return lambda s: _shoulder(s, **fields)
+
+
+def test_controller_and_arm_model_processes_survive_malformed_input(ros_domain, rclpy_context, tmp_path):
+    """Real fes-controller-node (pdmr, realtime, 50 Hz) and fes-arm-model-node processes fed
+    every malformed joint_states / shoulder_state case (started together: one startup time)."""
+    from fes_launch.processes import script_argv
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.auth import new_key_file
+
+    common = ["-p", "use_sim_time:=false", "-p", "diagnostics_period_s:=0.2",
+              "-p", "sensor_timeout_s:=30.0"]                     # the level shows rejections, not silence
+    key = new_key_file(tmp_path / "k")
+    ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
+                                       "-p", "strategy:=pdmr", "-p", "rate_hz:=50", "-p", f"auth_key_file:={key}",
+                                       *common), name="controller")
+    arm = ros_domain.start(script_argv("fes-arm-model-node", "arm_model_node.node", "--ros-args", *common),
+                           name="arm_model")
+    t0 = time.monotonic()
+    probes = [_Probe(rclpy_context, ctl, T.JOINT_STATES, c.JointState, T.STIM_COMMAND, c.JointState, "controller"),
+              _Probe(rclpy_context, arm, T.SHOULDER_STATE, c.Odometry, T.HANDLE_WRENCH, c.WrenchStamped, "arm_model")]
     try:
-        assert spin_until(lambda: pub.get_subscription_count() > 0 and node.count_publishers(T.STIM_COMMAND) > 0
-                          and diags, 15.0), f"controller not up:\n{proc.output()[-3000:]}"
-        first = now_stamp()
-        pub.publish(joints_msg(first))                           # the first valid stamp: learns the offset
-        assert spin_until(lambda: answered(first), 5.0), proc.output()[-3000:]
-        n_before = len(commands)
-        sent: dict[str, int] = {}
-        for k, (_, kwargs, reason) in enumerate(MALFORMED_JOINTS):
-            base = now_stamp() + 1 + k                           # never a valid tick's stamp
-            bad = {"stamp_ns": base, **kwargs}
-            if reason == "stamp_far":
-                bad["stamp_ns"] = base + (1_000 * S if "stamp_ns" in kwargs and kwargs["stamp_ns"] > BAD else -3 * S)
-            pub.publish(joints_msg(**bad))
-            sent[reason] = sent.get(reason, 0) + 1
-            spin_until(lambda: False, 0.03)
-        valid = []
-        for _ in range(5):
-            spin_until(lambda: False, 0.04)
-            valid.append(now_stamp())
-            pub.publish(joints_msg(valid[-1]))
-        assert spin_until(lambda: all(answered(s) for s in valid), 5.0), proc.output()[-3000:]
-        total = len(MALFORMED_JOINTS)
-
-        def reported():
-            return diags and diags[-1].values.get("joint_states_rejected") == str(total)
-
-        assert spin_until(reported, 5.0), diags[-1] if diags else "no diagnostics"
-        d = diags[-1]
-        assert d.level == 1 and f"{total} joint_states rejected" in d.message
-        assert {r: int(d.values[f"joint_states_rejected_{r}"]) for r in REASONS} == \
-            {r: sent.get(r, 0) for r in REASONS}
-        stamps = [c.time_to_ns(m.header.stamp) for m in commands]
-        assert len(commands) == n_before + len(valid) and stamps[n_before:] == valid   # nothing for a bad one
-        assert proc.running()
-        sys.stderr.write(f"\ncontroller input test: {time.monotonic() - t0:.1f} s after the start\n")
+        for p in probes:
+            assert p.spin_until(p.up, 15.0), f"{p.prefix} not up:\n{p.proc.output()[-3000:]}"
+        _run_inputs(probes[0], lambda s: joints_msg(s), [(_bad_joints({"stamp_ns": BAD, **k}, r), r)
+                                                        for _, k, r in MALFORMED_JOINTS], "joint_states", t0)
+        _run_inputs(probes[1], lambda s: _shoulder(s), [(_bad_shoulder(f), r) for _, f, r in MALFORMED_SHOULDER],
+                    "shoulder_state", t0)
+        sys.stderr.write(f"\nnode input test: {time.monotonic() - t0:.1f} s after the start\n")
     finally:
-        node.destroy_node()
+        for p in probes:
+            p.node.destroy_node()
         ros_domain.stop_all()
