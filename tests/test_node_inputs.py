@@ -29,7 +29,7 @@ from fes_msgs_py import convert as c
 from fes_msgs_py.inputs import InputPolicy
 from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
-from fes_msgs_py.validate import REASONS
+from fes_msgs_py.validate import REASONS, InputError
 
 MS = 1_000_000
 S = 1_000 * MS
@@ -171,6 +171,18 @@ def test_diagnostics_warn_on_recent_rejections_and_error_on_sensor_timeout():
     assert core.status(5_400 * MS)[0] == 2                            # silent again
     fresh, _ = _controller(True)
     assert fresh.status(600 * MS)[1].startswith("no valid joint_states for 0.6 s (none yet)")
+
+
+def test_decoded_returns_the_reason_and_the_message_instead_of_raising():
+    err = c.decoded(c.joint_state_from_msg, joints_msg(pos=(0.1, 1.2, 9.0)))
+    assert isinstance(err, InputError) and err.reason == "range" and "joint_states.position[hip]" in str(err)
+    other = c.decoded(lambda m: float("x"), None)                   # any other ValueError
+    assert isinstance(other, InputError) and other.reason == "invalid"
+    assert c.decoded(c.joint_state_from_msg, joints_msg(T1)).stamp_ns == T1
+    with pytest.raises(ValueError, match="reason must be one of"):
+        InputError("x", "bad_reason")
+    with pytest.raises(ValueError, match="max_stamp_skew_s must be > 0"):
+        InputPolicy(max_stamp_skew_s=0.0)
 
 
 def _wrench(stamp_ns: int, fy: float = 100.0, tz: float = 0.0) -> c.WrenchStamped:
