@@ -20,8 +20,11 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
 
     rclpy without its signal handlers; SIGINT / SIGTERM set a flag that ends the spin loop, so
     the node's ``close()`` (if any: final logs, per-tick files) runs before the context shuts
-    down; then its exit record (``fes_graph.run_records``: pid, exit code, its
-    ``publish_counts``, its ``final_state()`` if it has one) goes to the run directory.  ConfigError -> one line on stderr, exit 2; any other error -> one line, exit 1.
+    down; then its exit record (``fes_graph.run_records``: pid, exit code, ``stopped_by`` (the
+    signal's name, or None), its ``publish_counts``, its ``final_state()`` if it has one) goes
+    to the run directory.  The handlers are installed explicitly, so a node started with SIGINT
+    ignored (a shell's background job) still stops on it.  ConfigError -> one line on stderr,
+    exit 2; any other error -> one line, exit 1.
     """
     args = sys.argv if argv is None else argv
     try:
@@ -29,10 +32,11 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
     except Exception as exc:  # bad --ros-args syntax, unreadable params file
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
-    stop = {"flag": False}
+    stop: dict[str, Any] = {"flag": False, "by": None}
 
     def on_signal(signum, frame):
         stop["flag"] = True
+        stop["by"] = stop["by"] or signal.Signals(signum).name
 
     for s in (signal.SIGINT, signal.SIGTERM):   # kept until exit: a second signal must not kill
         signal.signal(s, on_signal)             # the node half-way through writing its log
@@ -69,6 +73,7 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
             node.publish_counts.wait_for_all_acked()
             final = getattr(node, "final_state", None)
             write_record(exit_record_name(prog), {"prog": prog, "pid": os.getpid(), "exit_code": code,
+                                                  "stopped_by": stop["by"],
                                                   **node.publish_counts.record(),
                                                   "final": final() if final is not None else None})
             node.destroy_node()

@@ -2,11 +2,14 @@
 
 :class:`Param` is one parameter (its default's type is the parameter's type); :func:`check_param`
 converts and checks a value (:class:`ConfigError`, one line, otherwise); :func:`declare_params`
-declares a tuple of them read-only with descriptor and range.
+declares a tuple of them read-only with descriptor and range and refuses any parameter given to
+the node (``--params-file`` section for its name or ``/**``, ``-p``) that it does not declare
+(:func:`refuse_undeclared`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+import difflib
 import math
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -34,6 +37,21 @@ class Param:
     hi: float | None = None
     choices: tuple[str, ...] = ()
     lo_open: bool = False       # range (lo, hi] instead of [lo, hi]
+
+
+#: Parameters every rclpy node declares itself (rclpy.time_source, rclpy.type_description_service).
+ROS_STANDARD_PARAMS: tuple[Param, ...] = (
+    Param("use_sim_time", False, "rclpy: the node clock follows /clock"),
+    Param("start_type_description_service", True, "rclpy: serve ~/get_type_description"),
+)
+
+
+def unknown_param_message(node_name: str, key: str, declared: list[str]) -> str:
+    """One line naming the node and the undeclared key, with the closest declared names."""
+    by_lower = {n.lower(): n for n in declared}
+    close = difflib.get_close_matches(key.lower(), list(by_lower), n=2, cutoff=0.75)
+    hint = f" (did you mean {' or '.join(by_lower[c] for c in close)}?)" if close else ""
+    return f"{node_name}: unknown parameter {key!r}{hint}"
 
 
 def check_param(p: Param, value) -> object:
@@ -88,7 +106,22 @@ def declare_params(node, params: tuple[Param, ...]) -> dict[str, object]:
         except ParameterException as exc:
             raise ConfigError(f"parameter {p.name}: {one_line(exc)}") from None
         values[p.name] = check_param(p, value)
+    refuse_undeclared(node)
     return values
+
+
+def refuse_undeclared(node) -> None:
+    """ConfigError (one line) when the node was given a parameter it does not declare.
+
+    rclpy keeps every value given to the node (its ``--params-file`` section or ``/**``, and
+    ``-p``) in ``node._parameter_overrides``, declared or not; a typo there would otherwise be
+    ignored silently.  Call after every declaration.
+    """
+    unknown = sorted(k for k in node._parameter_overrides if not node.has_parameter(k))
+    if unknown:
+        declared = sorted(node._parameters)
+        raise ConfigError(unknown_param_message(node.get_name(), unknown[0], declared)
+                          + (f"; also {', '.join(map(repr, unknown[1:]))}" if unknown[1:] else ""))
 
 
 def params_from_dataclass(cls: type, prefix: str = "", owner: str = "") -> tuple[Param, ...]:

@@ -4,22 +4,37 @@
                [--rate-hz 100] [--duration 5] [--params-file FILE.yaml] [--summary-json PATH]
                [--domain-id N] [--without plant|arm|controller|stimulator ...]
                [--record PATH.mcap [--record-compression none|lz4|zstd]]
-               [--tick-log PATH.npz] [--log-dir DIR]
+               [--tick-log PATH.npz] [--log-dir DIR [--clean-log-dir]] [--hang-timeout S]
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``fes-stimulator-driver`` (and ``fes-record`` with ``--record``), each in its own process group
-with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery.  Waits
-until every node reports on ``/diagnostics``, runs until the plant has simulated ``--duration``
-seconds (without a plant: for ``--duration`` wall seconds), stops everything (SIGINT, then
-SIGTERM, SIGKILL), and prints the metrics of ``fes_sim.metrics.compute_metrics`` computed from
-the plant's per-tick log, plus ticks, deadline misses and the publish -> applied latency.
+with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery; every child
+is killed if fes-launch dies, even by SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node
+reports on ``/diagnostics``, runs until the plant says it has simulated ``--duration`` seconds
+(without a plant: for ``--duration`` wall seconds), stops everything (SIGINT, then SIGTERM,
+SIGKILL), and prints the metrics of ``fes_sim.metrics.compute_metrics`` computed from the
+plant's per-tick log, plus ticks, deadline misses and the publish -> applied latency.
+
+Before anything starts: the ``--params-file`` is checked (``fes_launch.config``: every key
+declared by its node, every value of the right type and in range, no ``autostart: false`` for
+the driver), and a ``--log-dir`` holding an earlier run is refused unless ``--clean-log-dir``
+(``fes_launch.rundir``).  Each run makes a key file ``<run dir>/auth.key`` (mode 0600) for the
+plant, controller and driver (``auth_key_file``); the driver's ``estop_state_file`` is
+``<run dir>/stimulator_driver.estop``.
+
+Supervision: a node that exits, is killed or hangs (no ``/diagnostics`` for ``--hang-timeout``
+wall seconds, default 3) is named with how (exit code, signal) and the graph stopped.  The run
+is finished only when the plant says so (its ``/diagnostics`` state, or exit code 0 with an exit
+record saying finished): a plant that crashed, was killed or stopped from outside is a fault.
 
 Parameters: ``--params-file`` goes to every node (``/**:`` or per node name: ``plant``,
 ``arm_model``, ``controller``, ``stimulator_driver``); ``--mode``, ``--rate-hz``,
-``--duration`` and ``--strategy`` override it.
+``--duration``, ``--strategy``, ``--patient`` and the run directory's files override it.
 
-Exit codes: 0 done; 1 a node died (named) or another error; 2 bad options; 130/143
-interrupted by SIGINT/SIGTERM (the graph is still stopped cleanly, a partial summary printed).
+Exit codes: 0 done; 1 a fault (a node died, was killed, hung or stopped before the plant
+finished, the graph did not come up; named on stderr) or another error; 2 bad options or
+configuration (nothing started); 130/143 interrupted by SIGINT/SIGTERM (the graph is still
+stopped cleanly, a partial summary printed).
 """
 from __future__ import annotations
 
@@ -37,8 +52,11 @@ from pathlib import Path
 
 from fes_sim.argtypes import positive_float
 from fes_graph.counting import RECORDER_ENV
-from fes_graph.run_records import RUN_DIR_ENV, read_record
+from fes_graph.params import ConfigError
+from fes_graph.run_records import RUN_DIR_ENV, exit_record_name, read_record
+from fes_launch.config import check_params_file
 from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env, script_argv
+from fes_launch.rundir import prepare_log_dir
 from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected,
                                  recording_summary)
 
@@ -51,7 +69,14 @@ _EXEC = {
     "stimulator": ("fes-stimulator-driver", "fes_stimulator.node", "stimulator_driver"),
     "recorder": ("fes-record", "bags.recorder", None),
 }
+_KEY_OF = {ros_name: key for key, (_, _, ros_name) in _EXEC.items() if ros_name is not None}
 GRAPH_UP_TIMEOUT_S = 60.0
+HANG_TIMEOUT_S = 3.0
+DIAGNOSTICS_PERIOD_S = 0.5     # what fes-launch gives every node (a params file may change it)
+#: A gap between two supervision loop passes longer than this [s]: fes-launch itself was not
+#: scheduled, so the nodes' silence in that time is not theirs (the hang clocks restart).
+LAUNCHER_STALL_S = 1.0
+KEY_FILE = "auth.key"
 PROG = "fes-launch"
 
 
@@ -113,8 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--record-compression", choices=("none", "lz4", "zstd"), default="none",
                     help="chunk compression of the --record bag (default none, as rosbag2)")
     ap.add_argument("--tick-log", metavar="PATH.npz", help="keep the plant's per-tick log (NPZ)")
-    ap.add_argument("--log-dir", metavar="DIR", help="keep every process's output here "
-                    "(default: a temporary directory, removed unless something failed)")
+    ap.add_argument("--log-dir", metavar="DIR", help="keep every process's output here; refused if it holds "
+                    "an earlier run (default: a temporary directory, removed unless something failed)")
+    ap.add_argument("--clean-log-dir", action="store_true",
+                    help="empty --log-dir of an earlier run first (a latched *.estop is kept)")
+    ap.add_argument("--hang-timeout", type=positive_float, default=HANG_TIMEOUT_S, metavar="S",
+                    help=f"a node that was up and sends no /diagnostics for S wall seconds is hung: the graph "
+                         f"is stopped, exit 1 (default {HANG_TIMEOUT_S:g})")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node (default {GRAPH_UP_TIMEOUT_S:g})")
     return ap
@@ -154,6 +184,8 @@ class Launch:
             raise LaunchError(str(exc), 2) from None
         if args.params_file and not Path(args.params_file).is_file():
             raise LaunchError(f"--params-file {args.params_file!r}: no such file", 2)
+        if args.clean_log_dir and not args.log_dir:
+            raise LaunchError("--clean-log-dir needs --log-dir", 2)
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
         from fes_plant_node.patients import resolve_patient
@@ -165,24 +197,44 @@ class Launch:
         self.nodes = [n for n in NODES if n not in args.without]
         if not self.nodes:
             raise LaunchError("--without leaves no node to run", 2)
+        if args.params_file:
+            self._check_params_file()
         self.lockstep = args.mode == "lockstep"
         self.keep_logs = args.log_dir is not None
+        if args.log_dir:
+            try:
+                prepare_log_dir(Path(args.log_dir), args.clean_log_dir)
+            except (ConfigError, OSError) as exc:
+                raise LaunchError(str(exc), 2) from None
         self.run_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="fes-launch-"))
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         self.plant_log = self.run_dir / "plant_ticks.npz"
+        from fes_msgs_py.auth import new_key_file
+        self.key_file = new_key_file(self.run_dir / KEY_FILE).resolve()
+        self.estop_file = (self.run_dir / "stimulator_driver.estop").resolve()
         self.patient_file = self.run_dir / "patient.json"      # the whole set, given to every node
         self.patient_file.write_text(json.dumps(self.patient.as_dict()["params"]))
         self.group = ProcessGroup()
         self.procs: dict[str, ManagedProcess] = {}
         self.diag: dict[str, dict] = {}          # ROS node name -> last status values
         self.diag_msg: dict[str, str] = {}
+        self.diag_at: dict[str, float] = {}      # ROS node name -> when its last /diagnostics came [s, monotonic]
         self.failed = False
+
+    def _check_params_file(self) -> None:
+        """Every key of --params-file declared by its node, every value valid: else exit 2."""
+        a = self.args
+        nodes = {_EXEC[k][2]: _EXEC[k][1] for k in NODES}
+        running = {_EXEC[k][2] for k in self.nodes}
+        try:
+            check_params_file(a.params_file, nodes, running, a.hang_timeout)
+        except ConfigError as exc:
+            raise LaunchError(str(exc), 2) from None
 
     # ------------------------------------------------------------------------ commands
     def _ros_args(self, key: str) -> list[str]:
         a = self.args
         sim = "true" if self.lockstep else "false"
-        pre: list[str] = ["-p", "diagnostics_period_s:=0.5"]   # defaults a params file may change
+        pre: list[str] = ["-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S!r}"]   # defaults a params file may change
         post: list[str] = []      # what the launch options decide
         if key == "plant":
             n_js = ("controller" in self.nodes) + bool(a.record)
@@ -196,7 +248,7 @@ class Launch:
             post += ["-p", f"strategy:={a.strategy}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"use_sim_time:={sim}"]
         elif key == "stimulator":
             pre += ["-p", f"watchdog_s:={max(0.1, 3.0 / a.rate_hz)!r}"]   # as fes_sim.runner
-            post += ["-p", f"use_sim_time:={sim}"]
+            post += ["-p", f"use_sim_time:={sim}", "-p", f"estop_state_file:={self.estop_file}"]
         elif key == "arm":
             from dataclasses import fields
 
@@ -207,6 +259,8 @@ class Launch:
                 post += ["-p", f"seated_{f.name}:={_yaml_float(getattr(pose, f.name))}"]
         if key in ("plant", "controller", "arm"):
             post += ["-p", f"patient:={self.patient_file}"]
+        if key in ("plant", "controller", "stimulator"):
+            post += ["-p", f"auth_key_file:={self.key_file}"]
         params = ["--params-file", str(Path(self.args.params_file).resolve())] if self.args.params_file else []
         return ["--ros-args", *pre, *params, *post]
 
@@ -271,7 +325,10 @@ class Launch:
         bad = {k: c for k, c in codes.items() if c not in (0, None) and k in self.procs}
         for k, c in bad.items():
             if not self.failed:
-                print(f"{PROG}: warning: {k} exited with code {c} when stopped", file=sys.stderr)
+                print(f"{PROG}: {'error' if c > 0 else 'warning'}: {k} exited with code {c} when stopped",
+                      file=sys.stderr)
+        if code == 0 and any(c > 0 for c in bad.values()):      # a node reported an error at its exit
+            code = 1
         if stop.signum is not None:
             print(f"{PROG}: interrupted by {signal.Signals(stop.signum).name}: graph stopped", file=sys.stderr)
             code = 128 + stop.signum
@@ -310,7 +367,7 @@ class Launch:
     def _wait_record(self, name: str, timeout_s: float, stop: _Stop) -> None:
         deadline = time.monotonic() + timeout_s
         while read_record(self.run_dir, name) is None:
-            self._check_deaths()
+            self._check_exits()
             if stop.signum is not None:
                 return
             if time.monotonic() > deadline:
@@ -340,16 +397,59 @@ class Launch:
                 name = s.name.split(":", 1)[0]
                 self.diag[name] = s.values
                 self.diag_msg[name] = s.message
+                self.diag_at[name] = time.monotonic()
 
         node.create_subscription(convert.DiagnosticArray, T.DIAGNOSTICS, on_diag, qos_for(T.DIAGNOSTICS))
         return ctx, node
 
-    def _check_deaths(self) -> None:
+    def _exit_record(self, key: str) -> dict:
+        """The child's exit record (``fes_graph.main.run_node``), {} if it wrote none."""
+        return read_record(self.run_dir, exit_record_name(_EXEC[key][0])) or {}
+
+    def _plant_exited_finished(self) -> bool:
+        """The plant exited with code 0 and its exit record says the run was finished."""
+        p = self.procs.get("plant")
+        if p is None or p.running() or p.returncode != 0:
+            return False
+        return bool((self._exit_record("plant").get("final") or {}).get("finished"))
+
+    def _how_it_ended(self, key: str, p: ManagedProcess) -> str:
+        """'died: killed by SIGKILL', 'died with exit code 1', 'exited with code 0 on SIGTERM from outside'."""
+        rc = p.returncode
+        assert rc is not None
+        if rc < 0:
+            return f"died: killed by {signal.Signals(-rc).name}"
+        if rc > 0:
+            return f"died with exit code {rc}"
+        by = self._exit_record(key).get("stopped_by")
+        return f"exited with code 0 on {by} from outside" if by else "exited with code 0"
+
+    def _check_exits(self) -> bool:
+        """True when the plant exited after finishing the run; LaunchError naming the first other
+        child no longer running, and how (exit code, signal), otherwise False."""
         for key, p in self.procs.items():
-            if not p.running():
-                self.failed = True
-                raise LaunchError(f"{key} (pid {p.pid}) died with exit code {p.returncode}; "
-                                  f"last output:\n{_tail(p)}")
+            if p.running():
+                continue
+            if key == "plant" and self._plant_exited_finished():
+                return True
+            self.failed = True
+            unfinished = " before the run finished" if key == "plant" else ""
+            raise LaunchError(f"{key} (pid {p.pid}) {self._how_it_ended(key, p)}{unfinished}; "
+                              f"last output:\n{_tail(p)}")
+        return False
+
+    def _check_hangs(self, now: float) -> None:
+        """LaunchError naming a node that was up and sent no /diagnostics for --hang-timeout
+        seconds [wall]; the node is killed first (a hung process cannot stop cleanly)."""
+        for name, t in self.diag_at.items():
+            key = _KEY_OF.get(name)
+            if key not in self.procs or now - t <= self.args.hang_timeout:
+                continue
+            p = self.procs[key]
+            p.send_signal(signal.SIGKILL)
+            self.failed = True
+            raise LaunchError(f"{key} (pid {p.pid}) hung: no /diagnostics for {now - t:.1f} s "
+                              f"(--hang-timeout {self.args.hang_timeout:g} s); killed")
 
     def _supervise(self, ctx, node, stop: _Stop) -> int:
         from rclpy.executors import SingleThreadedExecutor
@@ -362,12 +462,19 @@ class Launch:
         up_at = None
         last_print = 0.0
         gate = None if a.record else False      # the recording handshake (None: still closed)
+        last_pass = time.monotonic()
         while True:
             ex.spin_once(timeout_sec=0.05)
             if stop.signum is not None:
                 return 1
-            self._check_deaths()
+            if self._check_exits():
+                print(f"{PROG}: run finished: the plant exited after the end of the run", flush=True)
+                return 0
             now = time.monotonic()
+            if now - last_pass > LAUNCHER_STALL_S:      # we were not scheduled: not the nodes' silence
+                self.diag_at = dict.fromkeys(self.diag_at, now)
+            last_pass = now
+            self._check_hangs(now)
             if gate is None and recording_connected(self.run_dir, self.diag, expected):
                 from std_msgs.msg import Empty
 
@@ -386,7 +493,7 @@ class Launch:
                 continue
             if "plant" in self.nodes:
                 plant = self.diag.get("plant", {})
-                if plant.get("state") == "finished" or self.plant_log.exists():
+                if plant.get("state") == "finished":
                     print(f"{PROG}: run finished: {self.diag_msg.get('plant', '')}", flush=True)
                     return 0
                 if now - last_print >= 1.0:

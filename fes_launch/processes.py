@@ -8,7 +8,10 @@
   installed).
 * :class:`ManagedProcess` starts one command in its **own process group** (``setsid``) with its
   output going to a log file, and stops it by its own pgid: SIGINT (rclpy's clean shutdown),
-  then SIGTERM, then SIGKILL, each after a timeout.  Nothing is ever signalled by name.
+  then SIGTERM, then SIGKILL, each after a timeout.  Nothing is ever signalled by name.  The
+  child dies with its parent (``PR_SET_PDEATHSIG`` = SIGKILL, :func:`_child_setup`), also when
+  the parent is killed by SIGKILL, and starts with SIGINT / SIGTERM at their defaults (a shell's
+  background job inherits SIGINT ignored, and a Python child would then never stop on SIGINT).
 * :class:`ProcessGroup` holds several and stops them in reverse start order; both are context
   managers, so an exception in the ``with`` body still stops everything.
 * :class:`DomainLease` picks a ``ROS_DOMAIN_ID`` in 1..101 that no other lease-holder on this
@@ -24,6 +27,7 @@ Example::
 """
 from __future__ import annotations
 
+import ctypes
 import fcntl
 import os
 import signal
@@ -95,6 +99,22 @@ def script_argv(script: str, module: str, *args: str) -> list[str]:
         return python_module_argv(module, *args)
 
 
+PR_SET_PDEATHSIG = 1       # <linux/prctl.h>
+_LIBC = ctypes.CDLL(None, use_errno=True)
+
+
+def _child_setup(parent_pid: int) -> None:
+    """In the forked child before exec: default SIGINT / SIGTERM, SIGKILL when the parent thread
+    that started it exits, and exit at once if the parent already died before prctl took effect
+    (the child was then re-parented: getppid() differs).  Start children from the main thread:
+    the death signal follows the thread, not the process."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
+    _LIBC.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
 def pid_alive(pid: int) -> bool:
     """Running: not gone and not a zombie (a container's PID 1 may never reap orphans)."""
     try:
@@ -135,9 +155,11 @@ class ManagedProcess:
             os.close(fd)
             self._log_path = Path(path)
         self._log = open(self._log_path, "wb")
+        parent = os.getpid()
         self._popen = subprocess.Popen(self.argv, env=self.env, cwd=self.cwd,
                                        stdin=subprocess.DEVNULL, stdout=self._log,
-                                       stderr=subprocess.STDOUT, start_new_session=True)
+                                       stderr=subprocess.STDOUT, start_new_session=True,
+                                       preexec_fn=lambda: _child_setup(parent))
         self.pgid = self._popen.pid  # setsid: the child leads its own group and session
         return self
 

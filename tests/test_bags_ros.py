@@ -122,11 +122,14 @@ def test_record_sigkill_loses_at_most_the_open_chunk(ros_domain, rclpy_context, 
                                                      capsys):
     from bags.reader import BagError, open_bag
     out = tmp_path / "killed.mcap"
-    proc = _start_recorder(ros_domain, out)          # default chunking: 32 KiB / 0.2 s
+    # default chunking: 32 KiB / 0.2 s; "ready" once the recorder's subscriptions matched ours
+    proc = _start_recorder(ros_domain, out, "--ready-when-matched", "joint_states=1", "handle_wrench=1")
     node, ex = _node(rclpy_context, "test_pub")
     pj, pw = _publishers(node)
-    assert _spin_until(ex, lambda: pj.get_subscription_count() and pw.get_subscription_count(),
-                       10)
+    # both directions matched before the first message: our writers have the recorder's readers,
+    # and its readers have our writers (else the first messages may be dropped before the kill)
+    assert _spin_until(ex, lambda: pj.get_subscription_count() and pw.get_subscription_count()
+                       and "fes-record: ready" in proc.output(), 10), proc.output()
     rate_hz, n_total, n = 100, 180, 130   # a 100 Hz graph; recorder killed after 1.3 s
     t0 = time.monotonic()
     for i in range(n_total):

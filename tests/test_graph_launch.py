@@ -122,11 +122,13 @@ def test_invalid_parameter_is_a_clean_error_exit(ros_domain):
         assert len(errors) == 1 and errors[0].startswith(f"{argv[0]}: error: "), out
 
 
-def test_launch_reports_a_node_failing_on_a_bad_params_file(launch, tmp_path):
+def test_launch_refuses_a_bad_params_file_before_starting(launch, tmp_path):
     params = tmp_path / "bad.yaml"
     params.write_text("plant:\n  ros__parameters:\n    republish_s: -1.0\n")
     proc = launch("--mode", "lockstep", "--duration", "1", "--params-file", str(params))
     code = _wait(proc, 40.0)
     out = proc.output()
-    assert code == 1 and re.search(r"error: plant \(pid \d+\) died with exit code 2", out), out[-3000:]
-    assert "republish_s" in out and "Traceback" not in out
+    assert code == 2 and launched_children(out) == {}, out[-3000:]
+    assert re.search(r"error: params file .*bad.yaml: plant: parameter republish_s: expected float in "
+                     r"\[0.01, 60\], got -1.0", out), out[-3000:]
+    assert "Traceback" not in out

@@ -108,3 +108,44 @@ def test_domain_leases_are_exclusive(tmp_path):
 
 def test_python_module_argv():
     assert python_module_argv("fes_stimulator.node", "--ros-args") == [sys.executable, "-m", "fes_stimulator.node", "--ros-args"]
+
+
+def test_child_starts_with_sigint_default_even_if_the_parent_ignores_it():
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)      # as in a shell's background job
+    try:
+        p = ManagedProcess(_py("""
+            import signal, time
+            print('handler', signal.getsignal(signal.SIGINT) is signal.default_int_handler, flush=True)
+            try:
+                time.sleep(30)
+            except KeyboardInterrupt:
+                print('bye', flush=True)
+            """), name="bg-child").start()
+    finally:
+        signal.signal(signal.SIGINT, old)
+    try:
+        assert wait_for_output(p, "handler True", 5), p.output()
+        assert p.stop(sigint_timeout_s=3, sigterm_timeout_s=1) == 0 and "bye" in p.output()
+    finally:
+        p.stop(0.1, 0.1)
+
+
+def test_children_die_with_their_parent_on_sigkill():
+    parent = ManagedProcess(_py("""
+        import sys, time
+        from fes_launch.processes import ManagedProcess
+        c = ManagedProcess([sys.executable, '-c', 'import time; time.sleep(30)'], name='c').start()
+        print('child', c.pid, flush=True)
+        time.sleep(30)
+        """), env=ros_env(7), name="parent").start()
+    try:
+        assert wait_for_output(parent, "child ", 10), parent.output()
+        child_pid = int(parent.output().split("child ")[1].split()[0])
+        assert _alive(child_pid)
+        parent.send_signal(signal.SIGKILL)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3 and _alive(child_pid):
+            time.sleep(0.02)
+        assert not _alive(child_pid), "the child outlived its SIGKILLed parent"
+    finally:
+        parent.stop(0.1, 0.1)
