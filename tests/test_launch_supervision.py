@@ -37,7 +37,7 @@ def _wait_for(proc, needle: str, timeout_s: float = 60.0) -> float:
     """Wait until needle is in proc's output; returns the time it was seen [s, monotonic]."""
     deadline = time.monotonic() + timeout_s
     while needle not in proc.output():
-        assert proc.running(), proc.output()[-3000:]
+        assert proc.running() or needle in proc.output(), proc.output()[-3000:]
         assert time.monotonic() < deadline, f"no {needle!r} within {timeout_s} s:\n{proc.output()[-3000:]}"
         time.sleep(0.02)
     return time.monotonic()
@@ -163,23 +163,27 @@ def test_reused_log_dir_refused_then_cleaned_and_the_run_has_a_key(launch, tmp_p
     (signal.SIGKILL, "died: killed by SIGKILL before the run finished"),
     (signal.SIGTERM, "exited with code 0 on SIGTERM from outside before the run finished"),
 ])
-def test_a_plant_that_is_killed_or_stopped_from_outside_is_a_fault(launch, sig, how):
-    proc = launch(*QUICK, "--duration", "30")
+def test_a_plant_that_is_killed_or_stopped_from_outside_is_a_fault(launch, tmp_path, sig, how):
+    proc = launch(*QUICK, "--duration", "30", "--log-dir", str(tmp_path / "run"))
     _wait_for(proc, "graph up")
     pid = launched_children(proc.output())["plant"]
     os.kill(pid, sig)
     t0 = time.monotonic()
+    detected = _wait_for(proc, "error: plant", 20.0) - t0
     code = _wait(proc, 30.0)
+    done = time.monotonic() - t0
     out = proc.output()
     assert code == 1, out[-3000:]
     assert re.search(rf"fes-launch: error: plant \(pid {pid}\) {how}", out), out[-3000:]
     assert "fes-launch: run finished" not in out
-    sys.stderr.write(f"\nplant {sig.name}: fes-launch exited 1 after {time.monotonic() - t0:.2f} s\n")
+    assert detected < 5.0, detected       # the SIGTERM'd plant first writes its log and exit record
+    sys.stderr.write(f"\nplant {sig.name}: reported after {detected:.2f} s, fes-launch exited 1 after "
+                     f"{done:.2f} s\n")
 
 
-def test_a_hung_controller_is_detected_within_the_hang_timeout(launch):
-    hang_s = 2.0
-    proc = launch(*QUICK, "--duration", "30", "--hang-timeout", str(hang_s))
+def test_a_hung_controller_is_detected_within_the_hang_timeout(launch, tmp_path):
+    from fes_launch.launch import HANG_TIMEOUT_S as hang_s      # the default, 3 s
+    proc = launch(*QUICK, "--duration", "30", "--log-dir", str(tmp_path / "run"))
     _wait_for(proc, "graph up")
     pid = launched_children(proc.output())["controller"]
     os.killpg(pid, signal.SIGSTOP)
@@ -202,8 +206,8 @@ def test_a_hung_controller_is_detected_within_the_hang_timeout(launch):
                      f"(--hang-timeout {hang_s:g} s), fes-launch exited 1\n")
 
 
-def test_children_die_with_a_killed_launcher(launch):
-    proc = launch(*QUICK, "--duration", "30")
+def test_children_die_with_a_killed_launcher(launch, tmp_path):
+    proc = launch(*QUICK, "--duration", "30", "--log-dir", str(tmp_path / "run"))
     _wait_for(proc, "graph up")
     children = launched_children(proc.output())
     assert set(children) == {"plant", "arm", "controller", "stimulator"}
