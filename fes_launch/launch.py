@@ -186,6 +186,9 @@ class Launch:
             raise LaunchError(f"--params-file {args.params_file!r}: no such file", 2)
         if args.clean_log_dir and not args.log_dir:
             raise LaunchError("--clean-log-dir needs --log-dir", 2)
+        if args.hang_timeout < 2 * DIAGNOSTICS_PERIOD_S:
+            raise LaunchError(f"--hang-timeout must be at least {2 * DIAGNOSTICS_PERIOD_S:g} s (two /diagnostics "
+                              f"periods), got {args.hang_timeout:g}", 2)
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
         from fes_plant_node.patients import resolve_patient

@@ -100,7 +100,7 @@ def script_argv(script: str, module: str, *args: str) -> list[str]:
 
 
 PR_SET_PDEATHSIG = 1       # <linux/prctl.h>
-_LIBC = ctypes.CDLL(None, use_errno=True)
+_PRCTL = ctypes.CDLL(None, use_errno=True).prctl     # resolved here: the forked child only calls it
 
 
 def _child_setup(parent_pid: int) -> None:
@@ -110,7 +110,7 @@ def _child_setup(parent_pid: int) -> None:
     the death signal follows the thread, not the process."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
-    _LIBC.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
     if os.getppid() != parent_pid:
         os._exit(1)
 
