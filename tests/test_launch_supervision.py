@@ -220,6 +220,18 @@ def test_children_die_with_a_killed_launcher(launch, tmp_path):
     sys.stderr.write(f"\nfes-launch SIGKILL: its 4 children gone after {gone_s:.2f} s\n")
 
 
+def test_a_graph_that_does_not_come_up_is_a_fault(launch, tmp_path):
+    t0 = time.monotonic()
+    proc = launch(*QUICK, "--duration", "1", "--graph-timeout", "1", "--log-dir", str(tmp_path / "run"))
+    code = _wait(proc, 60.0)
+    out = proc.output()
+    assert code == 1, out[-3000:]
+    assert len(launched_children(out)) == 4
+    assert re.search(r"fes-launch: error: graph not up within 1 s: no /diagnostics from \w+", out), out[-3000:]
+    assert "fes-launch: run finished" not in out
+    sys.stderr.write(f"\ngraph not up (--graph-timeout 1): fes-launch exited 1 after {time.monotonic() - t0:.2f} s\n")
+
+
 def test_keygen_writes_0600_and_never_overwrites(tmp_path, capsys):
     from fes_launch.keygen import main
     path = tmp_path / "k.key"
