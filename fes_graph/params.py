@@ -14,6 +14,7 @@ import math
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rclpy.node import Node
 
 from fes_msgs_py.fieldspec import spec_of
 
@@ -110,7 +111,7 @@ def declare_params(node, params: tuple[Param, ...]) -> dict[str, object]:
     return values
 
 
-def refuse_undeclared(node) -> None:
+def refuse_undeclared(node: Node) -> None:
     """ConfigError (one line) when the node was given a parameter it does not declare.
 
     rclpy keeps every value given to the node (its ``--params-file`` section or ``/**``, and

@@ -2,8 +2,8 @@
 
 ``$FES_RUN_DIR`` (set by ``fes-launch`` for every child) names the directory; a process writes
 ``<name>.json`` there atomically (temporary file + rename), so a reader sees a whole record or
-none.  Records: ``<prog>.exit`` (every node at exit: pid, exit code, publish counts, final
-state), ``fes-record.recording`` / ``fes-record.ready`` (the recorder subscribed / matched the
+none.  Records: ``<prog>.exit`` (every node at exit: pid, exit code, ``stopped_by`` (the name of
+the signal that stopped it, or null), publish counts, final state), ``fes-record.recording`` / ``fes-record.ready`` (the recorder subscribed / matched the
 publishers it was told to wait for) and ``fes-record.exit`` (per-topic counts in the bag).
 Without ``$FES_RUN_DIR`` nothing is written.
 """

@@ -49,6 +49,7 @@ import tempfile
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import Any
 
 from fes_sim.argtypes import positive_float
 from fes_graph.counting import RECORDER_ENV
@@ -86,6 +87,13 @@ class LaunchError(RuntimeError):
     def __init__(self, message: str, code: int = 1) -> None:
         super().__init__(message)
         self.code = code
+
+
+def _ros_name(key: str) -> str:
+    """The ROS node name of a graph node's key (as in its /diagnostics status names)."""
+    name = _EXEC[key][2]
+    assert name is not None, f"{key} is not a graph node"
+    return name
 
 
 #: The line printed for every child started (parsed back by `launched_children`).
@@ -151,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class _Stop:
-    """SIGINT / SIGTERM -> a flag (the loop then stops the graph cleanly)."""
+    """SIGINT / SIGTERM -> a flag (the loop then stops the graph cleanly).  Installed explicitly,
+    so it works also when fes-launch was started with SIGINT ignored (a shell's background job)."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -226,8 +235,8 @@ class Launch:
     def _check_params_file(self) -> None:
         """Every key of --params-file declared by its node, every value valid: else exit 2."""
         a = self.args
-        nodes = {_EXEC[k][2]: _EXEC[k][1] for k in NODES}
-        running = {_EXEC[k][2] for k in self.nodes}
+        nodes = {_ros_name(k): _EXEC[k][1] for k in NODES}
+        running = {_ros_name(k) for k in self.nodes}
         try:
             check_params_file(a.params_file, nodes, running, a.hang_timeout)
         except ConfigError as exc:
@@ -405,7 +414,7 @@ class Launch:
         node.create_subscription(convert.DiagnosticArray, T.DIAGNOSTICS, on_diag, qos_for(T.DIAGNOSTICS))
         return ctx, node
 
-    def _exit_record(self, key: str) -> dict:
+    def _exit_record(self, key: str) -> dict[str, Any]:
         """The child's exit record (``fes_graph.main.run_node``), {} if it wrote none."""
         return read_record(self.run_dir, exit_record_name(_EXEC[key][0])) or {}
 

@@ -1,5 +1,5 @@
 """``fes-launch --log-dir DIR``: a directory that holds an earlier run is refused, or emptied
-with ``--clean-log-dir`` (no ROS imports).
+with ``--clean-log-dir``.
 
 An old ``plant_ticks.npz``, exit record or bag in the run directory would be read as this
 run's (an old per-tick log used to end a run early, reported as finished).  A latched
