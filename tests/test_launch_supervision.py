@@ -232,6 +232,27 @@ def test_a_graph_that_does_not_come_up_is_a_fault(launch, tmp_path):
     sys.stderr.write(f"\ngraph not up (--graph-timeout 1): fes-launch exited 1 after {time.monotonic() - t0:.2f} s\n")
 
 
+def test_a_node_started_with_sigint_ignored_still_stops_on_sigint(ros_domain):
+    """A shell's background job inherits SIGINT ignored; run_node installs its handler anyway."""
+    argv = script_argv("fes-stimulator-driver", "fes_stimulator.node", "--ros-args", "-p", "diagnostics_period_s:=0.1")
+    proc = subprocess.Popen(argv, env=ros_domain.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 30.0
+        while "ready" not in (line := proc.stdout.readline().decode()):
+            assert line and time.monotonic() < deadline, "the driver never said ready"
+        with open(f"/proc/{proc.pid}/status") as fh:
+            caught = int(fh.read().split("SigCgt:")[1].split()[0], 16)
+        assert caught & (1 << (signal.SIGINT - 1))          # its own handler, not the inherited SIG_IGN
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10.0) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5.0)
+        proc.stdout.close()
+
+
 def test_keygen_writes_0600_and_never_overwrites(tmp_path, capsys):
     from fes_launch.keygen import main
     path = tmp_path / "k.key"
