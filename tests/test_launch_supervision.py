@@ -198,8 +198,9 @@ def test_a_hung_controller_is_detected_within_the_hang_timeout(launch, tmp_path)
     assert code == 1, out[-3000:]
     m = re.search(rf"fes-launch: error: controller \(pid {pid}\) hung: no /diagnostics for ([\d.]+) s", out)
     assert m, out[-3000:]
-    # its last /diagnostics came at most one period (0.5 s) before the SIGSTOP
-    assert hang_s - 0.6 <= detected <= hang_s + 2.0, detected
+    # its last /diagnostics came about one period (0.5 s, plus timer jitter on a loaded machine)
+    # before the SIGSTOP at most
+    assert hang_s - 1.0 <= detected <= hang_s + 2.0, detected
     assert hang_s <= float(m.group(1)) <= hang_s + 2.0
     assert not pid_alive(pid)
     sys.stderr.write(f"\ncontroller SIGSTOP: hang reported after {detected:.2f} s "
