@@ -7,7 +7,7 @@ fes-launch computes it from the patient) or the patient's seated equilibrium, ex
 ``fes_sim.runner.run`` builds it.  Publishes ``/diagnostics``.  Stateless: a repeated
 stamp gets the same answer.
 
-Bad input is rejected, never answered (``docs/safety_inputs.md``): a shoulder_state that does
+Bad input is rejected, never answered (``docs/SAFETY.md``): a shoulder_state that does
 not decode (NaN/inf, position/speed/rate out of range, not a planar unit quaternion, sec < 0 or
 nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` from the node clock is counted
 per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no

@@ -7,7 +7,7 @@ channels, as ``fes_sim.runner``), signed with the run's key (``auth_key_file``,
 ``fes_msgs_py.auth``: seq, the node clock's time of sending, HMAC) - the driver takes nothing else.  A repeated stamp gets the cached answer (a stateful strategy
 is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_controller_node.core.ControllerCore``.
 
-Bad input is rejected, never answered (``docs/safety_inputs.md``): a joint_states or
+Bad input is rejected, never answered (``docs/SAFETY.md``): a joint_states or
 handle_wrench that does not decode (NaN/inf, names not exactly ankle/knee/hip in order, wrong
 lengths, |phi| > pi, rates or loads out of range, sec < 0 or nanosec >= 1e9) or whose stamp is
 more than ``max_stamp_skew_s`` from the node clock is counted per reason in /diagnostics

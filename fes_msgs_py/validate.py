@@ -22,7 +22,7 @@ MUSCLE_FORCE_MAX_N = 100000.0          # muscle force [N], >= 0
 QUATERNION_TOL = 1e-6                  # planar rotation about z: |qx|, |qy|, |norm - 1|
 TIME_SEC_MAX = 2**31 - 1               # builtin_interfaces/Time.sec is int32
 
-#: Why an input was rejected (the nodes count each; ``docs/safety_inputs.md``):
+#: Why an input was rejected (the nodes count each; ``docs/SAFETY.md``):
 #: not_a_number (not convertible to float), nan_or_inf, names (joint/channel names not exactly the
 #: expected ones in order), lengths (wrong number of values), range (outside the plausibility range
 #: above), orientation (not a planar unit quaternion), stamp (malformed: sec < 0, nanosec >= 1e9),

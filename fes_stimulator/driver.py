@@ -193,6 +193,6 @@ class StimulatorDriver:
         if self.last_result is not None and not self.last_result.accepted:
             return Health(WARN, f"last command rejected ({s.rejected} in total): {s.last_rejection}", values)
         if unauthorised:
-            n = values["auth_rejected"]
-            return Health(WARN, f"{n} unauthorised command(s) ignored, last: {unauthorised}", values)
+            return Health(WARN, f"{values['auth_rejected']} unauthorised command(s) ignored, last: {unauthorised}",
+                          values)
         return Health(OK, "ok", values)

@@ -1,4 +1,4 @@
-"""Nodes survive bad input (controller, arm model; ``docs/safety_inputs.md``).
+"""Nodes survive bad input (controller, arm model; ``docs/SAFETY.md``).
 
 Core level (no ROS processes): every malformed or implausible joint_states, handle_wrench and
 shoulder_state is rejected, counted under its reason, never reaches the strategy / arm model,

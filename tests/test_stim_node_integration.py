@@ -331,3 +331,39 @@ def test_unauthorised_commands_never_reach_applied(ros_domain, rclpy_context, ki
         assert probe.diags[-1].level == c.DIAG_WARN and "unauthorised" in probe.diags[-1].message
     finally:
         probe.close()
+
+
+def test_fuzzed_signed_commands_to_a_live_driver_never_leave_the_limits(ros_domain, rclpy_context):
+    """300 random signed commands (NaN, inf, huge, negative, wrong names and lengths, in range):
+    every stimulation/applied the driver publishes is within the device limits."""
+    import random
+    rng = random.Random(7)
+    values = [math.nan, math.inf, -math.inf, -1.0, 0.0, 1e9, 20.0, 130.0, 131.0, 500.0, 501.0, 50.0, 0.5]
+
+    def field(n):
+        return [rng.choice(values) if rng.random() < 0.3 else rng.uniform(-10, 600) for _ in range(n)]
+
+    proc = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
+    try:
+        probe.wait_connected(proc)
+        n = 300
+        for k in range(n):
+            names = CHANNELS if rng.random() < 0.8 else tuple(rng.sample(CHANNELS + ("biceps",), rng.randint(3, 6)))
+            if k % 3 == 0:                          # in range: pulse widths 0..500 us on good()'s f, i
+                msg = c.stim_command_msg(good(k + 1, pw=rng.uniform(0.0, 500.0)))
+            else:
+                msg = raw(k + 1, name=names, pw=field(rng.choice([5, 5, 5, 4, 6])), f=field(5), i=field(5))
+            probe.send(msg=msg)
+            probe.spin_until(lambda: False, 0.005)
+        assert probe.spin_until(lambda: probe.diags and int(probe.diags[-1].values["accepted"])
+                                + int(probe.diags[-1].values["rejected"]) == n, 10.0, proc), probe.diags[-1].values
+        probe.spin_until(lambda: False, 0.2)
+        bad = [m for m in probe.applied if command_problems(c.stim_command_from_msg(m, check=False), DeviceLimits())]
+        d = probe.diags[-1].values
+        print(f"\nfuzzed {n} signed commands: {d['accepted']} accepted, {d['rejected']} rejected, "
+              f"{len(probe.applied)} applied, {len(bad)} outside the limits")
+        assert int(d["accepted"]) > 10 and int(d["rejected"]) > 100 and len(probe.applied) >= n
+        assert bad == [] and proc.running()
+    finally:
+        probe.close()
