@@ -235,7 +235,9 @@ def test_a_graph_that_does_not_come_up_is_a_fault(launch, tmp_path):
 
 def test_a_node_started_with_sigint_ignored_still_stops_on_sigint(ros_domain):
     """A shell's background job inherits SIGINT ignored; run_node installs its handler anyway."""
-    argv = script_argv("fes-stimulator-driver", "fes_stimulator.node", "--ros-args", "-p", "diagnostics_period_s:=0.1")
+    argv = script_argv("fes-stimulator-driver", "fes_stimulator.node", "--ros-args", "-p", "diagnostics_period_s:=0.1",
+                       "-p", f"auth_key_file:={ros_domain.key_file}",
+                       "-p", f"estop_state_file:={ros_domain.log_dir / 'driver.estop'}")
     proc = subprocess.Popen(argv, env=ros_domain.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:

@@ -99,7 +99,9 @@ def test_controller_sigkill_driver_ramps_down(ros_domain, tmp_path):
     total = pw.sum(axis=1)
     zero_from = next(k for k in range(k_kill, len(total)) if not total[k:].any())
     delay_ms = (zero_from - k_kill) * TICK_MS
-    falling = total[k_kill:zero_from + 1]
+    # commands sent before the kill may still arrive for a tick or two; the ramp starts at the
+    # watchdog's deadline, 100 ms (5 ticks) after the last valid command
+    falling = total[k_kill + 5:zero_from + 1]
     steps = int(np.count_nonzero(np.diff(falling) < 0))
     sys.stderr.write(f"\ncontroller SIGKILL at tick {k_kill}: stimulation falls in {steps} steps to zero at tick "
                      f"{zero_from} ({delay_ms:.0f} ms; watchdog 0.1 s + ramp_down 0.5 s)\n")

@@ -278,18 +278,23 @@ def test_estop_latch_survives_a_driver_restart_and_only_the_key_resets_it(ros_do
         proc2 = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT, name="stim2")
         probe.wait_connected(proc2)
         assert probe.diags[-1].values["estop_latched"] == "true" and probe.diags[-1].level == c.DIAG_ERROR
-        for k in range(1, 4):
+        probe.applied.clear()
+        k = 0
+        while len(probe.applied) < 3 and k < 100:      # until the new driver's reader has matched
+            k += 1
             probe.send(good(k))
-        assert probe.spin_until(lambda: len(probe.applied_with_stamp(30 * MS)) > 0, 3.0, proc2)
+            probe.spin_until(lambda: False, 0.1)
+        assert len(probe.applied) >= 3, proc2.output()
         assert all(c.stim_command_from_msg(m).is_zero() for m in probe.applied)   # still stopped
         wrong = auth.Signer(b"\x02" * 32, auth.CONTROL)
         assert "refused: bad_mac" in probe.control("reset_estop", signer=wrong)
         assert "done" in probe.control("reset_estop")
         assert not (ros_domain.log_dir / "driver.estop").exists()
-        for k in range(4, 7):
-            probe.send(good(k))
-        assert probe.spin_until(lambda: len(probe.applied_with_stamp(60 * MS)) > 0, 3.0, proc2)
-        assert not c.stim_command_from_msg(probe.applied_with_stamp(60 * MS)[0]).is_zero()
+        for j in range(k + 1, k + 4):
+            probe.send(good(j))
+        last = (k + 3) * 10 * MS
+        assert probe.spin_until(lambda: len(probe.applied_with_stamp(last)) > 0, 3.0, proc2)
+        assert not c.stim_command_from_msg(probe.applied_with_stamp(last)[0]).is_zero()
     finally:
         probe.close()
 
