@@ -372,3 +372,40 @@ def test_fuzzed_signed_commands_to_a_live_driver_never_leave_the_limits(ros_doma
         assert bad == [] and proc.running()
     finally:
         probe.close()
+
+
+def test_driver_without_autostart_is_activated_only_by_the_key_holder(ros_domain, rclpy_context, tmp_path):
+    """autostart:=false: the driver waits inactive (no output) until an authorised `activate`
+    (fes-stim-control); a wrong key is refused; the lifecycle's own services are not offered."""
+    from fes_launch.processes import script_argv
+    from fes_msgs_py.auth import new_key_file
+
+    proc = start_driver(ros_domain, "autostart:=false", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
+    try:
+        assert probe.spin_until(lambda: any(d.values.get("active") == "false" for d in probe.diags), 15.0, proc)
+        services = {n for n, _ in probe.node.get_service_names_and_types()}
+        assert not any(n.startswith("/stimulator_driver/") and "state" in n for n in services), services
+        probe.send(good(1))
+        probe.spin_until(lambda: False, 0.3)
+        assert probe.applied == []                                   # inactive: nothing out
+        wrong = new_key_file(tmp_path / "wrong.key")
+
+        def ctl(key_file, op="activate"):
+            r = ros_domain.start(script_argv("fes-stim-control", "fes_launch.stim_control", op, "--key-file",
+                                             str(key_file), "--domain-id", str(ros_domain.domain_id)), name="ctl")
+            code = r.wait(30)
+            return code, r.output()
+
+        code, out = ctl(wrong)
+        assert code == 1 and "activate: refused: bad_mac" in out, out
+        assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values["active"] == "false", 3.0, proc)
+        code, out = ctl(ros_domain.key_file)
+        assert code == 0 and "activate: done" in out, out
+        assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values["active"] == "true", 5.0, proc)
+        probe.send(good(2, pw=0.0))
+        probe.send(good(3))
+        assert probe.spin_until(lambda: probe.applied_with_stamp(30 * MS), 3.0, proc)
+        assert not c.stim_command_from_msg(probe.applied_with_stamp(30 * MS)[0]).is_zero()
+    finally:
+        probe.close()
