@@ -172,6 +172,7 @@ class PlantNode(Node):
             if self.loop.mode == "realtime" and self._plant_tick_timer is None and not self.loop.finished:
                 self._plant_tick_timer = self.create_timer(self.loop.tick_s, self._on_realtime_tick,
                                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+                self.get_logger().info("start handshake answered: realtime ticks from now")
 
     def _on_poll(self) -> None:
         """Start once the graph is connected; republish a tick nobody answered (lockstep/handshake)."""

@@ -65,7 +65,7 @@ def run_and_kill(ros_domain, tmp_path, victim: str, sig: int, at_s: float, durat
     """Realtime PDMR graph; signal `victim` at_s after the plant started; the plant's log."""
     launch, procs = start_graph(ros_domain, tmp_path, "pdmr", duration_s)
     plant = procs["plant"]
-    wait_for(lambda: "graph connected: ticking" in plant.output(), 60.0, "the plant to start", procs)
+    wait_for(lambda: "realtime ticks from now" in plant.output(), 60.0, "the plant's realtime ticks", procs)
     time.sleep(at_s)
     t_sig = time.monotonic_ns()
     procs[victim].send_signal(sig)
@@ -74,6 +74,7 @@ def run_and_kill(ros_domain, tmp_path, victim: str, sig: int, at_s: float, durat
         procs[victim].send_signal(signal.SIGCONT)
     wait_for(launch.plant_log.exists, duration_s + 30.0, "the plant's log (written when the run ends)", procs)
     cols, stats = read_plant_log(str(launch.plant_log))
+    assert 0 < tick_of(stats, t_sig) < stats["ticks"], "the signal did not fall into the realtime ticks"
     return launch, procs, cols, stats, t_sig
 
 
