@@ -162,8 +162,12 @@ def test_record_sigkill_loses_at_most_the_open_chunk(ros_domain, rclpy_context, 
 
 
 def _replay(ros_domain, *args):
+    """fes-replay of the sample bag once every topic has a subscriber, plus 0.5 s: the replay's
+    writer matching our reader is one direction of DDS discovery; our reader may match the
+    writer a little later and would drop what came before (the first message, ~1 run in 10)."""
     return ros_domain.start(python_module_argv("bags.replay", str(SAMPLE),
-                                               "--wait-for-subscribers", "8", "-q", *args),
+                                               "--wait-for-subscribers", "8", "--start-delay", "0.5",
+                                               "-q", *args),
                             name="replay")
 
 
