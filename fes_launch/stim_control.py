@@ -52,13 +52,14 @@ def _watch_controls(node) -> list[str]:
     return seen
 
 
-def _answer(seen: list[str], ex, op: str, timeout_s: float) -> str:
-    """The driver's report of op ('' when none came within timeout_s)."""
+def _answer(seen: list[str], ex, ref: str, timeout_s: float) -> str:
+    """The driver's report that starts with ref ('<op> #<seq>'; '' when none came within
+    timeout_s).  Periodic diagnostics repeat the last report, so the seq tells ours apart."""
     n = len(seen)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
-        hits = [s for s in seen[n:] if s.startswith(op)]
+        hits = [s for s in seen[n:] if s.startswith(ref + ":")]
         if hits:
             return hits[-1]
     return ""
@@ -113,8 +114,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"{PROG}: error: no stimulator driver on domain {args.domain_id} within {args.timeout:g} s",
                   file=sys.stderr)
             return 1
-        pub.publish(convert.control_msg(auth.control_text(signer, op, time.time_ns())))
-        answer = _answer(seen, ex, op, args.timeout)
+        text = auth.control_text(signer, op, time.time_ns())
+        pub.publish(convert.control_msg(text))
+        parsed = auth.parse_tag(auth.parse_control(text)[1])
+        assert parsed is not None
+        answer = _answer(seen, ex, f"{op} #{parsed[0]}", args.timeout)
         print(f"{PROG}: {answer or 'no answer from the driver'}")
         return 0 if ": done:" in answer else 1
     finally:

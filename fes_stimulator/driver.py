@@ -133,7 +133,9 @@ class StimulatorDriver:
         else:
             problem = self.authority.control_problem(op, tag, wall)
             ok, msg = (False, problem) if problem else self._control(op)
-        self.last_control = f"{op or '?'}: {'done' if ok else 'refused'}: {msg}"
+        parsed = auth.parse_tag(tag)
+        ref = f" #{parsed[0]}" if parsed else ""      # the sender finds its own answer by its seq
+        self.last_control = f"{op or '?'}{ref}: {'done' if ok else 'refused'}: {msg}"
         return ok, msg
 
     def _control(self, op: str) -> tuple[bool, str]:

@@ -9,6 +9,7 @@ processes are stopped by PID at teardown, also on failure.
 from __future__ import annotations
 
 import math
+import re
 import signal
 import time
 
@@ -106,9 +107,11 @@ class Probe:
         assert self.spin_until(lambda: self.control_pub.get_subscription_count() > 0, 3.0)
         n = len(self.diags)
         text = auth.control_text(signer or self.control_signer, op, time.time_ns())
+        ref = f"{op} #{auth.parse_tag(auth.parse_control(text)[1])[0]}:"     # this message's answer
         self.control_pub.publish(c.control_msg(text))
-        assert self.spin_until(lambda: any(d.values.get("last_control", "").startswith(op) for d in self.diags[n:]), 3.0)
-        return next(d for d in self.diags[n:] if d.values.get("last_control", "").startswith(op)).values["last_control"]
+        mine = lambda: [d for d in self.diags[n:] if d.values.get("last_control", "").startswith(ref)]  # noqa: E731
+        assert self.spin_until(lambda: bool(mine()), 3.0)
+        return mine()[0].values["last_control"]
 
     def close(self):
         self.ex.shutdown()
@@ -398,10 +401,10 @@ def test_driver_without_autostart_is_activated_only_by_the_key_holder(ros_domain
             return code, r.output()
 
         code, out = ctl(wrong)
-        assert code == 1 and "activate: refused: bad_mac" in out, out
+        assert code == 1 and re.search(r"activate #\d+: refused: bad_mac", out), out
         assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values["active"] == "false", 3.0, proc)
         code, out = ctl(ros_domain.key_file)
-        assert code == 0 and "activate: done" in out, out
+        assert code == 0 and re.search(r"activate #\d+: done", out), out
         assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values["active"] == "true", 5.0, proc)
         probe.send(good(2, pw=0.0))
         probe.send(good(3))
