@@ -152,11 +152,10 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------------- callbacks
     def _on_wrench(self, msg) -> None:
-        try:
-            load, stamp = convert.shoulder_load_from_msg(msg)
-        except ValueError as exc:        # a bad packet is counted, never fatal
-            return self.loop.reject_input(T.HANDLE_WRENCH, one_line(exc))
-        self._after_input(self.loop.on_load(load, stamp, _mono_ns()))
+        got = convert.decoded(convert.shoulder_load_from_msg, msg)
+        if isinstance(got, ValueError):  # a bad packet is counted, never fatal
+            return self.loop.reject_input(T.HANDLE_WRENCH, one_line(got))
+        self._after_input(self.loop.on_load(*got, _mono_ns()))
 
     def _on_applied(self, msg) -> None:
         self._after_input(self.loop.on_applied(convert.stim_command_from_msg(msg, check=False), _mono_ns(),
