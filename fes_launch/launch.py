@@ -2,12 +2,15 @@
 
     fes-launch [--strategy {none,open_loop,chrelms,pdmr}] [--mode {lockstep,realtime}]
                [--rate-hz 100] [--duration 5] [--params-file FILE.yaml] [--summary-json PATH]
-               [--domain-id N] [--without plant|arm|controller|stimulator ...]
+               [--domain-id N] [--without plant|arm|controller|stimulator ...] [--sensors ideal|imu]
                [--record PATH.mcap [--record-compression none|lz4|zstd]]
                [--tick-log PATH.npz] [--log-dir DIR [--clean-log-dir]] [--hang-timeout S]
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
-``fes-stimulator-driver`` (and ``fes-record`` with ``--record``), each in its own process group
+``fes-stimulator-driver`` (and ``fes-record`` with ``--record``; ``fes-imu-estimator`` with
+``--sensors imu``: the plant then publishes its exact states on ``truth/joint_states`` /
+``truth/shoulder_state`` and three IMUs on ``imu/*``, and the estimator publishes the contract's
+``joint_states`` / ``shoulder_state``; without the plant, real IMU drivers feed it), each in its own process group
 with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery; every child
 is killed if fes-launch dies, even by SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node
 reports on ``/diagnostics``, runs until the plant says it has simulated ``--duration`` seconds
@@ -62,12 +65,14 @@ from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, 
                                  recording_summary)
 
 NODES = ("plant", "arm", "controller", "stimulator")
+SENSORS = ("ideal", "imu")
 #: node key -> (console script, module, ROS node name as in /diagnostics)
 _EXEC = {
     "plant": ("fes-plant-node", "fes_plant_node.node", "plant"),
     "arm": ("fes-arm-model-node", "arm_model_node.node", "arm_model"),
     "controller": ("fes-controller-node", "fes_controller_node.node", "controller"),
     "stimulator": ("fes-stimulator-driver", "fes_stimulator.node", "stimulator_driver"),
+    "estimator": ("fes-imu-estimator", "fes_imu_estimator.node", "imu_estimator"),
     "recorder": ("fes-record", "bags.recorder", None),
 }
 _KEY_OF = {ros_name: key for key, (_, _, ros_name) in _EXEC.items() if ros_name is not None}
@@ -142,6 +147,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101)")
     ap.add_argument("--without", action="append", default=[], choices=NODES, metavar="NODE",
                     help=f"leave a node out (repeatable; one of {', '.join(NODES)})")
+    ap.add_argument("--sensors", choices=SENSORS, default="ideal",
+                    help="ideal: the plant publishes its exact joint_states / shoulder_state; imu: it publishes "
+                         "three IMUs (imu/shank, imu/thigh, imu/trunk) and its exact states on truth/*, and "
+                         "fes-imu-estimator publishes joint_states / shoulder_state from the IMUs (kept "
+                         "--without plant, for real IMU drivers; docs/SENSORS.md) (default ideal)")
     ap.add_argument("--record", metavar="PATH.mcap", help="record the graph's topics to an MCAP bag")
     ap.add_argument("--record-compression", choices=("none", "lz4", "zstd"), default="none",
                     help="chunk compression of the --record bag (default none, as rosbag2)")
@@ -209,6 +219,8 @@ class Launch:
         self.nodes = [n for n in NODES if n not in args.without]
         if not self.nodes:
             raise LaunchError("--without leaves no node to run", 2)
+        if args.sensors == "imu":
+            self.nodes.append("estimator")
         if args.params_file:
             self._check_params_file()
         self.lockstep = args.mode == "lockstep"
@@ -235,7 +247,7 @@ class Launch:
     def _check_params_file(self) -> None:
         """Every key of --params-file declared by its node, every value valid: else exit 2."""
         a = self.args
-        nodes = {_ros_name(k): _EXEC[k][1] for k in NODES}
+        nodes = {_ros_name(k): _EXEC[k][1] for k in (*NODES, "estimator")}
         running = {_ros_name(k) for k in self.nodes}
         try:
             check_params_file(a.params_file, nodes, running, a.hang_timeout)
@@ -249,13 +261,17 @@ class Launch:
         pre: list[str] = ["-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S!r}"]   # defaults a params file may change
         post: list[str] = []      # what the launch options decide
         if key == "plant":
-            n_js = ("controller" in self.nodes) + bool(a.record)
-            n_sh = ("arm" in self.nodes) + bool(a.record)
-            post += ["-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"duration_s:={a.duration!r}",
+            imu = a.sensors == "imu"       # the plant's exact states go to truth/*, read by the recorder only
+            n_js = (not imu and "controller" in self.nodes) + bool(a.record)
+            n_sh = (not imu and "arm" in self.nodes) + bool(a.record)
+            post += ["-p", f"sensors:={a.sensors}", "-p", f"min_imu_subscribers:={imu + bool(a.record)}",
+                     "-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"duration_s:={a.duration!r}",
                      "-p", f"log_path:={self.plant_log}", "-p", f"min_joint_states_subscribers:={n_js}",
                      "-p", f"min_shoulder_state_subscribers:={n_sh}"]
             if a.record:      # tick 0 only once the recorder has matched every publisher
                 post += ["-p", "wait_for_recorder:=true", "-p", f"recorder_node:={RECORDER_NODE}"]
+        elif key == "estimator":
+            post += ["-p", f"use_sim_time:={sim}"]
         elif key == "controller":
             post += ["-p", f"strategy:={a.strategy}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"use_sim_time:={sim}"]
         elif key == "stimulator":
@@ -269,7 +285,7 @@ class Launch:
             post += ["-p", f"use_sim_time:={sim}", "-p", "seated_pose_from_patient:=false"]
             for f in fields(pose):
                 post += ["-p", f"seated_{f.name}:={_yaml_float(getattr(pose, f.name))}"]
-        if key in ("plant", "controller", "arm"):
+        if key in ("plant", "controller", "arm", "estimator"):
             post += ["-p", f"patient:={self.patient_file}"]
         if key in ("plant", "controller", "stimulator"):
             post += ["-p", f"auth_key_file:={self.key_file}"]
@@ -285,7 +301,7 @@ class Launch:
         return {"strategy": a.strategy, "patient": self.patient.as_dict(),
                 "seated_pose": asdict(patient_seated_pose(self.patient.params)), "mode": a.mode, "rate_hz": a.rate_hz, "duration_s": a.duration,
                 "params_file": a.params_file or "", "params": text, "without": a.without,
-                "versions": _versions(), "launched_by": PROG}
+                "sensors": a.sensors, "versions": _versions(), "launched_by": PROG}
 
     def _start(self, key: str, argv: list[str]) -> ManagedProcess:
         p = self.group.start(argv, domain_id=self.domain_id, env=self.base_env, name=key,
@@ -316,7 +332,7 @@ class Launch:
                 meta.write_text(json.dumps(self._metadata(), indent=1))
                 rec_args = ["-o", str(Path(a.record).resolve()), "--metadata-file", str(meta),
                             "--compression", a.record_compression, "--node-name", RECORDER_NODE,
-                            "--ready-when-matched", *ready_when_matched(self.nodes)]
+                            "--ready-when-matched", *ready_when_matched(self.nodes, a.sensors)]
                 rec = self._start("recorder", _argv("recorder", *rec_args, *(["--use-sim-time"] if self.lockstep else [])))
                 self._wait_record(RECORDING, 30.0, stop)
             for key in self.nodes:

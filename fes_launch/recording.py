@@ -29,14 +29,20 @@ NODE_TOPICS: dict[str, tuple[str, ...]] = {
     "arm": (T.HANDLE_WRENCH,),
     "controller": (T.STIM_COMMAND,),
     "stimulator": (T.STIM_APPLIED,),
+    "estimator": (T.JOINT_STATES, T.SHOULDER_STATE),
 }
+#: The plant's topics with ``--sensors imu``: its exact states on truth/*, and the IMUs.
+PLANT_IMU_TOPICS: tuple[str, ...] = (T.CLOCK, T.TRUTH_JOINT_STATES, T.TRUTH_SHOULDER_STATE, T.GROUND_REACTION,
+                                     T.SEAT_REACTION, T.MUSCLES, T.STICK_FIGURE, *T.IMU_TOPICS.values())
 
 
-def ready_when_matched(nodes: list[str]) -> list[str]:
-    """The recorder's ``--ready-when-matched`` list (TOPIC=N) for a graph of these nodes."""
+def ready_when_matched(nodes: list[str], sensors: str = "ideal") -> list[str]:
+    """The recorder's ``--ready-when-matched`` list (TOPIC=N) for a graph of these nodes (sensors:
+    fes-launch's ``--sensors``)."""
     want: dict[str, int] = {T.DIAGNOSTICS: len(nodes)}
     for key in nodes:
-        want.update({t: 1 for t in NODE_TOPICS[key]})
+        topics = PLANT_IMU_TOPICS if key == "plant" and sensors == "imu" else NODE_TOPICS[key]
+        want.update({t: 1 for t in topics})
     return [f"{t}={n}" for t, n in want.items()]
 
 

@@ -19,11 +19,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fes_msgs_py.channels import MUSCLE_GROUPS
+from fes_msgs_py.imu import ImuSample, sensor_frame_id
 from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems
@@ -293,6 +294,57 @@ class Reaction:
 
 def reaction_from_msg(msg: WrenchStamped) -> Reaction:
     return Reaction(*_wrench_in(msg, "reaction"))
+
+
+# ------------------------------------------------------------------------------------- imu
+
+#: Largest |angular rate| [rad/s] and |specific force| [m/s^2] an IMU message may carry (a
+#: MEMS IMU's full scale: 2000 deg/s, 16 g).
+IMU_RATE_MAX_RAD_S = 2000.0 * math.pi / 180.0
+IMU_ACCEL_MAX_M_S2 = 16.0 * 9.80665
+
+
+def _diag3(var: float) -> list[float]:
+    return [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
+
+
+def imu_msg(sample: ImuSample, stamp_ns: int, *, orientation_std_rad: float = 0.0,
+            gyro_std_rad_s: float = 0.0, accel_std_m_s2: float = 0.0) -> Imu:
+    """imu/<segment>: frame ``imu_<segment>``; orientation sensor -> world (REP 103), angular
+    velocity [rad/s] and specific force [m/s^2] in the sensor frame (``fes_msgs_py/imu.py``);
+    covariances diagonal, the given noise stds squared."""
+    msg = Imu()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = sensor_frame_id(sample.segment)
+    q = msg.orientation
+    q.x, q.y, q.z, q.w = sample.orientation_xyzw
+    for vec, values, lim, name, unit in (
+            (msg.angular_velocity, sample.angular_velocity_rad_s, IMU_RATE_MAX_RAD_S, "angular_velocity", "rad/s"),
+            (msg.linear_acceleration, sample.linear_acceleration_m_s2, IMU_ACCEL_MAX_M_S2, "linear_acceleration",
+             "m/s^2")):
+        vec.x, vec.y, vec.z = (v.abs_max(f"ImuSample.{name}.{n}", x, lim, unit) for n, x in zip("xyz", values))
+    msg.orientation_covariance = _diag3(orientation_std_rad ** 2)
+    msg.angular_velocity_covariance = _diag3(gyro_std_rad_s ** 2)
+    msg.linear_acceleration_covariance = _diag3(accel_std_m_s2 ** 2)
+    return msg
+
+
+def imu_from_msg(msg: Imu, segment: str) -> tuple[ImuSample, int]:
+    """Decode imu/<segment> -> (ImuSample, stamp_ns): frame_id must be ``imu_<segment>``, the
+    orientation a unit quaternion, every value finite and within an IMU's full scale."""
+    expected = sensor_frame_id(segment)
+    if msg.header.frame_id != expected:
+        raise v.InputError(f"imu/{segment}.header.frame_id must be {expected!r}, got {msg.header.frame_id!r}",
+                           "names")
+    q = tuple(v.finite(f"imu/{segment}.orientation.{n}", getattr(msg.orientation, n)) for n in "xyzw")
+    norm = math.sqrt(sum(x * x for x in q))
+    if abs(norm - 1.0) > v.QUATERNION_TOL:
+        raise v.InputError(f"imu/{segment}.orientation must be a unit quaternion, got norm {norm!r}", "orientation")
+    w = tuple(v.abs_max(f"imu/{segment}.angular_velocity.{n}", getattr(msg.angular_velocity, n),
+                        IMU_RATE_MAX_RAD_S, "rad/s") for n in "xyz")
+    a = tuple(v.abs_max(f"imu/{segment}.linear_acceleration.{n}", getattr(msg.linear_acceleration, n),
+                        IMU_ACCEL_MAX_M_S2, "m/s^2") for n in "xyz")
+    return ImuSample(segment, q, w, a), time_to_ns(msg.header.stamp)  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------- stimulation

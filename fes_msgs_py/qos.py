@@ -11,10 +11,14 @@
   driver that (re)starts after it was sent.
 * ``/diagnostics``: RELIABLE, KEEP_LAST depth 10, VOLATILE (as diagnostic_updater).
 * ``plant/stick_figure``: RELIABLE, KEEP_LAST depth 1 (viewers want only the newest).
+* ``imu/*``: rclpy's ``qos_profile_sensor_data`` (BEST_EFFORT, KEEP_LAST depth 5, VOLATILE), as
+  IMU drivers publish; a best-effort subscription also takes a reliable publisher.  In lockstep a
+  lost sample is made good by the plant's republish of the unanswered tick.
 """
 from __future__ import annotations
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
 
 from . import topics as t
 
@@ -33,6 +37,7 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 VIEWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+SENSOR_QOS = qos_profile_sensor_data
 
 _SPECIAL = {
     t.STIM_CONTROL: TICK_QOS,
@@ -40,6 +45,7 @@ _SPECIAL = {
     t.ESTOP: ESTOP_QOS,
     t.DIAGNOSTICS: DIAGNOSTICS_QOS,
     t.STICK_FIGURE: VIEWER_QOS,
+    **{topic: SENSOR_QOS for topic in t.IMU_TOPICS.values()},
 }
 
 

@@ -51,6 +51,18 @@ Mappings (SI units; the paper's sign conventions, see ``fes_msgs_py/joints.py``)
 ``plant/stick_figure`` (visualization_msgs/MarkerArray): a LINE_STRIP of the points
     ankle(0,0), knee, hip, shoulder, head... in the ankle frame [m].
 
+``imu/shank``, ``imu/thigh``, ``imu/trunk`` (sensor_msgs/Imu; best-effort sensor QoS): one IMU per
+    segment (``fes_msgs_py/imu.py``): ``header.frame_id`` = ``imu_<segment>`` (the sensor frame:
+    z along the segment from its lower joint, y = world left); ``orientation`` = sensor -> REP 103
+    world (X forward, Y left, Z up) = rotation about +Y by theta_i; ``angular_velocity`` [rad/s]
+    and ``linear_acceleration`` = specific force [m/s^2] in the sensor frame; covariances: the
+    diagonal of the model's noise variances.  Published by the plant (``--sensors imu``) or IMU
+    drivers, read by ``fes-imu-estimator``.
+
+``truth/joint_states``, ``truth/shoulder_state``: with ``--sensors imu`` the plant's exact
+    states (as ``joint_states`` / ``shoulder_state``), for the record; the contract topics then
+    come from ``fes-imu-estimator``.
+
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): every node's health.
 
 ``fes/estop`` (std_msgs/Bool): ``data = true`` latches zero stimulation output until an
@@ -80,6 +92,13 @@ SEAT_REACTION = "plant/seat_reaction"
 MUSCLES = "plant/muscles"
 STICK_FIGURE = "plant/stick_figure"
 DIAGNOSTICS = "/diagnostics"
+IMU_SHANK = "imu/shank"
+IMU_THIGH = "imu/thigh"
+IMU_TRUNK = "imu/trunk"
+#: segment (fes_msgs_py.imu.SEGMENTS order) -> its IMU topic.
+IMU_TOPICS: dict[str, str] = {"shank": IMU_SHANK, "thigh": IMU_THIGH, "trunk": IMU_TRUNK}
+TRUTH_JOINT_STATES = "truth/joint_states"
+TRUTH_SHOULDER_STATE = "truth/shoulder_state"
 ESTOP = "fes/estop"
 #: The stimulator driver's authorised control input (not a GRAPH_TOPICS member: never recorded).
 STIM_CONTROL = "fes/stimulator_control"
@@ -110,6 +129,11 @@ GRAPH_TOPICS: dict[str, str] = {
     STICK_FIGURE: "visualization_msgs/msg/MarkerArray",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     ESTOP: "std_msgs/msg/Bool",
+    IMU_SHANK: "sensor_msgs/msg/Imu",
+    IMU_THIGH: "sensor_msgs/msg/Imu",
+    IMU_TRUNK: "sensor_msgs/msg/Imu",
+    TRUTH_JOINT_STATES: "sensor_msgs/msg/JointState",
+    TRUTH_SHOULDER_STATE: "nav_msgs/msg/Odometry",
 }
 
 

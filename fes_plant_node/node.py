@@ -4,6 +4,9 @@ Publishes, stamped t_k (plant time since the start of the run, int ns):
 ``/clock`` (lockstep only, before everything else), ``joint_states``, ``shoulder_state``,
 ``plant/ground_reaction`` (torque.z = COP x * F_y), ``plant/seat_reaction``, ``plant/muscles``
 (the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` and ``/diagnostics``.
+With ``sensors:=imu`` the exact ``joint_states`` / ``shoulder_state`` go to ``truth/joint_states`` /
+``truth/shoulder_state`` and the plant also publishes ``imu/shank``, ``imu/thigh``, ``imu/trunk``
+(``fes_plant_node.imu``, parameters ``imu_*``; best-effort sensor QoS) for ``fes-imu-estimator``.
 Subscribes ``handle_wrench`` and ``stimulation/applied``.  All tick logic is
 ``fes_plant_node.loop.PlantLoop``; all conversion ``fes_msgs_py.convert``.
 
@@ -45,8 +48,11 @@ from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_graph.diagnostics import DiagnosticsReporter, fmt_ms
 from fes_graph.main import run_node
 from fes_graph.names import PLANT_NODE
-from fes_graph.params import ConfigError, Param, declare_params, one_line
+from fes_graph.params import ConfigError, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
+from fes_plant_node.imu import ImuModel, ImuParams
 from fes_plant_node.loop import MODES, PlantLoop
+
+SENSORS: tuple[str, ...] = ("ideal", "imu")
 
 PARAMETERS: tuple[Param, ...] = (
     Param("mode", "lockstep", "lockstep (the plant is the clock and waits for its inputs) or realtime "
@@ -77,6 +83,11 @@ PARAMETERS: tuple[Param, ...] = (
           0.001, 10.0),
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
+    Param("sensors", "ideal", "ideal: the exact states on joint_states / shoulder_state; imu: the exact states on "
+          "truth/joint_states / truth/shoulder_state and three IMUs on imu/* (for fes-imu-estimator)", choices=SENSORS),
+    Param("min_imu_subscribers", 1, "sensors imu: start ticking once every imu/* topic has this many subscribers "
+          "(the estimator, recorder)", 0, 100),
+    *params_from_dataclass(ImuParams, "imu_"),
 )
 
 def _mono_ns() -> int:
@@ -98,12 +109,17 @@ class PlantNode(Node):
                                                        float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
+        self.imu = (ImuModel(dataclass_from_params(ImuParams, p, "imu_"), self.loop.out.chain_m,
+                             self.loop.plant.params.segments.gravity_m_s2) if p["sensors"] == "imu" else None)
         self._plant_started = False
         self._plant_reported_end = False
         self._plant_wait_start_ns = _mono_ns()
+        self._state_topics = ((T.JOINT_STATES, T.SHOULDER_STATE) if self.imu is None
+                              else (T.TRUTH_JOINT_STATES, T.TRUTH_SHOULDER_STATE))
+        self._imu_topics = () if self.imu is None else tuple(T.IMU_TOPICS.values())
         self._pubs = {topic: self.publish_counts.counted(self, self.create_publisher(T.msg_type(topic), topic, qos_for(topic))) for topic in (
-            T.CLOCK, T.JOINT_STATES, T.SHOULDER_STATE, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
-            T.STICK_FIGURE)}
+            T.CLOCK, *self._state_topics, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
+            T.STICK_FIGURE, *self._imu_topics)}
         self._plant_subs = [
             self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
                                      qos_for(T.HANDLE_WRENCH)),
@@ -123,8 +139,16 @@ class PlantNode(Node):
         pub = self._pubs
         if self.loop.mode == "lockstep":
             pub[T.CLOCK].publish(convert.clock_msg(t))
-        pub[T.JOINT_STATES].publish(convert.joint_state_msg(o.joint_angle_rad, o.joint_rate_rad_s, t))
-        pub[T.SHOULDER_STATE].publish(convert.shoulder_state_msg(o.shoulder_state, t))
+        if self.imu is not None:
+            ip = self.imu.params
+            for topic, sample in zip(self._imu_topics, self.imu.sample(o.theta_rad, o.theta_dot_rad_s,
+                                                                       o.theta_ddot_rad_s2, t)):
+                pub[topic].publish(convert.imu_msg(sample, t, orientation_std_rad=ip.orientation_noise_std_rad,
+                                                   gyro_std_rad_s=ip.gyro_noise_std_rad_s,
+                                                   accel_std_m_s2=ip.accel_noise_std_m_s2))
+        js, sh = self._state_topics
+        pub[js].publish(convert.joint_state_msg(o.joint_angle_rad, o.joint_rate_rad_s, t))
+        pub[sh].publish(convert.shoulder_state_msg(o.shoulder_state, t))
         self.loop.published(_mono_ns())
         fx, fy = o.ground_reaction_n
         cop = o.cop_m if math.isfinite(o.cop_m) else None     # no floor contact: no COP
@@ -192,8 +216,10 @@ class PlantNode(Node):
         """Every needed subscriber is matched (DDS-matched counts of the plant's own writers,
         not the graph cache: a subscriber the graph lists may not be matched yet)."""
         p = self.params
-        if (self._pubs[T.JOINT_STATES].get_subscription_count() < p["min_joint_states_subscribers"]
-                or self._pubs[T.SHOULDER_STATE].get_subscription_count() < p["min_shoulder_state_subscribers"]):
+        js, sh = self._state_topics
+        if (self._pubs[js].get_subscription_count() < p["min_joint_states_subscribers"]
+                or self._pubs[sh].get_subscription_count() < p["min_shoulder_state_subscribers"]
+                or any(self._pubs[i].get_subscription_count() < p["min_imu_subscribers"] for i in self._imu_topics)):
             return False
         return not p["wait_for_recorder"] or self._recorder_ready()
 

@@ -5,7 +5,7 @@ Layers, bottom to top (a module may import its own layer and those below, never 
 0. vocabulary: the ROS-free modules of ``fes_msgs_py`` (joints, channels, shoulder types, the
    stimulation command, timebase, seated pose, field specifications, validation);
 1. cores: plant, arm and stimulator (``fes_plant_node``, ``arm_model_node``, ``fes_stimulator``);
-2. controller core (``fes_controller_node``);
+2. controller core (``fes_controller_node``) and the IMU estimator's core (``fes_imu_estimator``);
 3. each node's ROS-free loop beside its ``node.py`` (``loop``, ``core``);
 4. in-process simulation and analysis (``fes_sim``);
 5. the ROS layer: contract conversion (the rest of ``fes_msgs_py``), node kit (``fes_graph``),
@@ -25,14 +25,15 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("vocabulary", ("fes_msgs_py", "fes_msgs_py.joints", "fes_msgs_py.channels", "fes_msgs_py.shoulder",
                     "fes_msgs_py.stimulation", "fes_msgs_py.timebase", "fes_msgs_py.seated",
                     "fes_msgs_py.fieldspec", "fes_msgs_py.validate",
-                    "fes_msgs_py.auth")),
+                    "fes_msgs_py.auth", "fes_msgs_py.imu")),
     ("cores", ("fes_plant_node", "arm_model_node", "fes_stimulator")),
-    ("controller", ("fes_controller_node",)),
-    ("node loops", ("fes_plant_node.loop", "arm_model_node.core", "fes_controller_node.core")),
+    ("controller", ("fes_controller_node", "fes_imu_estimator")),
+    ("node loops", ("fes_plant_node.loop", "arm_model_node.core", "fes_controller_node.core",
+                    "fes_imu_estimator.core")),
     ("simulation", ("fes_sim",)),
     ("ros", ("fes_msgs_py.convert", "fes_msgs_py.qos", "fes_msgs_py.topics", "fes_graph",
              "fes_plant_node.node", "fes_plant_node.patient_param", "arm_model_node.node",
-             "fes_controller_node.node", "fes_stimulator.node")),
+             "fes_controller_node.node", "fes_stimulator.node", "fes_imu_estimator.node")),
     ("launch", ("fes_launch",)),
     ("bags", ("bags",)),
     ("top", ("tests", "scripts")),

@@ -7,7 +7,7 @@ from floors import LAYERS, layer_of, modules, violations
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("fes_msgs_py", "fes_plant_node", "arm_model_node", "fes_stimulator", "fes_controller_node",
-            "fes_sim", "fes_graph", "fes_launch", "bags", "scripts")
+            "fes_imu_estimator", "fes_sim", "fes_graph", "fes_launch", "bags", "scripts")
 
 
 def test_the_tree_keeps_its_floors():

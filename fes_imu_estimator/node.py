@@ -1,0 +1,95 @@
+"""IMU estimator node (console script ``fes-imu-estimator``): three segment IMUs -> the contract's
+``joint_states`` and ``shoulder_state``, as an IMU-based FES system measures them.
+
+Subscribes ``imu/shank``, ``imu/thigh``, ``imu/trunk`` (sensor_msgs/Imu, best-effort sensor QoS:
+the plant with ``sensors:=imu`` or real IMU drivers); once the three samples of a stamp are in,
+publishes ``joint_states`` and ``shoulder_state`` with that stamp (the complementary filter of
+``fes_imu_estimator.estimator``; pairing, repeated and stale stamps: ``fes_imu_estimator.core``)
+and ``/diagnostics``.  The chain (segment lengths, gravity) is the patient's (``patient``); the
+IMUs' mounting points are given as fractions of their segments (``*_mount_fraction``, the same
+names and defaults as the plant's ``imu_*``).  In lockstep run it with ``use_sim_time:=true``.
+
+Run alone::
+
+    fes-imu-estimator --ros-args -p use_sim_time:=true -p k_p_per_s:=2.0
+
+Bad input is rejected and counted per topic and reason (``imu_<segment>_rejected_<reason>`` in
+/diagnostics), never answered; no valid IMU sample for ``sensor_timeout_s`` is an ERROR.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+
+from fes_graph.counting import PublishCounts
+from fes_graph.diagnostics import DiagnosticsReporter
+from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
+from fes_graph.main import run_node
+from fes_graph.names import ESTIMATOR_NODE
+from fes_graph.params import Param, dataclass_from_params, declare_params, params_from_dataclass
+from fes_imu_estimator.core import EstimatorCore
+from fes_imu_estimator.estimator import FilterParams, SegmentAngleEstimator
+from fes_msgs_py import convert
+from fes_msgs_py import topics as T
+from fes_msgs_py.qos import qos_for
+from fes_plant_node.imu import ImuParams
+from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
+
+_MOUNTS = ("shank_mount_fraction", "thigh_mount_fraction", "trunk_mount_fraction")
+PARAMETERS: tuple[Param, ...] = (
+    PATIENT_PARAM,
+    *(p for p in params_from_dataclass(ImuParams) if p.name in _MOUNTS),
+    *params_from_dataclass(FilterParams),
+    Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    *INPUT_PARAMS,
+)
+
+
+class ImuEstimatorNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(ESTIMATOR_NODE, **kwargs)
+        self.publish_counts = PublishCounts()
+        self.params = declare_params(self, PARAMETERS)
+        seg = patient_from_param(self.params).params.segments
+        chain = (seg.length_m[0], seg.length_m[1], seg.shoulder_m)
+        mount = tuple(self.params[m] * length for m, length in zip(_MOUNTS, chain))
+        estimator = SegmentAngleEstimator(chain, mount, seg.gravity_m_s2,  # type: ignore[arg-type]
+                                          dataclass_from_params(FilterParams, self.params))
+        self.core = EstimatorCore(estimator, input_policy(self, self.params), steady_ns())
+        self._pubs = {topic: self.publish_counts.counted(self, self.create_publisher(T.msg_type(topic), topic,
+                                                                                     qos_for(topic)))
+                      for topic in (T.JOINT_STATES, T.SHOULDER_STATE)}
+        self._subs = [self.create_subscription(convert.Imu, topic, self._callback(segment), qos_for(topic))
+                      for segment, topic in T.IMU_TOPICS.items()]
+        self.diagnostics = DiagnosticsReporter(self, "imu estimator", self._status,
+                                               self.params["diagnostics_period_s"])
+        self.get_logger().info(f"ready: k_p {estimator.params.k_p_per_s:g} /s, k_i {estimator.params.k_i_per_s2:g} "
+                               f"/s^2, acceleration compensated: {estimator.params.compensate_acceleration}")
+
+    def _callback(self, segment: str):
+        def on_imu(msg) -> None:
+            self._send(self.core.on_imu_input(segment, convert.decoded(lambda m: convert.imu_from_msg(m, segment), msg),
+                                              *clocks(self)))
+        return on_imu
+
+    def _send(self, answer) -> None:
+        if answer is not None:
+            est, stamp = answer
+            self._pubs[T.JOINT_STATES].publish(convert.joint_state_msg(est.joint_angle_rad, est.joint_rate_rad_s, stamp))
+            self._pubs[T.SHOULDER_STATE].publish(convert.shoulder_state_msg(est.shoulder, stamp))
+
+    def _status(self) -> tuple[int, str, dict]:
+        return self.core.status(steady_ns())
+
+    def final_state(self) -> dict:
+        """The exit record's final state: the diagnostics values."""
+        return self._status()[2]
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("fes-imu-estimator", ImuEstimatorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
