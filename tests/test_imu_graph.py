@@ -60,7 +60,7 @@ def test_lockstep_pdmr_on_estimated_states(launch, tmp_path):
     assert g["finished"] and g["ticks"] == 300 and g["deadline_misses"] == 0
     assert s["recording"]["lost"] == {}, s["recording"]
     reader = open_bag(bag)
-    topics = reader.topics()
+    topics = reader.topics
     ticks = {round(k * 1e9 / 100.0) for k in range(300)}
     commands = {convert.stim_command_from_msg(m).stamp_ns for _, m in reader.decoded(["/stimulation/command"])}
     assert ticks <= commands, f"the controller did not answer {len(ticks - commands)} ticks"
