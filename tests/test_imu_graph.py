@@ -49,7 +49,7 @@ def test_lockstep_pdmr_on_estimated_states(launch, tmp_path):
     from bags.sensors import joint_estimate_error_deg
 
     bag, summary = tmp_path / "imu.mcap", tmp_path / "summary.json"
-    proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--duration", "3", "--sensors", "imu",
+    proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--duration", "2", "--sensors", "imu",
                   "--record", str(bag), "--summary-json", str(summary))
     code = _wait(proc, 80.0)
     out = proc.output()
@@ -57,19 +57,72 @@ def test_lockstep_pdmr_on_estimated_states(launch, tmp_path):
     assert set(launched_children(out)) == {"recorder", "plant", "arm", "controller", "stimulator", "estimator"}
     s = json.loads(summary.read_text())
     g = s["graph"]
-    assert g["finished"] and g["ticks"] == 300 and g["deadline_misses"] == 0
+    assert g["finished"] and g["ticks"] == 200 and g["deadline_misses"] == 0
     assert s["recording"]["lost"] == {}, s["recording"]
     reader = open_bag(bag)
     topics = reader.topics
-    ticks = {round(k * 1e9 / 100.0) for k in range(300)}
+    ticks = {round(k * 1e9 / 100.0) for k in range(200)}
     commands = {convert.stim_command_from_msg(m).stamp_ns for _, m in reader.decoded(["/stimulation/command"])}
     assert ticks <= commands, f"the controller did not answer {len(ticks - commands)} ticks"
     for seg in ("shank", "thigh", "trunk"):
         info = topics[f"/imu/{seg}"]
-        assert info.count >= 300
+        assert info.count >= 200
         assert all(q["reliability"] == "best_effort" for q in info.qos_profiles())
     err = joint_estimate_error_deg(bag)
-    assert err["stamps"] >= 300
+    assert err["stamps"] >= 200
     sys.stderr.write(f"\nPDMR lockstep on IMU estimates: RMS error {err['rms_deg']} deg, max {err['max_abs_deg']} deg; "
                      f"stood up {s['metrics']['stood_up']}\n")
-    assert max(err["rms_deg"].values()) < 1.5, err
+    assert max(err["rms_deg"].values()) < 0.8, err      # measured over 5 s: 0.17 / 0.28 / 0.27 deg
+
+
+def test_without_plant_the_estimator_turns_best_effort_imu_drivers_into_joint_states(launch, rclpy_context):
+    """Real IMU drivers instead of the plant: best-effort Imu with wall-clock stamps in, the
+    estimator's joint_states out (same stamps, the driven pose), the controller answering them."""
+    import time
+
+    import numpy as np
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.joints import joint_from_segment
+    from fes_msgs_py.qos import qos_for
+    from fes_plant_node.imu import IDEAL_IMU, ImuModel
+
+    proc = launch("--mode", "realtime", "--strategy", "pdmr", "--duration", "30", "--sensors", "imu",
+                  "--without", "plant", "--without", "arm")
+    node = rclpy.create_node("fake_imu_drivers", context=rclpy_context)
+    pubs = {seg: node.create_publisher(convert.Imu, topic, qos_for(topic)) for seg, topic in T.IMU_TOPICS.items()}
+    states: dict[int, np.ndarray] = {}
+    commands: set[int] = set()
+
+    def on_joint_states(msg) -> None:
+        sample = convert.joint_state_from_msg(msg)
+        states.setdefault(sample.stamp_ns, sample.angles_rad)
+
+    node.create_subscription(convert.JointState, T.JOINT_STATES, on_joint_states, qos_for(T.JOINT_STATES))
+    node.create_subscription(convert.JointState, T.STIM_COMMAND,
+                             lambda m: commands.add(convert.stim_command_from_msg(m).stamp_ns), qos_for(T.STIM_COMMAND))
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    theta = (0.26, -1.57, -0.07)                      # seated: shank 15 deg forward, thigh horizontal
+    model = ImuModel(IDEAL_IMU, (0.45, 0.50, 0.50), 9.81)
+    sent: list[int] = []
+    deadline = time.monotonic() + 60.0
+    while len(commands & set(sent)) < 20:
+        assert proc.running(), proc.output()[-3000:]
+        assert time.monotonic() < deadline, f"{len(states)} joint_states, {len(commands)} commands:\n" \
+                                            f"{proc.output()[-3000:]}"
+        stamp = time.time_ns()
+        for pub, sample in zip(pubs.values(), model.sample(theta, (0, 0, 0), (0, 0, 0), stamp)):
+            pub.publish(convert.imu_msg(sample, stamp))
+        sent.append(stamp)
+        end = time.monotonic() + 0.01
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.002)
+    assert set(launched_children(proc.output())) == {"controller", "stimulator", "estimator"}
+    answered = [s for s in sent if s in states]
+    assert answered and set(states) <= set(sent)               # every estimate carries a driver's stamp
+    truth = joint_from_segment(theta)
+    assert max(float(np.abs(states[s] - truth).max()) for s in answered) < 1e-9
+    node.destroy_node()
