@@ -263,10 +263,12 @@ def test_graph_topics_types_import_and_qos():
         cls = T.msg_type(topic)
         assert type_str.endswith("/" + cls.__name__)
         p = qos.qos_for(topic)
-        assert p.reliability == ReliabilityPolicy.RELIABLE
+        sensor = topic in T.IMU_TOPICS.values()       # IMUs: best effort, as IMU drivers publish
+        assert p.reliability == (ReliabilityPolicy.BEST_EFFORT if sensor else ReliabilityPolicy.RELIABLE)
     assert qos.qos_for(T.STIM_COMMAND).depth == 10
     assert qos.qos_for(T.ESTOP).durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert qos.qos_for("/run1/stimulation/applied") is qos.TICK_QOS
+    assert qos.qos_for("/run1/imu/trunk") is qos.SENSOR_QOS
     assert not any(t.startswith("/") for t in T.GRAPH_TOPICS if t not in (T.CLOCK, T.DIAGNOSTICS))
     with pytest.raises(ValueError, match="not a graph topic"):
         qos.qos_for("chatter")
