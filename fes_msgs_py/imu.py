@@ -33,7 +33,7 @@ import math
 from typing import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 #: The three instrumented segments, in chain order (their absolute angles theta1..3).
 SEGMENTS: tuple[str, ...] = ("shank", "thigh", "trunk")
@@ -83,9 +83,8 @@ def pitch_from_quaternion(q_xyzw: Sequence[float]) -> float:
     return math.atan2(2.0 * (w * y - z * x), 1.0 - 2.0 * (x * x + y * y))
 
 
-def mount_accelerations_m_s2(theta_rad: Sequence[float], theta_dot_rad_s: Sequence[float],
-                             theta_ddot_rad_s2: Sequence[float], lengths_m: Sequence[float],
-                             mount_m: Sequence[float]) -> NDArray[np.float64]:
+def mount_accelerations_m_s2(theta_rad: ArrayLike, theta_dot_rad_s: ArrayLike, theta_ddot_rad_s2: ArrayLike,
+                             lengths_m: ArrayLike, mount_m: ArrayLike) -> NDArray[np.float64]:
     """Acceleration (x anterior, y up) [m/s^2] of each segment's mounting point, shape (3, 2).
 
     The point of segment i lies at mount_m[i] along it from its lower chain point; the chain

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fes_msgs_py.fieldspec import described, range_problems
 from fes_msgs_py.imu import (SEGMENTS, ImuSample, mount_accelerations_m_s2, pitch_quaternion,
@@ -90,17 +91,19 @@ class ImuModel:
         self.gyro_bias_rad_s = self._rng.normal(0.0, 1.0, (3, 3)) * params.gyro_bias_std_rad_s  # segment x axis
         self._last: tuple[int, tuple[ImuSample, ...]] | None = None
 
-    def sample(self, theta_rad, theta_dot_rad_s, theta_ddot_rad_s2, stamp_ns: int) -> tuple[ImuSample, ...]:
+    def sample(self, theta_rad: ArrayLike, theta_dot_rad_s: ArrayLike, theta_ddot_rad_s2: ArrayLike,
+               stamp_ns: int) -> tuple[ImuSample, ...]:
         """One reading per segment (SEGMENTS order) of the chain in this state (segment angles
         [rad], rates [rad/s], accelerations [rad/s^2], ``fes_msgs_py/joints.py`` signs) at
         stamp_ns [ns]; the same stamp again gives the same readings."""
         if self._last is not None and self._last[0] == stamp_ns:
             return self._last[1]
         p = self.params
-        acc = mount_accelerations_m_s2(theta_rad, theta_dot_rad_s, theta_ddot_rad_s2, self.chain_m, self.mount_m)
+        theta, omega = np.asarray(theta_rad, dtype=np.float64), np.asarray(theta_dot_rad_s, dtype=np.float64)
+        acc = mount_accelerations_m_s2(theta, omega, theta_ddot_rad_s2, self.chain_m, self.mount_m)
         out = []
         for i, seg in enumerate(SEGMENTS):
-            th, om = float(theta_rad[i]), float(theta_dot_rad_s[i])
+            th, om = float(theta[i]), float(omega[i])
             n_q = float(self._rng.normal()) * p.orientation_noise_std_rad
             n_w = self._rng.normal(0.0, 1.0, 3) * p.gyro_noise_std_rad_s
             n_a = self._rng.normal(0.0, 1.0, 3) * p.accel_noise_std_m_s2
