@@ -1,6 +1,6 @@
 """Estimated against true joint angles in a bag of a ``fes-launch --sensors imu`` run.
 
-The estimator's ``joint_states`` and the plant's ``truth/joint_states`` are paired by header
+The estimator's ``joint_states`` and the plant's ``plant/true_joint_states`` are paired by header
 stamp (the estimator answers every tick with the tick's stamp); per joint (ankle, knee, hip)
 the RMS and the largest |estimate - truth| [deg] over the paired stamps.
 """

@@ -8,8 +8,8 @@
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``fes-stimulator-driver`` (and ``fes-record`` with ``--record``; ``fes-imu-estimator`` with
-``--sensors imu``: the plant then publishes its exact states on ``truth/joint_states`` /
-``truth/shoulder_state`` and three IMUs on ``imu/*``, and the estimator publishes the contract's
+``--sensors imu``: the plant then publishes its exact states on ``plant/true_joint_states`` /
+``plant/true_shoulder_state`` and three IMUs on ``imu/*``, and the estimator publishes the contract's
 ``joint_states`` / ``shoulder_state``; without the plant, real IMU drivers feed it), each in its own process group
 with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery; every child
 is killed if fes-launch dies, even by SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"leave a node out (repeatable; one of {', '.join(NODES)})")
     ap.add_argument("--sensors", choices=SENSORS, default="ideal",
                     help="ideal: the plant publishes its exact joint_states / shoulder_state; imu: it publishes "
-                         "three IMUs (imu/shank, imu/thigh, imu/trunk) and its exact states on truth/*, and "
+                         "three IMUs (imu/shank, imu/thigh, imu/trunk) and its exact states on plant/true_*, and "
                          "fes-imu-estimator publishes joint_states / shoulder_state from the IMUs (kept "
                          "--without plant, for real IMU drivers; docs/SENSORS.md) (default ideal)")
     ap.add_argument("--record", metavar="PATH.mcap", help="record the graph's topics to an MCAP bag")
@@ -261,7 +261,7 @@ class Launch:
         pre: list[str] = ["-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S!r}"]   # defaults a params file may change
         post: list[str] = []      # what the launch options decide
         if key == "plant":
-            imu = a.sensors == "imu"       # the plant's exact states go to truth/*, read by the recorder only
+            imu = a.sensors == "imu"       # the plant's exact states go to plant/true_*, read by the recorder only
             n_js = (not imu and "controller" in self.nodes) + bool(a.record)
             n_sh = (not imu and "arm" in self.nodes) + bool(a.record)
             post += ["-p", f"sensors:={a.sensors}", "-p", f"min_imu_subscribers:={imu + bool(a.record)}",

@@ -31,7 +31,7 @@ NODE_TOPICS: dict[str, tuple[str, ...]] = {
     "stimulator": (T.STIM_APPLIED,),
     "estimator": (T.JOINT_STATES, T.SHOULDER_STATE),
 }
-#: The plant's topics with ``--sensors imu``: its exact states on truth/*, and the IMUs.
+#: The plant's topics with ``--sensors imu``: its exact states on plant/true_*, and the IMUs.
 PLANT_IMU_TOPICS: tuple[str, ...] = (T.CLOCK, T.TRUTH_JOINT_STATES, T.TRUTH_SHOULDER_STATE, T.GROUND_REACTION,
                                      T.SEAT_REACTION, T.MUSCLES, T.STICK_FIGURE, *T.IMU_TOPICS.values())
 

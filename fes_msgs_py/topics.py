@@ -59,7 +59,7 @@ Mappings (SI units; the paper's sign conventions, see ``fes_msgs_py/joints.py``)
     diagonal of the model's noise variances.  Published by the plant (``--sensors imu``) or IMU
     drivers, read by ``fes-imu-estimator``.
 
-``truth/joint_states``, ``truth/shoulder_state``: with ``--sensors imu`` the plant's exact
+``plant/true_joint_states``, ``plant/true_shoulder_state``: with ``--sensors imu`` the plant's exact
     states (as ``joint_states`` / ``shoulder_state``), for the record; the contract topics then
     come from ``fes-imu-estimator``.
 
@@ -97,8 +97,10 @@ IMU_THIGH = "imu/thigh"
 IMU_TRUNK = "imu/trunk"
 #: segment (fes_msgs_py.imu.SEGMENTS order) -> its IMU topic.
 IMU_TOPICS: dict[str, str] = {"shank": IMU_SHANK, "thigh": IMU_THIGH, "trunk": IMU_TRUNK}
-TRUTH_JOINT_STATES = "truth/joint_states"
-TRUTH_SHOULDER_STATE = "truth/shoulder_state"
+#: Not "truth/joint_states": the bag tools read a topic ending in "/joint_states" as the
+#: contract topic in a namespace.
+TRUTH_JOINT_STATES = "plant/true_joint_states"
+TRUTH_SHOULDER_STATE = "plant/true_shoulder_state"
 ESTOP = "fes/estop"
 #: The stimulator driver's authorised control input (not a GRAPH_TOPICS member: never recorded).
 STIM_CONTROL = "fes/stimulator_control"

@@ -4,8 +4,8 @@ Publishes, stamped t_k (plant time since the start of the run, int ns):
 ``/clock`` (lockstep only, before everything else), ``joint_states``, ``shoulder_state``,
 ``plant/ground_reaction`` (torque.z = COP x * F_y), ``plant/seat_reaction``, ``plant/muscles``
 (the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` and ``/diagnostics``.
-With ``sensors:=imu`` the exact ``joint_states`` / ``shoulder_state`` go to ``truth/joint_states`` /
-``truth/shoulder_state`` and the plant also publishes ``imu/shank``, ``imu/thigh``, ``imu/trunk``
+With ``sensors:=imu`` the exact ``joint_states`` / ``shoulder_state`` go to ``plant/true_joint_states`` /
+``plant/true_shoulder_state`` and the plant also publishes ``imu/shank``, ``imu/thigh``, ``imu/trunk``
 (``fes_plant_node.imu``, parameters ``imu_*``; best-effort sensor QoS) for ``fes-imu-estimator``.
 Subscribes ``handle_wrench`` and ``stimulation/applied``.  All tick logic is
 ``fes_plant_node.loop.PlantLoop``; all conversion ``fes_msgs_py.convert``.
@@ -84,7 +84,7 @@ PARAMETERS: tuple[Param, ...] = (
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
     Param("sensors", "ideal", "ideal: the exact states on joint_states / shoulder_state; imu: the exact states on "
-          "truth/joint_states / truth/shoulder_state and three IMUs on imu/* (for fes-imu-estimator)", choices=SENSORS),
+          "plant/true_joint_states / plant/true_shoulder_state and three IMUs on imu/* (for fes-imu-estimator)", choices=SENSORS),
     Param("min_imu_subscribers", 1, "sensors imu: start ticking once every imu/* topic has this many subscribers "
           "(the estimator, recorder)", 0, 100),
     *params_from_dataclass(ImuParams, "imu_"),
