@@ -11,7 +11,7 @@ from arm_model_node.reference import MinJerkReference, ReferenceParams
 from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
 from fes_msgs_py.seated import SeatedPose
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
-from fes_msgs_py.timebase import tick_seconds
+from fes_msgs_py.timebase import RunStart
 
 
 def reference_from_seated_pose(pose: SeatedPose, params: ReferenceParams | None = None) -> MinJerkReference:
@@ -29,13 +29,15 @@ class ArmCore:
     Messages come through :meth:`on_shoulder_input`: a malformed or implausible shoulder_state
     (also a stamp more than ``policy.max_stamp_skew_s`` from the node clock) is counted per
     reason and never reaches the arm model, so no handle_wrench answers it; :meth:`status` is
-    ERROR after ``policy.sensor_timeout_s`` without a valid one.
+    ERROR after ``policy.sensor_timeout_s`` without a valid one.  The arm model's time is the
+    run time of the stamp (``fes_msgs_py.timebase.RunStart``: from the first stamp answered).
     """
 
     def __init__(self, arm: ArmModel, policy: InputPolicy | None = None, start_steady_ns: int = 0) -> None:
         self.arm = arm
         self.answered = 0
         self.last_stamp_ns: int | None = None
+        self.run = RunStart()           # the reference's time counts from the first stamp answered
         policy = policy or InputPolicy()
         self.shoulder_in = InputGuard("shoulder_state", _stamp, StampCheck(policy.max_stamp_skew_s, policy.sim_time),
                                       policy, start_steady_ns)
@@ -56,7 +58,7 @@ class ArmCore:
     def on_shoulder(self, state: ShoulderState, stamp_ns: int) -> tuple[ShoulderLoad, int]:
         self.answered += 1
         self.last_stamp_ns = stamp_ns
-        return self.arm.load(tick_seconds(stamp_ns), state), stamp_ns
+        return self.arm.load(self.run.seconds(stamp_ns), state), stamp_ns
 
 
 def _stamp(item: tuple[ShoulderState, int]) -> int:

@@ -9,7 +9,7 @@ from fes_controller_node.strategy import Measurement, Strategy
 from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
-from fes_msgs_py.timebase import tick_seconds
+from fes_msgs_py.timebase import RunStart
 
 
 class ControllerCore:
@@ -20,7 +20,9 @@ class ControllerCore:
     The strategy is asked once per stamp, in stamp order; a stamp seen again (the plant
     republishes a tick nobody answered) gets the cached command again; stamps older than the
     last answered one are ignored (counted).  Partial pairs older than the newest answered
-    stamp are dropped.
+    stamp are dropped.  The strategy's time ``Measurement.t_s`` is the run time of the stamp
+    (``fes_msgs_py.timebase.RunStart``: from the first stamp answered), so a time-triggered
+    pattern starts at its beginning also with wall-clock stamps (realtime, sensor drivers).
 
     Inputs from messages come through :meth:`on_joints_input` / :meth:`on_load_input`: a
     decoded value or the ``InputError`` of its decoder.  A malformed or implausible one (also a
@@ -41,6 +43,7 @@ class ControllerCore:
         self.answered = 0
         self.repeated = 0
         self.ignored = 0
+        self.run = RunStart()           # the strategy's t_s counts from the first stamp it answers
         policy = policy or InputPolicy()
         stamps = StampCheck(policy.max_stamp_skew_s, policy.sim_time)   # one plant time base
         self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns)
@@ -88,7 +91,7 @@ class ControllerCore:
             return None
         angles, rates = self._joints.pop(stamp)
         load = self._loads.pop(stamp, ShoulderLoad())
-        m = Measurement(tick_seconds(stamp), angles, rates, load)
+        m = Measurement(self.run.seconds(stamp), angles, rates, load)
         stim = self.strategy.command(m)
         cmd = stimulation_command(stim.pulse_width_us, stim.frequency_hz, stamp)
         self._cache = (stamp, cmd)

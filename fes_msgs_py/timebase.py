@@ -1,8 +1,13 @@
-"""The graph's time base: integer nanosecond ticks and the one ns -> s conversion (no ROS).
+"""The graph's time base: integer nanosecond ticks, the one ns -> s conversion and the run time
+of a stamp (no ROS).
 
-A tick k at rate f is stamped ``tick_ns(k, f)`` (exact integers, no drift); every core is
-given ``tick_seconds(t_ns) = t_ns * 1e-9``, so a lockstep graph feeds the cores the same
-floats as the in-process runner.
+Tick k at rate f is at plant time ``tick_ns(k, f)`` since the start of the run (exact
+integers, no drift).  Its header stamp is that plant time in lockstep (sim time: the plant's
+``/clock`` starts at 0) and ROS time in realtime (the wall clock: the plant stamps
+``wall clock at tick 0 + tick_ns(k, f)``, a sensor driver its sampling time).  A core times
+its pattern from the run's start, :class:`RunStart`: ``tick_seconds(stamp - first stamp)``
+with ``tick_seconds(t_ns) = t_ns * 1e-9``; in lockstep the first stamp is 0, so the cores get
+the same floats as the in-process runner.
 """
 from __future__ import annotations
 
@@ -30,3 +35,23 @@ def check_rate_hz(rate_hz: float) -> None:
     if abs(tick_ms / PLANT_STEP_MS - round(tick_ms / PLANT_STEP_MS)) > 1e-9:
         raise ValueError(f"rate_hz = {rate_hz} gives a tick of {tick_ms} ms; it must be a "
                          f"whole number of the plant's 1 ms steps")
+
+
+class RunStart:
+    """The run's start as a node sees it: the stamp [ns] of the first measurement it times.
+
+    :meth:`seconds` gives the run time [s] of a stamp: ``tick_seconds(stamp_ns - start_ns)``,
+    the start being the first stamp ever given.  Lockstep stamps start at 0 (plant time), so
+    the run time is ``tick_seconds(stamp_ns)``, bit for bit; realtime stamps are wall clock
+    (ROS time), and a pattern (open_loop's, the arm's reference) still starts at its
+    beginning with the first measurement.  A node restarted mid-run starts its run again.
+    """
+
+    def __init__(self) -> None:
+        self.start_ns: int | None = None
+
+    def seconds(self, stamp_ns: int) -> float:
+        """Run time [s] of stamp_ns [ns] (the first call sets the start: 0.0)."""
+        if self.start_ns is None:
+            self.start_ns = int(stamp_ns)
+        return tick_seconds(stamp_ns - self.start_ns)

@@ -123,7 +123,7 @@ def test_controller_answers_each_stamp_once_and_repeats_the_cached_answer():
     cmd = core.on_load(ShoulderLoad(1.0, 2.0, 3.0), 10 * MS)
     assert cmd is not None and cmd.stamp_ns == 10 * MS and cmd.pulse_width_us[0] == 101.0
     m = strat.calls[0]
-    assert m.t_s == (10 * MS) * 1e-9 and m.handle == ShoulderLoad(1.0, 2.0, 3.0)
+    assert m.t_s == 0.0 and m.handle == ShoulderLoad(1.0, 2.0, 3.0)      # the run starts at the first stamp
     assert m.joint_angle_rad == (0.1, 1.2, -1.3)
     # the plant republished the tick: same command, the strategy is not asked again
     assert core.on_joints(_sample(10 * MS)) is None
