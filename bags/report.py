@@ -17,8 +17,11 @@ and ``stimulation/command`` are optional (pulse-width panel; nan where a tick la
 Ticks lacking a required topic are dropped and counted (stderr).  The plant publishes every
 tick, also the ones a realtime plant catches up after a late timer callback, so in a bag of
 ``fes-launch --record`` the ticks are evenly spaced; a gap ("uneven tick interval") means
-lost messages, and the metrics then use the first interval as the tick length.  Times are the stamps [s]
-(the graph's sim time, 0 at the seated start).
+lost messages, and the metrics then use the first interval as the tick length.  Times [s] are
+the stamps since the run's start: 0 in a lockstep run's bag (``run_config`` ``mode`` lockstep:
+the stamps are sim time, 0 at the seated start), else the earliest ``joint_states`` stamp
+(a realtime run's stamps are ROS time, the wall clock; ``fes-launch --record`` records from
+tick 0 on); ``source`` gives it as ``stamp_origin_ns``.
 
 Patient: the bag's run configuration ``patient`` (the whole parameter set, recorded by
 ``fes-launch``); a bag without one is reported for the paper's patient, with a warning.
@@ -224,11 +227,13 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     if gaps:
         warnings.append(f"{gaps} uneven tick interval(s) (median {step_ns / 1e6:g} ms); metrics "
                         f"use the first interval as the tick length")
-    if ticks[0] != 0:
-        warnings.append(f"the first complete tick is at t = {ticks[0] / 1e9:g} s, not 0: the "
+    rc = reader.run_config()
+    origin = 0 if rc.get("mode") == "lockstep" else stamps[0]    # the run's start [ns]
+    if ticks[0] != origin:
+        warnings.append(f"the first complete tick is at t = {(ticks[0] - origin) / 1e9:g} s, not 0: the "
                         f"metrics miss the start of the run")
 
-    t_s = np.array(ticks, dtype=float) * 1e-9
+    t_s = (np.array(ticks, dtype=np.int64) - origin) * 1e-9
     js = [data["joint_states"][s] for s in ticks]
     sh = [data["shoulder_state"][s] for s in ticks]
     ld = [data["handle_wrench"][s] for s in ticks]
@@ -238,7 +243,6 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     phi = np.array([j.angles_rad for j in js])
 
     ref_source: dict
-    rc = reader.run_config()
     if reference_csv is None and isinstance(rc.get("reference_csv"), str) and rc["reference_csv"]:
         ref_path = Path(rc["reference_csv"])
         if not ref_path.is_absolute():
@@ -257,9 +261,9 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     else:
         first = data["joint_states"][stamps[0]]     # the earliest pose, even if its tick is incomplete
         reference, ref_source = _reference_from_first_pose(first.angles_rad, p)
-        ref_source["pose_stamp_s"] = stamps[0] / 1e9
-        if stamps[0] != 0:
-            warnings.append(f"the first joint_states is at t = {stamps[0] / 1e9:g} s, not 0: the "
+        ref_source["pose_stamp_s"] = (stamps[0] - origin) / 1e9
+        if stamps[0] != origin:
+            warnings.append(f"the first joint_states is at t = {(stamps[0] - origin) / 1e9:g} s, not 0: the "
                             f"reference is rebuilt from that pose, not the seated start")
     desired = [reference.desired(float(t)) for t in t_s]
 
@@ -310,8 +314,8 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     source = {
         "bag": os.path.abspath(reader.path), "complete": reader.complete,
         "problem": reader.problem, "topics": topics, "ticks": len(ticks),
-        "dropped_ticks": dropped, "first_stamp_s": ticks[0] / 1e9,
-        "last_stamp_s": ticks[-1] / 1e9, "tick_s": step_ns / 1e9, "reference": ref_source,
+        "dropped_ticks": dropped, "stamp_origin_ns": origin, "first_stamp_s": (ticks[0] - origin) / 1e9,
+        "last_stamp_s": (ticks[-1] - origin) / 1e9, "tick_s": step_ns / 1e9, "reference": ref_source,
         "patient": patient,
     }
     return BagRun(arrays, source, warnings)

@@ -8,7 +8,8 @@ model).  Rejected: every ``InputError`` under its reason (``validate.REASONS``),
 well-formed stamp too far from the receiving node's clock (:class:`StampCheck`, reason
 ``stamp_far``).
 
-Stamps are plant time since the start of the run [int ns].  Two clocks are used:
+Stamps [int ns] are plant time since the start of the run in lockstep and ROS time (the
+wall clock) in realtime (``fes_msgs_py.timebase``).  Two clocks are used:
 
 * the node clock [ns] (``clock_ns``): sim time from ``/clock`` in lockstep (use_sim_time true),
   the wall clock in realtime;
@@ -52,11 +53,13 @@ class StampCheck:
 
     * sim time (lockstep): the node clock *is* plant time (``/clock`` from the plant), so the
       expected stamp is ``clock_ns``.
-    * wall clock (realtime): stamps are plant time since the run's start, not wall time, so an
-      offset ``clock_ns - stamp_ns`` is learned from the first accepted stamp and re-learned from
+    * wall clock (realtime): stamps are ROS time, but the sender's clock may be offset from
+      ours (another machine) and the plant's stamps trail the wall clock by its start
+      handshake (plant time stands still while tick 0 is republished), so an offset
+      ``clock_ns - stamp_ns`` is learned from the first accepted stamp and re-learned from
       every accepted one; the expected stamp is ``clock_ns - offset``.  Re-learning follows the
       plant through its start handshake (tick 0 republished until the graph answers, after
-      which plant time restarts pacing the wall clock); a jump of more than the skew ahead or
+      which its stamps advance with the wall clock); a jump of more than the skew ahead or
       behind is still rejected.  Before the first accepted stamp every stamp is accepted.
 
     One check may serve several topics of the same sender's time base (the controller's

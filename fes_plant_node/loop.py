@@ -42,7 +42,14 @@ LOG_COLUMNS = ("t_ns", "joint_angle_rad", "joint_rate_rad_s", "theta_rad", "hip_
 
 
 class PlantLoop:
-    """The plant node's tick logic (no ROS); times are int ns (stamps: plant time t_k).
+    """The plant node's tick logic (no ROS); times are int ns.
+
+    Tick k is at plant time t_k = ``tick_ns(k, rate_hz)``; its stamp (:attr:`stamp_ns`, the
+    key inputs are matched by) is ``stamp_epoch_ns + t_k``: plant time in lockstep (epoch 0,
+    sim time), ROS time in realtime (:meth:`start_stamps`: the wall clock when tick 0 is first
+    published; plant time stands still during the start handshake, so the stamps trail the
+    wall clock by its length).  The per-tick log is in plant time (``t_ns``, and
+    ``input_stamp_ns`` minus the epoch); ``stats()['stamp_epoch_ns']`` gives the epoch.
 
     Tick k: :meth:`state` gives the output at t_k to publish, :meth:`published` marks it sent
     (wall time now_ns, a monotonic clock), inputs arrive by :meth:`on_load` /
@@ -99,6 +106,7 @@ class PlantLoop:
         Plant(plant_params, dt_s=dt_s).step(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS), ShoulderLoad(),
                                             1.0 / rate_hz)
         self.k = 0
+        self.stamp_epoch_ns = 0              # the stamp of tick 0 [ns] (start_stamps)
         self.out: PlantOutput = self.plant.output()
         self.finished = False
         self._published_ns: dict[int, int] = {}      # t_k -> wall ns of the state publish
@@ -122,14 +130,27 @@ class PlantLoop:
     # ------------------------------------------------------------------------ tick state
     @property
     def t_ns(self) -> int:
+        """Plant time of tick k since the start of the run [ns]."""
         return tick_ns(self.k, self.rate_hz)
+
+    @property
+    def stamp_ns(self) -> int:
+        """The header stamp of tick k [ns]: plant time (lockstep) or ROS time (realtime)."""
+        return self.stamp_epoch_ns + self.t_ns
+
+    def start_stamps(self, wall_ns: int) -> None:
+        """realtime: stamp tick k with wall_ns + t_k (wall_ns: the wall clock [ns] as tick 0 is
+        first published); before anything is published only."""
+        if self.mode != "realtime" or self._published_ns:
+            raise RuntimeError("start_stamps: realtime only, before tick 0 is published")
+        self.stamp_epoch_ns = int(wall_ns)
 
     def published(self, now_ns: int) -> None:
         self._last_publish_ns = now_ns
-        if self.t_ns in self._published_ns:
+        if self.stamp_ns in self._published_ns:
             self.republished += 1
         else:
-            self._published_ns[self.t_ns] = now_ns
+            self._published_ns[self.stamp_ns] = now_ns
 
     # ---------------------------------------------------------------------------- inputs
     def on_load(self, load: ShoulderLoad, stamp_ns: int, now_ns: int) -> bool:
@@ -152,7 +173,7 @@ class PlantLoop:
         self._last_valid_applied_ns = now_ns
         stamp = cmd.stamp_ns
         sent = self._published_ns.get(stamp)
-        if sent is not None and stamp not in self._latency_by_stamp and stamp != 0:
+        if sent is not None and stamp not in self._latency_by_stamp and stamp != self.stamp_epoch_ns:
             self._latency_by_stamp[stamp] = now_ns - sent
             self.latencies_ns.append(now_ns - sent)
         if self._accept(stamp):
@@ -188,14 +209,14 @@ class PlantLoop:
 
     def _accept(self, stamp_ns: int) -> bool:
         """Does an input stamped stamp_ns answer the current tick (after its publish)?"""
-        if not self.finished and stamp_ns == self.t_ns and stamp_ns in self._published_ns:
+        if not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published_ns:
             return True
         self.stale += 1      # lockstep: ignored; realtime: too late for its tick (or unknown)
         return False
 
     def ready(self) -> bool:
         """Both inputs of t_k are there (lockstep: the condition to advance)."""
-        t = self.t_ns
+        t = self.stamp_ns
         return not self.finished and t in self._published_ns and t in self._load and t in self._applied
 
     def waiting_s(self, now_ns: int) -> float:
@@ -226,7 +247,7 @@ class PlantLoop:
         """
         if self.finished:
             return None
-        t = self.t_ns
+        t = self.stamp_ns
         if self.mode == "lockstep" and not self.ready():
             raise RuntimeError(f"lockstep advance at t = {t} ns without both inputs")
         if self.started_wall_ns is None:
@@ -243,7 +264,7 @@ class PlantLoop:
         if miss_l or miss_a:
             self.deadline_misses += 1
         applied = self._device_applied(applied, now_ns)
-        self._log(self.out, load, applied, miss_l, miss_a, t)
+        self._log(self.out, load, applied, miss_l, miss_a)
         self._load = {s: v for s, v in self._load.items() if s > t}
         self._applied = {s: v for s, v in self._applied.items() if s > t}
         self.out = self.plant.step(applied.pulse_width_us, applied.frequency_hz, load, self.tick_s)
@@ -255,11 +276,11 @@ class PlantLoop:
         return self.out
 
     def _log(self, o: PlantOutput, load: ShoulderLoad, applied: StimulationCommand, miss_l: bool,
-             miss_a: bool, t: int) -> None:
-        self._rows.append((t, o.joint_angle_rad, o.joint_rate_rad_s, o.theta_rad.copy(), o.hip_m,
+             miss_a: bool) -> None:
+        self._rows.append((self.t_ns, o.joint_angle_rad, o.joint_rate_rad_s, o.theta_rad.copy(), o.hip_m,
                            o.shoulder_m, o.seat_force_n, o.ground_reaction_n, o.cop_m, o.cop_ok,
                            (load.force_x_n, load.force_y_n, load.moment_nm), applied.pulse_width_us,
-                           applied.frequency_hz, miss_l, miss_a, -1, applied.stamp_ns))
+                           applied.frequency_hz, miss_l, miss_a, -1, applied.stamp_ns - self.stamp_epoch_ns))
 
     # ------------------------------------------------------------------------- reporting
     def stats(self) -> dict:
@@ -284,7 +305,8 @@ class PlantLoop:
                 "inputs_rejected": sum(self.inputs_rejected.values()),
                 "last_input_rejection": self.last_input_rejection,
                 "device_timeouts": self.device_timeouts, "device_timeout_ticks": self.device_timeout_ticks,
-                "device_stopped": self._device_stopped, "started_monotonic_ns": self.started_wall_ns}
+                "device_stopped": self._device_stopped, "started_monotonic_ns": self.started_wall_ns,
+                "stamp_epoch_ns": self.stamp_epoch_ns}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         rows = self._rows
@@ -292,7 +314,7 @@ class PlantLoop:
         for i, name in enumerate(LOG_COLUMNS):
             vals = [r[i] for r in rows]
             if name == "latency_ns":
-                vals = [self._latency_by_stamp.get(r[0], -1) for r in rows]
+                vals = [self._latency_by_stamp.get(self.stamp_epoch_ns + r[0], -1) for r in rows]
             dtype = np.int64 if name in ("t_ns", "latency_ns", "input_stamp_ns") else \
                 (bool if name in ("cop_ok", "missed_load", "missed_applied") else np.float64)
             cols[name] = np.array(vals, dtype=dtype)

@@ -1,6 +1,7 @@
 """Plant node (console script ``fes-plant-node``): the direct dynamic model in the graph.
 
-Publishes, stamped t_k (plant time since the start of the run, int ns):
+Publishes, stamped t_k (lockstep: plant time since the start of the run, int ns; realtime: ROS
+time, the wall clock when tick 0 was first published + plant time, ``PlantLoop.stamp_ns``):
 ``/clock`` (lockstep only, before everything else), ``joint_states``, ``shoulder_state``,
 ``plant/ground_reaction`` (torque.z = COP x * F_y), ``plant/seat_reaction``, ``plant/muscles``
 (the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` and ``/diagnostics``.
@@ -39,7 +40,7 @@ from rclpy.node import Node
 from fes_msgs_py import auth, convert
 from fes_msgs_py import topics as T
 from fes_graph.counting import PublishCounts
-from fes_msgs_py.qos import qos_for
+from fes_msgs_py.qos import qos_for, subscription_qos
 from fes_msgs_py.channels import MUSCLE_GROUPS
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_graph.diagnostics import DiagnosticsReporter, fmt_ms
@@ -106,7 +107,7 @@ class PlantNode(Node):
             T.STICK_FIGURE)}
         self._plant_subs = [
             self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
-                                     qos_for(T.HANDLE_WRENCH)),
+                                     subscription_qos(T.HANDLE_WRENCH, self.loop.mode == "lockstep")),
             self.create_subscription(convert.JointState, T.STIM_APPLIED, self._on_applied,
                                      qos_for(T.STIM_APPLIED)),
         ]
@@ -119,7 +120,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------------ publishing
     def _publish_state(self) -> None:
-        o, t = self.loop.out, self.loop.t_ns
+        o, t = self.loop.out, self.loop.stamp_ns
         pub = self._pubs
         if self.loop.mode == "lockstep":
             pub[T.CLOCK].publish(convert.clock_msg(t))
@@ -181,6 +182,8 @@ class PlantNode(Node):
                 if not self._graph_connected():
                     self.get_logger().warning("start timeout: starting without every subscriber")
                 self._plant_started = True
+                if self.loop.mode == "realtime":       # stamps are ROS time from here
+                    self.loop.start_stamps(time.time_ns())
                 self.get_logger().info("graph connected: ticking")
                 self._publish_state()
             return

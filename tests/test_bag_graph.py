@@ -62,6 +62,27 @@ def _stamp(msg) -> int:
     return s.sec * 1_000_000_000 + s.nanosec
 
 
+def _check_bag_times(bag: Path, mode: str, wall0_ns: int, wall1_ns: int, duration_s: float) -> None:
+    """Every header stamp and log time of the bag: realtime, wall clock within the run (ROS
+    time, no 1970 stamp); lockstep, sim time within [0, duration]."""
+    from bags.reader import open_bag
+    margin = 1_000_000_000     # [ns]
+    lo, hi = (wall0_ns - margin, wall1_ns + margin) if mode == "realtime" else (0, round(duration_s * 1e9))
+    stamps = {}
+    for topic, msgs in _read_with_rosbags(bag).items():
+        if mode == "lockstep" and topic == "/diagnostics":    # the plant's are on its wall clock
+            continue
+        for log_ns, m in msgs:
+            stamps[f"{topic} log_time"] = stamps.get(f"{topic} log_time", []) + [log_ns]
+            if hasattr(m, "header") or hasattr(m, "clock"):
+                stamps[f"{topic} stamp"] = stamps.get(f"{topic} stamp", []) + [_stamp(m)]
+    if mode == "realtime":
+        for m in open_bag(bag).messages():
+            stamps.setdefault("publish_time", []).append(m.publish_time_ns)
+    outside = {k: [t for t in v if not lo <= t <= hi] for k, v in stamps.items()}
+    assert len(stamps) > 10 and not any(outside.values()), {k: v[:3] for k, v in outside.items() if v}
+
+
 def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode: str) -> str:
     """The assertions shared by both modes; returns a one-line report."""
     rec = summary["recording"]
@@ -80,7 +101,8 @@ def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode:
     assert pub["/clock"] == counts["/clock"] == (n_states if mode == "lockstep" else 0)
     for topic in ("/handle_wrench", "/stimulation/command"):
         assert counts[topic] == pub[topic] > 0 and early[topic] == 0, (topic, counts[topic], pub[topic])
-    t_ns = [int(t) for t in cols["t_ns"]]
+    t_ns = [int(t) + stats["stamp_epoch_ns"] for t in cols["t_ns"]]     # the ticks' stamps
+    assert (stats["stamp_epoch_ns"] == 0) == (mode == "lockstep")
     if mode == "lockstep":
         # applied: one per command, plus the driver's zeros (activation, watchdog before the
         # first command - these may be early - and at stop)
@@ -121,11 +143,14 @@ def test_recorded_run_has_every_published_message(launch, tmp_path, mode, strate
     from fes_plant_node.loop import read_plant_log
 
     bag, summary, ticks = tmp_path / "run.mcap", tmp_path / "summary.json", tmp_path / "ticks.npz"
+    wall0 = time.time_ns()
     code, out = _run_launch(launch, "--mode", mode, "--strategy", strategy, "--duration", str(duration_s),
                        "--rate-hz", str(rate_hz), "--record", str(bag), "--summary-json", str(summary),
                        "--tick-log", str(ticks))
+    wall1 = time.time_ns()
     assert code == 0, out[-3000:]
     assert "recording connected after" in out and "the bag holds every one of" in out, out[-3000:]
+    _check_bag_times(bag, mode, wall0, wall1, duration_s)
     s = json.loads(summary.read_text())
     cols, stats = read_plant_log(str(ticks))
     assert stats["finished"] and stats["ticks"] == round(duration_s * rate_hz)
@@ -133,8 +158,11 @@ def test_recorded_run_has_every_published_message(launch, tmp_path, mode, strate
     sys.stderr.write(f"\n[record] {line}\n")
     # fes-report keeps exactly the ticks with an arm answer (lockstep: all of them)
     run = arrays_from_bag(open_bag(bag))
-    answered = {_stamp(m) for _, m in _read_with_rosbags(bag)["/handle_wrench"]} & {int(t) for t in cols["t_ns"]}
+    answered = ({_stamp(m) for _, m in _read_with_rosbags(bag)["/handle_wrench"]}
+                & {int(t) + stats["stamp_epoch_ns"] for t in cols["t_ns"]})
     assert len(run.arrays.t_s) == len(answered) and (mode == "realtime" or len(answered) == stats["ticks"])
+    assert run.source["stamp_origin_ns"] == stats["stamp_epoch_ns"]      # times from the run's start
+    assert 0.0 <= run.arrays.t_s[0] and run.arrays.t_s[-1] <= duration_s
     if mode == "lockstep":      # the tick grid is even: no gaps
         assert not [w for w in run.warnings if "uneven" in w or "dropped" in w], run.warnings
 
