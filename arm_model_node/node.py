@@ -2,7 +2,7 @@
 
 Subscribes ``shoulder_state``; answers every message with ``handle_wrench`` carrying the
 *same* stamp (the load for that tick), computed by ``arm_model_node.arm.ArmModel`` at
-t_s = stamp * 1e-9.  The learned reference starts at the seated pose it is given (``seated_*``,
+t_s = (stamp - the first stamp answered) * 1e-9 (``fes_msgs_py.timebase.RunStart``).  The learned reference starts at the seated pose it is given (``seated_*``,
 fes-launch computes it from the patient) or the patient's seated equilibrium, exactly as
 ``fes_sim.runner.run`` builds it.  Publishes ``/diagnostics``.  Stateless: a repeated
 stamp gets the same answer.
@@ -12,9 +12,10 @@ not decode (NaN/inf, position/speed/rate out of range, not a planar unit quatern
 nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` from the node clock is counted
 per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no
 handle_wrench is published for it.  The node clock is sim time in lockstep (use_sim_time true:
-stamps compared directly) and the wall clock in realtime, where the stamps (plant time since
-the start of the run, not wall time) are compared against wall clock - offset, the offset
-learned from the first accepted stamp and re-learned from each accepted one.  No valid
+stamps compared directly) and the wall clock in realtime, where the stamps (ROS time) are
+compared against wall clock - offset, the offset learned from the first accepted stamp and
+re-learned from each accepted one.  shoulder_state is subscribed best-effort in realtime
+(``fes_msgs_py.qos.subscription_qos``).  No valid
 shoulder_state for ``sensor_timeout_s`` (steady clock) is an ERROR.
 
 Run alone::
@@ -35,7 +36,7 @@ from arm_model_node.arm import VELOCITY_INPUTS, ArmModel, ArmParams
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_graph.counting import PublishCounts
-from fes_msgs_py.qos import qos_for
+from fes_msgs_py.qos import qos_for, subscription_qos
 from arm_model_node.core import ArmCore, reference_from_seated_pose
 from fes_msgs_py.seated import SeatedPose
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
@@ -71,12 +72,12 @@ class ArmModelNode(Node):
         arm_params = dataclass_from_params(ArmParams, self.params)
         pose = (patient_seated_pose(patient_from_param(self.params).params) if self.params["seated_pose_from_patient"]
                 else dataclass_from_params(SeatedPose, self.params, "seated_"))
-        self.core = ArmCore(ArmModel(arm_params, reference_from_seated_pose(pose)), input_policy(self, self.params),
-                            steady_ns())
+        policy = input_policy(self, self.params)
+        self.core = ArmCore(ArmModel(arm_params, reference_from_seated_pose(pose)), policy, steady_ns())
         self._wrench_pub = self.publish_counts.counted(self, self.create_publisher(convert.WrenchStamped, T.HANDLE_WRENCH,
                                                                qos_for(T.HANDLE_WRENCH)))
         self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
-                                                      qos_for(T.SHOULDER_STATE))
+                                                      subscription_qos(T.SHOULDER_STATE, policy.sim_time))
         self.diagnostics = DiagnosticsReporter(self, "arm model", self._status,
                                                self.params["diagnostics_period_s"])
         self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")

@@ -14,8 +14,9 @@ Times:
   the CDR: after the 4-byte encapsulation header (``00 01`` = little endian) come ``int32 sec``
   and ``uint32 nanosec``. Otherwise (or if the stamp is negative/invalid) ``log_time``.
 
-QoS: each subscription requests the contract's reliability/durability
-(``fes_msgs_py.qos.qos_for``) or, for other topics, adapts to the publishers' offers like
+QoS: each subscription requests the contract's reliability/durability as a subscriber of the
+graph does (``fes_msgs_py.qos.subscription_qos``: the sensor topics best-effort unless
+``--use-sim-time``, so a best-effort sensor driver is recorded too) or, for other topics, adapts to the publishers' offers like
 rosbag2; depth is ``--qos-depth`` (default 1000, so the DDS reader buffers while Python is
 busy). The channel's ``offered_qos_profiles`` are the profiles the publishers offer
 (``get_publishers_info_by_topic``), queried when the first message of a topic arrives.
@@ -173,8 +174,8 @@ class Recorder:
                                ReliabilityPolicy)
         rel, dur = None, None
         try:
-            from fes_msgs_py.qos import qos_for
-            q = qos_for(name)
+            from fes_msgs_py.qos import subscription_qos
+            q = subscription_qos(name, bool(self.node.get_parameter("use_sim_time").value))
             rel, dur = q.reliability, q.durability
         except (ImportError, ValueError):
             offers = self.node.get_publishers_info_by_topic(resolved)

@@ -2,7 +2,7 @@
 
 Subscribes ``joint_states`` and ``handle_wrench``; once joint_states of stamp t_k (and, for a
 strategy that reads the handle load, i.e. chrelms, handle_wrench of t_k) are there, asks the strategy (``make_strategy(strategy, ...)``) with
-t_s = t_k * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
+t_s = (t_k - the first stamp) * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
 channels, as ``fes_sim.runner``), signed with the run's key (``auth_key_file``,
 ``fes_msgs_py.auth``: seq, the node clock's time of sending, HMAC) - the driver takes nothing else.  A repeated stamp gets the cached answer (a stateful strategy
 is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_controller_node.core.ControllerCore``.
@@ -14,10 +14,13 @@ more than ``max_stamp_skew_s`` from the node clock is counted per reason in /dia
 (``joint_states_rejected_<reason>``, WARN while recent) and never reaches the strategy.  The
 node clock: in lockstep (use_sim_time true) sim time from the plant's /clock, against which
 the stamps (plant time) are compared directly; in realtime (use_sim_time false) the stamps
-are plant time since the start of the run, not wall time, so they are compared against
+are ROS time (the plant's, or a sensor driver's wall clock) and are compared against
 wall clock - offset, the offset (wall - stamp) learned from the first accepted stamp and
-re-learned from each accepted one (this follows the start handshake's republished tick 0; a
-jump beyond the skew is rejected).  No valid joint_states for ``sensor_timeout_s`` (steady
+re-learned from each accepted one (this follows the start handshake's republished tick 0 and
+a sender's clock offset; a jump beyond the skew is rejected).  The strategy's time t_s counts
+from the first stamp answered (``fes_msgs_py.timebase.RunStart``).  QoS of the sensor inputs:
+``fes_msgs_py.qos.subscription_qos`` (best-effort in realtime: a driver publishing with
+``qos_profile_sensor_data`` is received).  No valid joint_states for ``sensor_timeout_s`` (steady
 clock) is an ERROR ("no valid joint_states for X s"); no command is published until valid
 input returns (the stimulator driver's watchdog ramps stimulation down meanwhile).
 
@@ -38,7 +41,7 @@ from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
 from fes_graph.counting import PublishCounts
-from fes_msgs_py.qos import qos_for
+from fes_msgs_py.qos import qos_for, subscription_qos
 from fes_controller_node.core import ControllerCore
 from fes_msgs_py import auth
 from fes_graph.diagnostics import DiagnosticsReporter
@@ -83,13 +86,15 @@ class ControllerNode(Node):
             self._signer = auth.Signer(auth.load_key(str(self.params["auth_key_file"])), auth.COMMAND)
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
-        self.core = ControllerCore(strategy, input_policy(self, self.params), steady_ns())
+        policy = input_policy(self, self.params)
+        self.core = ControllerCore(strategy, policy, steady_ns())
         self._cmd_pub = self.publish_counts.counted(self, self.create_publisher(convert.JointState, T.STIM_COMMAND,
                                                             qos_for(T.STIM_COMMAND)))
         self._ctl_subs = [
-            self.create_subscription(convert.JointState, T.JOINT_STATES, self._on_joints, qos_for(T.JOINT_STATES)),
+            self.create_subscription(convert.JointState, T.JOINT_STATES, self._on_joints,
+                                     subscription_qos(T.JOINT_STATES, policy.sim_time)),
             self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
-                                     qos_for(T.HANDLE_WRENCH)),
+                                     subscription_qos(T.HANDLE_WRENCH, policy.sim_time)),
         ]
         self.diagnostics = DiagnosticsReporter(self, "controller", self._status,
                                                self.params["diagnostics_period_s"])

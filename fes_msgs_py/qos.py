@@ -1,8 +1,16 @@
 """QoS profiles of the graph's topics (one place; every node and tool uses these).
 
 * Tick data (joint_states, shoulder_state, handle_wrench, stimulation/*, plant/*):
-  RELIABLE, KEEP_LAST depth 10, VOLATILE.  Lockstep needs every tick delivered; depth 10
-  absorbs short bursts without unbounded memory.
+  RELIABLE, KEEP_LAST depth 10, VOLATILE (what every publisher of the graph offers).
+  Lockstep needs every tick delivered; depth 10 absorbs short bursts without unbounded memory.
+* Sensor inputs (``SENSOR_TOPICS``: joint_states, shoulder_state, handle_wrench) are
+  *subscribed* with :func:`subscription_qos`: RELIABLE in lockstep (sim time: the plant waits
+  for every answer, and a lost sample would stall the tick for ``republish_s``; replaying a bag
+  into a controller needs every tick), BEST_EFFORT in realtime, so a sensor driver publishing
+  with ``qos_profile_sensor_data`` (BEST_EFFORT) is received as well as the graph's RELIABLE
+  publishers (a best-effort reader matches both; a reliable one matches no best-effort
+  writer).  A realtime loop wants the newest sample, not a retransmitted old one.
+  Stimulation (command, applied) is RELIABLE everywhere.
 * ``/clock``: RELIABLE, KEEP_LAST depth 1, VOLATILE - only the newest time matters; reliable
   so a lockstep graph never misses a step.  (rclpy's own /clock subscription uses the
   ``qos_profile_clock`` = BEST_EFFORT depth 1, which is compatible with a reliable publisher.)
@@ -14,7 +22,8 @@
 """
 from __future__ import annotations
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
 
 from . import topics as t
 
@@ -41,6 +50,25 @@ _SPECIAL = {
     t.DIAGNOSTICS: DIAGNOSTICS_QOS,
     t.STICK_FIGURE: VIEWER_QOS,
 }
+
+
+#: What a typical sensor driver offers: rclpy's ``qos_profile_sensor_data`` (BEST_EFFORT,
+#: KEEP_LAST depth 5, VOLATILE); ``fes-fake-sensors`` publishes with it.
+SENSOR_DRIVER_QOS: QoSProfile = qos_profile_sensor_data
+
+#: Topics a sensor driver may publish instead of the plant / arm model (best-effort accepted).
+SENSOR_TOPICS: tuple[str, ...] = (t.JOINT_STATES, t.SHOULDER_STATE, t.HANDLE_WRENCH)
+
+
+def subscription_qos(topic: str, sim_time: bool, depth: int | None = None) -> QoSProfile:
+    """QoS a subscriber of a graph topic requests: a sensor topic (``SENSOR_TOPICS``, relative or
+    namespaced) BEST_EFFORT unless sim_time (lockstep: RELIABLE), every other topic ``qos_for``;
+    depth: the history depth (default the profile's)."""
+    base = qos_for(topic)
+    sensor = any(topic == name or topic.endswith("/" + name) for name in SENSOR_TOPICS)
+    reliability = base.reliability if sim_time or not sensor else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=base.history, depth=base.depth if depth is None else depth,
+                      reliability=reliability, durability=base.durability)
 
 
 def qos_for(topic: str) -> QoSProfile:
