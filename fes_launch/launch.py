@@ -3,17 +3,25 @@
     fes-launch [--strategy {none,open_loop,chrelms,pdmr}] [--mode {lockstep,realtime}]
                [--rate-hz 100] [--duration 5] [--params-file FILE.yaml] [--summary-json PATH]
                [--domain-id N] [--without plant|arm|controller|stimulator ...]
+               [--discovery {localhost,subnet}] [--static-peer HOST ...]
                [--record PATH.mcap [--record-compression none|lz4|zstd]]
                [--tick-log PATH.npz] [--log-dir DIR [--clean-log-dir]] [--hang-timeout S]
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``fes-stimulator-driver`` (and ``fes-record`` with ``--record``), each in its own process group
-with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery; every child
-is killed if fes-launch dies, even by SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node
-reports on ``/diagnostics``, runs until the plant says it has simulated ``--duration`` seconds
-(without a plant: for ``--duration`` wall seconds), stops everything (SIGINT, then SIGTERM,
-SIGKILL), and prints the metrics of ``fes_sim.metrics.compute_metrics`` computed from the
-plant's per-tick log, plus ticks, deadline misses and the publish -> applied latency.
+with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery (unless
+``--discovery subnet`` / ``--static-peer``); every child is killed if fes-launch dies, even by
+SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node reports on ``/diagnostics``, runs until
+the plant says it has simulated ``--duration`` seconds (without a plant: for ``--duration``
+wall seconds), stops everything (SIGINT, then SIGTERM, SIGKILL), and prints the metrics of
+``fes_sim.metrics.compute_metrics`` computed from the plant's per-tick log, plus ticks,
+deadline misses and the publish -> applied latency.
+
+Without the plant (``--without plant``: sensor drivers publish ``joint_states`` ...,
+docs/HARDWARE.md) the graph runs realtime on the wall clock, and ``--strategy``,
+``--domain-id`` (the drivers must join it) and ``--duration`` (wall seconds) must be given:
+no default strategy, random domain or simulated duration is taken for a real patient;
+``--mode lockstep`` is refused (the plant is the lockstep clock).
 
 Before anything starts: the ``--params-file`` is checked (``fes_launch.config``: every key
 declared by its node, every value of the right type and in range, no ``autostart: false`` for
@@ -79,6 +87,10 @@ DIAGNOSTICS_PERIOD_S = 0.5     # what fes-launch gives every node (a params file
 LAUNCHER_STALL_S = 1.0
 KEY_FILE = "auth.key"
 PROG = "fes-launch"
+#: --discovery -> ROS_AUTOMATIC_DISCOVERY_RANGE
+DISCOVERY_RANGES = {"localhost": "LOCALHOST", "subnet": "SUBNET"}
+#: What fes-launch takes when not told (none of them --without plant, see _resolve_defaults).
+DEFAULTS = {"strategy": "none", "mode": "realtime", "duration": 5.0}
 
 
 class LaunchError(RuntimeError):
@@ -130,16 +142,26 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     from fes_controller_node.strategies import strategy_names
-    ap.add_argument("--strategy", choices=strategy_names(), default="none")
+    ap.add_argument("--strategy", choices=strategy_names(),
+                    help="stimulation strategy (default none; required with --without plant)")
     ap.add_argument("--patient", default="paper", metavar="NAME|FILE",
                     help="the patient (a named set of fes_plant_node.patients or a .toml / .json patient "
                          "file): plant, controller and arm reference get the same parameters (default paper)")
-    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"),
+                    help="lockstep (sim time, the plant is the clock) or realtime (default; the only "
+                         "mode --without plant)")
     ap.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate [Hz] (default 100)")
-    ap.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
+    ap.add_argument("--duration", type=positive_float,
+                    help="simulated seconds (default 5); --without plant: wall seconds from graph up (required)")
     ap.add_argument("--params-file", help="ROS 2 parameter YAML passed to every node")
     ap.add_argument("--summary-json", metavar="PATH", help="write the summary as JSON")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101)")
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101; "
+                    "required with --without plant)")
+    ap.add_argument("--discovery", choices=tuple(DISCOVERY_RANGES), default="localhost",
+                    help="ROS_AUTOMATIC_DISCOVERY_RANGE of every node: localhost (default: nothing outside "
+                         "this machine joins) or subnet (sensor drivers or a stimulator on another machine)")
+    ap.add_argument("--static-peer", action="append", default=[], metavar="HOST",
+                    help="ROS_STATIC_PEERS entry (repeatable): a host discovered whatever --discovery says")
     ap.add_argument("--without", action="append", default=[], choices=NODES, metavar="NODE",
                     help=f"leave a node out (repeatable; one of {', '.join(NODES)})")
     ap.add_argument("--record", metavar="PATH.mcap", help="record the graph's topics to an MCAP bag")
@@ -184,9 +206,38 @@ def _tail(proc: ManagedProcess, n: int = 6) -> str:
     return "\n".join("    " + ln for ln in lines[-n:])
 
 
+def discovery_env(discovery: str, static_peers: list[str]) -> dict[str, str]:
+    """The discovery variables of every child: ROS_AUTOMATIC_DISCOVERY_RANGE of --discovery and
+    ROS_STATIC_PEERS of the --static-peer hosts; LaunchError (exit 2) for a bad host entry."""
+    bad = [h for h in static_peers if not h.strip() or ";" in h or h != h.strip()]
+    if bad:
+        raise LaunchError(f"--static-peer must be one host name or address each, got {bad[0]!r}", 2)
+    return {"ROS_AUTOMATIC_DISCOVERY_RANGE": DISCOVERY_RANGES[discovery], "ROS_STATIC_PEERS": ";".join(static_peers)}
+
+
+def _resolve_defaults(args: argparse.Namespace) -> None:
+    """Fill in --strategy, --mode and --duration; LaunchError (exit 2) --without plant when one
+    of --strategy, --domain-id, --duration is missing or --mode lockstep is asked for."""
+    if "plant" in args.without:
+        if args.mode == "lockstep":
+            raise LaunchError("--without plant: --mode lockstep needs the plant (it is the graph's clock); "
+                              "without it the graph runs realtime", 2)
+        missing = [opt for opt, value in (("--strategy", args.strategy), ("--domain-id", args.domain_id),
+                                          ("--duration", args.duration)) if value is None]
+        if missing:
+            raise LaunchError(f"--without plant needs {', '.join(missing)}: the strategy the patient gets, the "
+                              f"domain the sensor drivers join, the wall seconds to run (no defaults for a real "
+                              f"patient)", 2)
+    for name, value in DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
+
+
 class Launch:
     def __init__(self, args: argparse.Namespace) -> None:
         from fes_sim.runner import RunConfig
+        _resolve_defaults(args)
+        discovery_env(args.discovery, args.static_peer)      # a bad --static-peer: exit 2 before anything
         try:
             RunConfig(args.duration, args.rate_hz)
         except ValueError as exc:
@@ -288,7 +339,7 @@ class Launch:
                 "versions": _versions(), "launched_by": PROG}
 
     def _start(self, key: str, argv: list[str]) -> ManagedProcess:
-        p = self.group.start(argv, domain_id=self.domain_id, env=self.base_env, name=key,
+        p = self.group.start(argv, env=self.base_env, name=key,
                              log_path=self.run_dir / f"{key}.log")
         self.procs[key] = p
         print(f"{PROG}: started {key} (pid {p.pid})", flush=True)
@@ -299,7 +350,7 @@ class Launch:
         a = self.args
         lease = None if a.domain_id is not None else DomainLease()
         self.domain_id = a.domain_id if a.domain_id is not None else lease.domain_id
-        self.base_env = dict(os.environ)
+        self.base_env = ros_env(self.domain_id, extra=discovery_env(a.discovery, a.static_peer))
         self.base_env["ROS_LOG_DIR"] = str(self.run_dir / "ros_logs")
         self.base_env[RUN_DIR_ENV] = str(self.run_dir)        # every child's run records go here
         if a.record:     # the nodes count what they publish before they matched the recorder
@@ -307,7 +358,9 @@ class Launch:
         else:
             self.base_env.pop(RECORDER_ENV, None)
         print(f"{PROG}: strategy {a.strategy}, patient {self.patient.name}, mode {a.mode}, {a.rate_hz:g} Hz, {a.duration:g} s, "
-              f"ROS_DOMAIN_ID {self.domain_id}, logs in {self.run_dir}", flush=True)
+              f"ROS_DOMAIN_ID {self.domain_id}, discovery {a.discovery}"
+              + (f" + static peers {';'.join(a.static_peer)}" if a.static_peer else "")
+              + f", logs in {self.run_dir}", flush=True)
         code = 1
         ctx = None
         try:
@@ -395,7 +448,7 @@ class Launch:
         from fes_msgs_py import topics as T
         from fes_msgs_py.qos import qos_for
 
-        env = ros_env(self.domain_id)
+        env = self.base_env
         for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "AMENT_PREFIX_PATH"):
             os.environ[k] = env[k]
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
