@@ -15,7 +15,7 @@ from numba import njit
 
 from .layout import (AUX_A, AUX_AFAT, AUX_ANCHOR, AUX_CONTACT, AUX_COP, AUX_F, AUX_GRF,
                      AUX_LEN, AUX_MACT, AUX_MELA, AUX_MVIS, AUX_PEN, AUX_ROLL_OK, AUX_SEAT,
-                     AUX_SLIDE, AUX_SLIP_OK, AUX_THDD, AUX_VEL, CA1, CA2, FIT, M_TCA, OM, P_D1,
+                     AUX_SLIDE, AUX_SLIP_OK, AUX_THDD, AUX_VEL, CA1, CA2, FIT, M_TCA, MA_SPANS, OM, P_D1,
                      P_BETA, P_D2, P_D3, P_G, P_HANKLE, P_HEEL, P_L1, P_L2, P_LSH, P_M1, P_M2, P_M3, P_MUGR,
                      P_TOES, TH)
 from .muscle import (exp_sin, exp_sin_integral, fatigue_lambda, fitness_rate,
@@ -78,11 +78,15 @@ def rhs(x, drive, lam, load, anchor_x, pv, mus, ma, gch, a_co, b_co, xdot, aux):
         xdot[CA2 + i] = (ca1 - a) / t_ca                # second lag -> activation a
         xdot[FIT + i] = fitness_rate(fit, a, lam_i, i, mus, pv)  # (A3)
         length, vel = muscle_state(i, phi, phid, es, es_int, mus, ma)
-        force = muscle_force(i, a * fit, length, vel, mus, pv)   # (A5)-(A7)
+        # (A5)-(A7); a_fat = 0 gives exactly +0 N (every factor finite and >= 0): skipped
+        force = muscle_force(i, a * fit, length, vel, mus, pv) if a * fit != 0.0 else 0.0
         if force != 0.0:                                # M_act,j = sum_i F_i ma_ij
-            ma0 += force * moment_arm(ma, i, 0, phi[0], es[0])
-            ma1 += force * moment_arm(ma, i, 1, phi[1], es[1])
-            ma2 += force * moment_arm(ma, i, 2, phi[2], es[2])
+            if ma[i, 0, MA_SPANS] != 0.0:               # a joint not spanned adds exactly 0
+                ma0 += force * moment_arm(ma, i, 0, phi[0], es[0])
+            if ma[i, 1, MA_SPANS] != 0.0:
+                ma1 += force * moment_arm(ma, i, 1, phi[1], es[1])
+            if ma[i, 2, MA_SPANS] != 0.0:
+                ma2 += force * moment_arm(ma, i, 2, phi[2], es[2])
         aux[AUX_A + i], aux[AUX_AFAT + i] = a, a * fit
         aux[AUX_LEN + i], aux[AUX_VEL + i], aux[AUX_F + i] = length, vel, force
     me = elastic_moments(phi, pv)

@@ -38,10 +38,9 @@ def _rk4_step(x, dt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, aux
 
 
 @njit(cache=True, error_model="numpy")
-def _anchor_after_step(x, anchor, pv) -> float:
+def _anchor_after_step(x, anchor, pv, lengths) -> float:
     th = x[0:3]
     om = x[OM:OM + 3]
-    lengths = chain_lengths(pv)
     xh, yh = point(th, lengths, 2)
     vxh, vyh = point_velocity(th, om, lengths, 2)
     return seat_force(xh, yh, vxh, vyh, anchor, pv)[4]
@@ -60,22 +59,28 @@ def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
     k4 = np.empty(N_STATE)
     xt = np.empty(N_STATE)
     n_delay = buf_pw.shape[0]
-    dpw = np.empty(buf_pw.shape[1])
-    dfr = np.empty(buf_pw.shape[1])
-    drive = np.empty(buf_pw.shape[1])
-    lam = np.empty(buf_pw.shape[1])
+    lengths = chain_lengths(pv)
+    n_ch = buf_pw.shape[1]
+    dpw = np.empty(n_ch)
+    dfr = np.empty(n_ch)
+    drive = np.empty(n_ch)
+    lam = np.empty(n_ch)
     for step in range(n_steps):
+        changed = step == 0
         if n_delay > 0:
             p = buf_pos[0]
-            dpw[:] = buf_pw[p]
-            dfr[:] = buf_f[p]
-            buf_pw[p] = pw
-            buf_f[p] = fr
+            for c in range(n_ch):
+                changed = changed or dpw[c] != buf_pw[p, c] or dfr[c] != buf_f[p, c]
+                dpw[c] = buf_pw[p, c]
+                dfr[c] = buf_f[p, c]
+                buf_pw[p, c] = pw[c]
+                buf_f[p, c] = fr[c]
             buf_pos[0] = (p + 1) % n_delay
         else:
             dpw[:] = pw
             dfr[:] = fr
-        channel_drive(dpw, dfr, pv, drive, lam)
+        if changed:                 # the drive is a function of the delayed input alone
+            channel_drive(dpw, dfr, pv, drive, lam)
         _rk4_step(x, dt, drive, lam, load, anchor[0], pv, mus, ma, gch, a_co, b_co, aux,
                   k1, k2, k3, k4, xt)
         for i in range(N_STATE):
@@ -84,7 +89,7 @@ def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
         for i in range(3):
             if abs(x[OM + i]) > OMEGA_LIMIT_RAD_S:
                 return step
-        anchor[0] = _anchor_after_step(x, anchor[0], pv)
+        anchor[0] = _anchor_after_step(x, anchor[0], pv, lengths)
     return -1
 
 

@@ -32,9 +32,12 @@ M_TCA, M_TFAT, M_FITMIN, M_FMAX, M_LOPT, M_C, M_EPS, M_VM = range(8)
 
 # --- moment-arm table ma[group, joint, :]: (p2, p1, p0, q) of (A10), then the hold angle
 # phi_lo [rad] below which the moment arm is held at its value at phi_lo (-inf: no hold;
-# PlantParams.hip_moment_arm_hold_deg for the hip) -----------------------------------------
+# PlantParams.hip_moment_arm_hold_deg for the hip), then MA_SPANS: 1 when group i spans joint
+# j (some coefficient non-zero), 0 when its arm there is 0 at every angle, so the kernels skip
+# it (the same bits: a zero arm adds exactly nothing; tests/test_plant_tick.py) --------------
 MA_HOLD = 4
-MA_COLUMNS = 5
+MA_SPANS = 5
+MA_COLUMNS = 6
 
 
 def recruitment_constants(d_thr: float, d_sat: float, k_thr: float, k_sat: float) -> tuple[float, float]:
@@ -77,6 +80,7 @@ def pack(p: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     ma[:, :, :MA_HOLD] = np.array(p.moment_arms, dtype=np.float64).reshape(N_MUSCLES, 3, MA_HOLD)
     if p.hip_moment_arm_hold_deg is not None:
         ma[:, 2, MA_HOLD] = np.radians(p.hip_moment_arm_hold_deg)
+    ma[:, :, MA_SPANS] = np.any(ma[:, :, :MA_HOLD] != 0.0, axis=2)
     return pv, mus, ma, np.array(GROUP_CHANNEL, dtype=np.int64)
 
 

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .layout import (M_C, M_EPS, M_FITMIN, M_FMAX, M_LOPT, M_TFAT, M_VM, MA_HOLD, P_ALPHA, P_BETA,
+from .layout import (M_C, M_EPS, M_FITMIN, M_FMAX, M_LOPT, M_TFAT, M_VM, MA_HOLD, MA_SPANS, P_ALPHA, P_BETA,
                      P_DSAT, P_DTHR, P_KSAT, P_KTHR, P_RC1, P_RC2, P_SF, P_TREC)
 
 # 20-point Gauss-Legendre rule on [-1, 1] for the exp*sin moment-arm integral of groups 5, 6
@@ -150,11 +150,14 @@ def muscle_state(i: int, phi, phid, es, es_int, mus: np.ndarray, ma: np.ndarray)
     """(A8), (A9) with MODEL.md's [resolved] sign: length [m] and velocity [m/s] of group i.
 
     l_i = C_i - sum_j int_0^phi_j ma_ij,  v_i = -sum_j ma_ij(phi_j) phid_j.  phi, phid, es,
-    es_int: per-joint angle [rad], rate [rad/s], exp_sin and its integral (3-tuples).
+    es_int: per-joint angle [rad], rate [rad/s], exp_sin and its integral (3-tuples).  Joints
+    the group does not span (layout.MA_SPANS) are skipped: their terms are exactly zero.
     """
     length = mus[i, M_C]
     vel = 0.0
     for j in range(3):
+        if ma[i, j, MA_SPANS] == 0.0:
+            continue
         length -= moment_arm_integral(ma, i, j, phi[j], es_int[j])
         vel -= moment_arm(ma, i, j, phi[j], es[j]) * phid[j]
     return length, vel

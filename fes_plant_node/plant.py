@@ -28,15 +28,31 @@ class SimulationDiverged(RuntimeError):
     """The integration produced a non-finite or runaway state."""
 
 
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.flags.writeable = False
-    return a
+# slices of Plant._io: state, aux, delayed pulse widths, delayed frequencies
+_IO_X = slice(0, L.N_STATE)
+_IO_AUX = slice(L.N_STATE, L.N_STATE + L.N_AUX)
+_IO_DPW = slice(L.N_STATE + L.N_AUX, L.N_STATE + L.N_AUX + N_CHANNELS)
+_IO_DFR = slice(L.N_STATE + L.N_AUX + N_CHANNELS, L.N_STATE + L.N_AUX + 2 * N_CHANNELS)
+_IO_SIZE = L.N_STATE + L.N_AUX + 2 * N_CHANNELS
 
 
-def _point(theta: np.ndarray, lengths: tuple[float, ...], n: int) -> tuple[float, float]:
-    return (float(sum(l * math.sin(t) for l, t in zip(lengths[:n], theta))),
-            float(sum(l * math.cos(t) for l, t in zip(lengths[:n], theta))))
+def _point(theta, lengths: tuple[float, ...], n: int) -> tuple[float, float]:
+    """The chain point after n segments (x, y) [m]: sum_k l_k (sin, cos) theta_k."""
+    th = theta.tolist() if isinstance(theta, np.ndarray) else theta
+    x = y = 0.0
+    for k in range(n):
+        x += lengths[k] * math.sin(th[k])
+        y += lengths[k] * math.cos(th[k])
+    return x, y
+
+
+def _velocity(theta: list[float], omega: list[float], lengths: tuple[float, ...]) -> tuple[float, float]:
+    """The shoulder's velocity (x, y) [m/s]: sum_k l_k omega_k (cos, -sin) theta_k."""
+    vx = vy = 0.0
+    for k in range(3):
+        vx += lengths[k] * math.cos(theta[k]) * omega[k]
+        vy += lengths[k] * math.sin(theta[k]) * omega[k]
+    return vx, -vy
 
 
 @dataclass(frozen=True)
@@ -95,15 +111,14 @@ class PlantOutput:
 
     @property
     def shoulder_velocity_m_s(self) -> tuple[float, float]:
-        th, om = self.theta_rad, self.theta_dot_rad_s
-        return (float(sum(l * math.cos(t) * w for l, t, w in zip(self.chain_m, th, om))),
-                float(-sum(l * math.sin(t) * w for l, t, w in zip(self.chain_m, th, om))))
+        return _velocity(self.theta_rad.tolist(), self.theta_dot_rad_s.tolist(), self.chain_m)
 
     @property
     def shoulder_state(self) -> ShoulderState:
         """What the arm model senses (shoulder position, trunk inclination, their rates)."""
-        (x, y), (vx, vy) = self.shoulder_m, self.shoulder_velocity_m_s
-        return ShoulderState(x, y, float(self.theta_rad[2]), vx, vy, float(self.theta_dot_rad_s[2]))
+        th, om = self.theta_rad.tolist(), self.theta_dot_rad_s.tolist()
+        (x, y), (vx, vy) = _point(th, self.chain_m, 3), _velocity(th, om, self.chain_m)
+        return ShoulderState(x, y, th[2], vx, vy, om[2])
 
     @property
     def moment_total_nm(self) -> np.ndarray:
@@ -149,22 +164,27 @@ class Plant:
         self._buf_pw = np.zeros((n_delay, N_CHANNELS))
         self._buf_f = np.zeros((n_delay, N_CHANNELS))
         self._buf_pos = np.zeros(1, dtype=np.int64)
-        self._aux = np.zeros(L.N_AUX)
+        # what an output record holds, in one buffer (one copy per record): state, aux, the
+        # delayed pulse widths and frequencies
+        self._io = np.zeros(_IO_SIZE)
+        self._x = self._io[_IO_X]
+        self._aux = self._io[_IO_AUX]
+        self._dpw = self._io[_IO_DPW]
+        self._dfr = self._io[_IO_DFR]
+        self._x_before = np.zeros(L.N_STATE)
         self._xdot = np.zeros(L.N_STATE)
-        self._dpw = np.zeros(N_CHANNELS)
-        self._dfr = np.zeros(N_CHANNELS)
         self._chain = (self.params.segments.length_m[0], self.params.segments.length_m[1],
                        self.params.segments.shoulder_m)
         self._load = np.zeros(3)
         self._pw = np.zeros(N_CHANNELS)
         self._fr = np.zeros(N_CHANNELS)
         if initial_theta_rad is None:
-            self._x, anchor = seated_equilibrium(self.params, shoulder_load or ShoulderLoad())
+            self._x[:], anchor = seated_equilibrium(self.params, shoulder_load or ShoulderLoad())
         else:
             theta = np.asarray(initial_theta_rad, dtype=np.float64)
             if theta.shape != (3,) or not np.all(np.isfinite(theta)):
                 raise ValueError(f"initial_theta_rad needs 3 finite angles, got {initial_theta_rad!r}")
-            self._x = seated_state(theta)
+            self._x[:] = seated_state(theta)
             anchor = _point(theta, self._chain, 2)[0]
         self._anchor = np.array([anchor])
         self._step_count = 0
@@ -190,7 +210,8 @@ class Plant:
         self._fr[:] = _channel_array("frequency_hz", frequency_hz, upper=100.0)  # (A4): f < 100 Hz
         self._set_load(shoulder)
         n = _steps(duration_s, self.dt_s, "duration_s")
-        x_before = self._x.copy()
+        x_before = self._x_before
+        x_before[:] = self._x
         fail = tick(self._x, self._anchor, self._buf_pw, self._buf_f, self._buf_pos, self._pw,
                     self._fr, self._load, n, self.dt_s, self._pv, self._mus, self._ma, self._gch,
                     self._a, self._b, self._aux, self._xdot, self._dpw, self._dfr)
@@ -213,8 +234,9 @@ class Plant:
         return self._record()
 
     def _record(self) -> PlantOutput:
-        return PlantOutput(self.t_s, _ro(self._x), _ro(self._aux), _ro(self._dpw), _ro(self._dfr),
-                           self._chain)
+        io = self._io.copy()
+        io.flags.writeable = False
+        return PlantOutput(self.t_s, io[_IO_X], io[_IO_AUX], io[_IO_DPW], io[_IO_DFR], self._chain)
 
 
 def seated_state(theta_rad) -> np.ndarray:

@@ -1,0 +1,78 @@
+"""The plant's compiled tick against its plain evaluations (the oracles of its shortcuts):
+
+* joints a muscle group does not span are skipped (layout.MA_SPANS): bit-identical to the dense
+  evaluation of every (group, joint) term;
+* the channel drive (A1), (A2), (A4) is recomputed only when the delayed input changes: one
+  tick of n internal steps is bit-identical to n ticks of one step (which recompute it every
+  step);
+* an output record is one read-only copy, unchanged by later steps.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fes_msgs_py.shoulder import ShoulderLoad
+from fes_plant_node import layout as L
+from fes_plant_node.plant import Plant, PlantOutput
+
+PATTERN_US = np.array((250.0, 300.0, 150.0, 250.0, 150.0))
+
+
+def _inputs(k: int) -> tuple[np.ndarray, np.ndarray, ShoulderLoad]:
+    """A pattern that changes every tick (ramps, channels switching off) and a varying load."""
+    pw = PATTERN_US * ((k % 7) / 6.0)
+    fr = np.where(pw > 0, 20.0 + k % 3 * 5.0, 0.0)
+    return pw, fr, ShoulderLoad(10.0 - 0.1 * k, 250.0 - 1.5 * k, 2.0)
+
+
+def _record_bytes(out: PlantOutput) -> bytes:
+    return (out.state.tobytes() + out.aux.tobytes() + out.applied_pulse_width_us.tobytes()
+            + out.applied_frequency_hz.tobytes())
+
+
+def test_skipping_unspanned_joints_is_bit_identical_to_the_dense_evaluation():
+    sparse, dense = Plant(), Plant()
+    assert not sparse._ma[:, :, L.MA_SPANS].all()          # the default table does skip terms
+    dense._ma[:, :, L.MA_SPANS] = 1.0                       # every term evaluated (its arm may be 0)
+    for k in range(150):
+        outs = [p.step(*_inputs(k), 0.01) for p in (sparse, dense)]
+        assert _record_bytes(outs[0]) == _record_bytes(outs[1]), f"tick {k}"
+
+
+def test_one_tick_of_ten_steps_equals_ten_ticks_of_one_step():
+    whole, single = Plant(), Plant()
+    for k in range(150):
+        pw, fr, load = _inputs(k)
+        out = whole.step(pw, fr, load, 0.01)
+        for _ in range(10):
+            ref = single.step(pw, fr, load, 0.001)
+        assert _record_bytes(out) == _record_bytes(ref), f"tick {k}"
+        assert whole._anchor.tobytes() == single._anchor.tobytes()
+
+
+def test_output_records_are_read_only_copies():
+    plant = Plant()
+    first = plant.step(*_inputs(3), 0.01)
+    kept = _record_bytes(first)
+    plant.step(*_inputs(4), 0.01)
+    assert _record_bytes(first) == kept
+    for a in (first.state, first.aux, first.applied_pulse_width_us, first.applied_frequency_hz):
+        assert not a.flags.writeable
+    assert plant.state.flags.writeable and plant.state.tobytes() != first.state.tobytes()
+
+
+def test_shoulder_state_is_the_chain_point_and_its_velocity():
+    plant = Plant()
+    for k in range(60):
+        out = plant.step(*_inputs(k), 0.01)
+    th, om, (l1, l2, l3) = out.theta_rad, out.theta_dot_rad_s, out.chain_m
+    s = out.shoulder_state
+    assert s.x_m == l1 * math.sin(th[0]) + l2 * math.sin(th[1]) + l3 * math.sin(th[2])
+    assert s.y_m == l1 * math.cos(th[0]) + l2 * math.cos(th[1]) + l3 * math.cos(th[2])
+    assert s.x_dot_m_s == l1 * math.cos(th[0]) * om[0] + l2 * math.cos(th[1]) * om[1] + l3 * math.cos(th[2]) * om[2]
+    assert s.y_dot_m_s == -(l1 * math.sin(th[0]) * om[0] + l2 * math.sin(th[1]) * om[1]
+                            + l3 * math.sin(th[2]) * om[2])
+    assert (s.trunk_rad, s.trunk_dot_rad_s) == (th[2], om[2])
+    assert (out.shoulder_m, out.shoulder_velocity_m_s) == ((s.x_m, s.y_m), (s.x_dot_m_s, s.y_dot_m_s))
