@@ -24,8 +24,9 @@ class ShoulderLoad:
     moment_nm: float = 0.0
 
     def __post_init__(self) -> None:
-        _require_finite("ShoulderLoad", force_x_n=self.force_x_n, force_y_n=self.force_y_n,
-                        moment_nm=self.moment_nm)
+        if not (math.isfinite(self.force_x_n) and math.isfinite(self.force_y_n) and math.isfinite(self.moment_nm)):
+            _require_finite("ShoulderLoad", force_x_n=self.force_x_n, force_y_n=self.force_y_n,
+                            moment_nm=self.moment_nm)
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,8 @@ class ShoulderState:
     trunk_dot_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
-        _require_finite("ShoulderState", x_m=self.x_m, y_m=self.y_m, trunk_rad=self.trunk_rad,
-                        x_dot_m_s=self.x_dot_m_s, y_dot_m_s=self.y_dot_m_s,
-                        trunk_dot_rad_s=self.trunk_dot_rad_s)
+        if not all(map(math.isfinite, (self.x_m, self.y_m, self.trunk_rad, self.x_dot_m_s, self.y_dot_m_s,
+                                       self.trunk_dot_rad_s))):
+            _require_finite("ShoulderState", x_m=self.x_m, y_m=self.y_m, trunk_rad=self.trunk_rad,
+                            x_dot_m_s=self.x_dot_m_s, y_dot_m_s=self.y_dot_m_s,
+                            trunk_dot_rad_s=self.trunk_dot_rad_s)

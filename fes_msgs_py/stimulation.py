@@ -82,8 +82,8 @@ DEFAULT_CURRENT_MA = 100.0
 def stimulation_command(pulse_width_us: Iterable[float], frequency_hz: Iterable[float], t_ns: int,
                         current_ma: float = DEFAULT_CURRENT_MA) -> StimulationCommand:
     """The command for a strategy's answer: ``current_ma`` on active channels, 0 mA elsewhere."""
-    pw = [float(p) for p in pulse_width_us]
-    fr = [float(f) for f in frequency_hz]
+    pw = tuple(map(float, pulse_width_us))
+    fr = tuple(map(float, frequency_hz))
     cur = [current_ma if p > 0 and f > 0 else 0.0 for p, f in zip(pw, fr)]
     return StimulationCommand.from_arrays(pw, fr, cur, t_ns)
 

@@ -47,20 +47,18 @@ ON_REJECT_CHOICES = ("hold", "zero")
 def limit_problems(cmd: StimulationCommand, limits: DeviceLimits) -> list[str]:
     """Limit violations of cmd's finite values (shape problems: see structural_problems)."""
     problems: list[str] = []
-    n = min(len(cmd.channels), len(cmd.pulse_width_us), len(cmd.frequency_hz), len(cmd.current_ma))
-    for k in range(n):
-        ch = cmd.channels[k]
-        pw, f, i = cmd.pulse_width_us[k], cmd.frequency_hz[k], cmd.current_ma[k]
-        if math.isfinite(pw):
-            if not 0.0 <= pw <= limits.pulse_width_max_us:
-                problems.append(f"pulse_width_us[{ch}]: must be in [0, {limits.pulse_width_max_us:g}] us, "
-                                f"got {pw!r}")
-            elif 0.0 < pw < limits.pulse_width_min_nonzero_us:
-                problems.append(f"pulse_width_us[{ch}]: must be 0 or >= {limits.pulse_width_min_nonzero_us:g} "
-                                f"us (device floor), got {pw!r}")
-        if math.isfinite(i) and not 0.0 <= i <= limits.current_max_ma:
-            problems.append(f"current_ma[{ch}]: must be in [0, {limits.current_max_ma:g}] mA, got {i!r}")
-        if math.isfinite(f) and f != 0.0 and not limits.frequency_min_hz <= f <= limits.frequency_max_hz:
+    pw_max, pw_floor, i_max = limits.pulse_width_max_us, limits.pulse_width_min_nonzero_us, limits.current_max_ma
+    f_min, f_max = limits.frequency_min_hz, limits.frequency_max_hz
+    isfinite = math.isfinite
+    for ch, pw, f, i in zip(cmd.channels, cmd.pulse_width_us, cmd.frequency_hz, cmd.current_ma):
+        if isfinite(pw):
+            if not 0.0 <= pw <= pw_max:
+                problems.append(f"pulse_width_us[{ch}]: must be in [0, {pw_max:g}] us, got {pw!r}")
+            elif 0.0 < pw < pw_floor:
+                problems.append(f"pulse_width_us[{ch}]: must be 0 or >= {pw_floor:g} us (device floor), got {pw!r}")
+        if isfinite(i) and not 0.0 <= i <= i_max:
+            problems.append(f"current_ma[{ch}]: must be in [0, {i_max:g}] mA, got {i!r}")
+        if isfinite(f) and f != 0.0 and not f_min <= f <= f_max:
             problems.append(f"frequency_hz[{ch}]: must be 0 (off) or in [{limits.frequency_min_hz:g}, "
                             f"{limits.frequency_max_hz:g}] Hz, got {f!r}")
     return problems
