@@ -13,16 +13,14 @@ that meets the most targets wins; ties go to the point nearest the centre of the
 `ReferenceParams` are that point (docs/POSE.md has the table and the choice).
 
 Writes DIR/pose_sweep.json (every point: case, metrics of both runs, targets met) and
-DIR/pose_sweep.md (the table).  Progress on stderr.
+DIR/pose_sweep.md (the table), DIR/runs.jsonl (the runs as they finish).  Progress on stderr.
 """
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 import itertools
 import json
 from pathlib import Path
-import sys
 import time
 
 #: Seated shank inclination [deg] (MODEL.md: 10-20), trunk lean [deg] (30-40), rise duration
@@ -135,19 +133,15 @@ def markdown(rows: list[dict], chosen: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_sweep(out: Path, workers: int) -> dict:
-    """Run every point (arm-only and PDMR), write the JSON and the table, return the result."""
-    from fes_sim.study import run_case
+def run_sweep(out: Path, workers: int | None, scheduler: str | None = None) -> dict:
+    """Run every point (arm-only and PDMR) on the study's engine (rows in DIR/runs.jsonl), write
+    the JSON and the table, return the result."""
+    from fes_sim.study import run_all
     out.mkdir(parents=True, exist_ok=True)
     grid = points()
     todo = [case_for(p, s) for p in grid for s in ("none", "pdmr")]
     start = time.perf_counter()
-    metrics = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for k, res in enumerate(pool.map(run_case, todo), 1):
-            metrics.append(res["metrics"])
-            print(f"[{k}/{len(todo)}] {res['case']['id']} ({time.perf_counter() - start:.0f} s)",
-                  file=sys.stderr, flush=True)
+    metrics = [r["metrics"] for r in run_all(todo, out / "runs.jsonl", scheduler, workers)]
     rows = [judge(p, metrics[2 * i + 1], metrics[2 * i]) for i, p in enumerate(grid)]
     chosen = choose(rows)
     result = {"grid": GRID, "rule": __doc__, "targets": [t.text for t in TARGETS], "rows": rows,

@@ -18,11 +18,9 @@ The claims (fes_sim/claims.py) quote the paper and say how each is measured.
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 import json
 import math
-import os
 from pathlib import Path
 import sys
 import time
@@ -35,12 +33,25 @@ from fes_controller_node.strategy import Measurement
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node.params import PlantParams
 from fes_plant_node.patients import other_individual
+from fes_sim.argtypes import positive_int
 from fes_sim.claims import claims
+from fes_sim.engine import failed, run_cases, table_csv
 from fes_sim.metrics import RunArrays, compute_metrics
 from fes_sim.runner import RunConfig, run
 
+ENGINE_HELP = """
+Every subcommand runs its cases on Dask (fes_sim/engine.py): a local cluster, one worker process
+per core (--workers N), or an existing scheduler's workers (--scheduler tcp://HOST:8786).  Each
+finished run is appended to DIR/runs.jsonl at once (a failed run as a row with its error and
+traceback) and reported on stderr.  `sweep` and `robustness` write DIR/table.csv, one line per
+run sorted by id: the same seeds give the same bytes whatever the workers.  Exit status 1 if a
+run failed (`paper` and `pose` need every run: they stop before their tables), 2 for bad input.
+"""
 ROBUSTNESS_LEVELS = (0.10, 0.20, 0.30)
 ROBUSTNESS_RUNS = 10
+#: Runs per level and strategy of `fes-study robustness` at most (the seeds of two levels,
+#: 1000 x percent apart, must not meet).
+MAX_ROBUSTNESS_RUNS = 10000
 #: (angle sigma [deg], handle-load sigma [-]) of the sensor-noise levels (MODEL.md: goniometers
 #: 0.5-2 deg, handle loads 5-15 %).
 NOISE_LEVELS = ((0.5, 0.05), (1.0, 0.10), (2.0, 0.15))
@@ -184,6 +195,16 @@ def _arrays_for_plots(trace, plant) -> dict:
             "foot_m": (plant.foot.heel_m, plant.foot.toes_m)}
 
 
+def robustness_cases(runs: int, width: int = 0) -> list[dict]:
+    """`runs` runs per strategy (PDMR, CHRELMS) and error level, run k of level e seeded
+    1000 * (e in %) + k (so k < MAX_ROBUSTNESS_RUNS); `width` zero-pads k in the ids."""
+    if not 1 <= runs <= MAX_ROBUSTNESS_RUNS:
+        raise ValueError(f"runs must be 1 ... {MAX_ROBUSTNESS_RUNS}, got {runs}")
+    return [{"id": f"robust_{s}_{int(100 * e)}_{k:0{width}d}", "strategy": s, "error_level": e,
+             "seed": 1000 * int(100 * e) + k}
+            for s in ("pdmr", "chrelms") for e in ROBUSTNESS_LEVELS for k in range(runs)]
+
+
 def cases() -> list[dict]:
     main = [{"id": s, "strategy": s, "keep_trace": True} for s in ("none", "open_loop", "chrelms", "pdmr")]
     extra = [
@@ -196,8 +217,7 @@ def cases() -> list[dict]:
         {"id": "other_pdmr", "strategy": "pdmr", "individual": "other"},
         {"id": "other_none", "strategy": "none", "individual": "other"},
     ]
-    robust = [{"id": f"robust_{s}_{int(100 * e)}_{k}", "strategy": s, "error_level": e, "seed": 1000 * int(100 * e) + k}
-              for s in ("pdmr", "chrelms") for e in ROBUSTNESS_LEVELS for k in range(ROBUSTNESS_RUNS)]
+    robust = robustness_cases(ROBUSTNESS_RUNS)
     noise = [{"id": f"noise_{s}_{i}_{k}", "strategy": s, "noise": list(lv), "seed": 77 + 10 * i + k}
              for s in ("pdmr", "chrelms") for i, lv in enumerate(NOISE_LEVELS) for k in range(NOISE_RUNS)]
     noise += [{"id": f"noise_filtered_{s}_{k}", "strategy": s, "noise": list(NOISE_LEVELS[-1]),
@@ -218,6 +238,12 @@ def _noise_summary(ms: list[dict], **label) -> dict:
             "joint_accel_rms_deg_s2": float(np.mean([m["joint_accel_rms_deg_s2"] for m in ms]))}
 
 
+def _robust_summary(ms: list[dict]) -> dict:
+    return {"runs": len(ms), "success_rate": sum(m["stood_up"] for m in ms) / len(ms),
+            "aligned_rate": sum(_standing_ok(m) for m in ms) / len(ms),
+            "arm_force_mean_standing_n": float(np.mean([m["arm_force_mean_standing_n"] for m in ms]))}
+
+
 def summarise_groups(results: list[dict]) -> dict:
     """Robustness per strategy and error level; noise per strategy and level (plain backward
     difference), plus `noise_filtered`: the top level with a RATE_FILTER_HZ low-pass on the rates."""
@@ -225,10 +251,7 @@ def summarise_groups(results: list[dict]) -> dict:
     for s in ("pdmr", "chrelms"):
         for e in ROBUSTNESS_LEVELS:
             ms = [x["metrics"] for x in results if x["case"].get("error_level") == e and x["case"]["strategy"] == s]
-            rob[f"{s}_{int(100 * e)}pct"] = {
-                "runs": len(ms), "success_rate": sum(m["stood_up"] for m in ms) / len(ms),
-                "aligned_rate": sum(_standing_ok(m) for m in ms) / len(ms),
-                "arm_force_mean_standing_n": float(np.mean([m["arm_force_mean_standing_n"] for m in ms]))}
+            rob[f"{s}_{int(100 * e)}pct"] = _robust_summary(ms)
         mine = [x for x in results if x["case"]["strategy"] == s and "noise" in x["case"]]
         noise[s] = [_noise_summary([x["metrics"] for x in mine if x["case"]["noise"] == list(lv)
                                     and "rate_filter_hz" not in x["case"]], angle_sigma_deg=lv[0], load_sigma=lv[1])
@@ -285,15 +308,27 @@ def _short(v):
     return float(f"{float(v):.3g}")
 
 
-def run_study(out: Path, workers: int) -> dict:
+class RunsFailed(RuntimeError):
+    """Runs a study cannot do without failed (their rows, with the error, are in runs.jsonl)."""
+
+    def __init__(self, failed: list[dict], jsonl: Path) -> None:
+        super().__init__(f"{len(failed)} run(s) failed (rows in {jsonl}): "
+                         + "; ".join(f"{r['case']['id']}: {r['error']}" for r in failed[:3]))
+
+
+def run_all(todo: list[dict], jsonl: Path, scheduler: str | None, workers: int | None) -> list[dict]:
+    """Every case on the engine (fes_sim.engine); raises RunsFailed if any failed."""
+    results = run_cases(run_case, todo, jsonl, scheduler, workers)
+    bad = failed(results)
+    if bad:
+        raise RunsFailed(bad, jsonl)
+    return results
+
+
+def run_study(out: Path, workers: int | None, scheduler: str | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
-    todo = cases()
-    results, start = [], time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for k, res in enumerate(pool.map(run_case, todo), 1):
-            results.append(res)
-            print(f"[{k}/{len(todo)}] {res['case']['id']}: {'stood up' if res['metrics']['stood_up'] else 'did not stand'}"
-                  f" ({time.perf_counter() - start:.0f} s)", file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    results = run_all(cases(), out / "runs.jsonl", scheduler, workers)
     by_id = {r["case"]["id"]: r["metrics"] for r in results}
     groups = summarise_groups(results)
     claim_list = claims(by_id, groups, {r["case"]["id"]: r["extra"] for r in results})
@@ -309,6 +344,59 @@ def run_study(out: Path, workers: int) -> dict:
     return study
 
 
+def robustness_summary(results: list[dict]) -> list[dict]:
+    """Per strategy and error level (the order of robustness_cases): runs, failed, the paper
+    group's success and aligned rates and standing arm force, and mean / sd (ddof 1; None for
+    one run) of the final knee angle and the peak and standing arm forces."""
+    out = []
+    for s in ("pdmr", "chrelms"):
+        for e in ROBUSTNESS_LEVELS:
+            mine = sorted((r for r in results if r["case"]["strategy"] == s and r["case"]["error_level"] == e),
+                          key=lambda r: r["case"]["id"])
+            ms = [r["metrics"] for r in mine if "metrics" in r]
+            row = {"strategy": s, "error_pct": int(100 * e), "failed": len(mine) - len(ms)}
+            if ms:
+                row.update(_robust_summary(ms))
+                for name, values in (("final_knee_deg", [m["final_angles_deg"]["knee"] for m in ms]),
+                                     ("arm_force_peak_n", [m["arm_force_peak_n"] for m in ms]),
+                                     ("arm_force_mean_standing_n", [m["arm_force_mean_standing_n"] for m in ms])):
+                    row[name] = {"mean": float(np.mean(values)),
+                                 "sd": float(np.std(values, ddof=1)) if len(values) > 1 else None}
+            out.append(row)
+    return out
+
+
+def robustness_markdown(summary: list[dict], runs: int) -> str:
+    def ms(v: dict | None) -> str:
+        return "-" if v is None else f"{v['mean']:.1f}" + ("" if v["sd"] is None else f" ± {v['sd']:.1f}")
+    lines = [f"# Robustness: the inverse model off by up to ±10, 20, 30 % ({runs} runs per level and strategy)", "",
+             "| strategy | error | runs | failed | stood up | aligned | final knee [deg] | peak F_y [N] | "
+             "standing F_y [N] |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in summary:
+        rate = (lambda k: f"{100 * r[k]:.0f} %") if "runs" in r else (lambda k: "-")
+        lines.append(f"| {r['strategy']} | {r['error_pct']} % | {r.get('runs', 0)} | {r['failed']} | "
+                     f"{rate('success_rate')} | {rate('aligned_rate')} | {ms(r.get('final_knee_deg'))} | "
+                     f"{ms(r.get('arm_force_peak_n'))} | {ms(r.get('arm_force_mean_standing_n'))} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_robustness(out: Path, runs: int, scheduler: str | None, workers: int | None) -> dict:
+    """`runs` seeded runs per error level and strategy: DIR/runs.jsonl (streamed), DIR/table.csv
+    (sorted by id), DIR/robustness.json and DIR/robustness.md (the summary)."""
+    todo = robustness_cases(runs, width=len(str(runs - 1)))
+    out.mkdir(parents=True, exist_ok=True)
+    results = run_cases(run_case, todo, out / "runs.jsonl", scheduler, workers)
+    summary = robustness_summary(results)
+    (out / "table.csv").write_text(table_csv(results))
+    result = {"protocol": {"duration_s": DURATION_S, "rate_hz": RATE_HZ, "levels": ROBUSTNESS_LEVELS,
+                           "runs_per_level_and_strategy": runs,
+                           "seeds": "run k of level e: 1000 * (e in %) + k", "perturbation": perturbed.__doc__},
+              "summary": summary, "failed": [{"id": r["case"]["id"], "error": r["error"]} for r in failed(results)]}
+    (out / "robustness.json").write_text(json.dumps(result, indent=2))
+    (out / "robustness.md").write_text(robustness_markdown(summary, runs))
+    return result
+
+
 def _figures(out: Path, traces: dict) -> None:
     from arm_model_node.plots import plot_control_plane
     from fes_sim.study_plots import plot_paper_figures
@@ -316,31 +404,72 @@ def _figures(out: Path, traces: dict) -> None:
     plot_paper_figures(traces, out)
 
 
+def _engine_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="worker processes of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None,
+                   help="run on this existing Dask scheduler's workers instead of a local cluster")
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="fes-study", description=__doc__,
+    ap = argparse.ArgumentParser(prog="fes-study", description=__doc__ + ENGINE_HELP,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="which", required=True)
-    p = sub.add_parser("paper", help="the comparison of the paper's Sec. IV and its claims")
-    p.add_argument("--out", required=True, type=Path, help="output folder (created)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
-    q = sub.add_parser("pose", help="the sweep that chooses the seated pose and the reference (docs/POSE.md)")
-    q.add_argument("--out", required=True, type=Path, help="output folder (created)")
-    q.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    _engine_options(sub.add_parser("paper", help="the comparison of the paper's Sec. IV and its claims"))
+    _engine_options(sub.add_parser("pose", help="the sweep that chooses the seated pose and the reference "
+                                                "(docs/POSE.md)"))
+    from fes_sim import sweep
+    s = sub.add_parser("sweep", help="patients x strategies x parameters x seeds from a YAML spec",
+                       description=sweep.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("spec", type=Path, help="the sweep's YAML spec (docs/examples/sweep.yaml)")
+    _engine_options(s)
+    r = sub.add_parser("robustness", help="N runs per inverse-model error level (10, 20, 30 %%) and strategy "
+                                          "(PDMR, CHRELMS)", description=run_robustness.__doc__)
+    r.add_argument("--runs", type=positive_int, required=True,
+                   help=f"runs per level and strategy (at most {MAX_ROBUSTNESS_RUNS})")
+    _engine_options(r)
     args = ap.parse_args(argv)
-    if args.workers < 1:
-        ap.error(f"--workers must be >= 1, got {args.workers}")
-    if args.which == "pose":
-        from fes_sim.pose_sweep import run_sweep
-        sweep = run_sweep(args.out, args.workers)
-        print(f"chosen: {json.dumps(sweep['chosen'])}; table in {args.out / 'pose_sweep.md'}")
-        return 0
-    study = run_study(args.out, args.workers)
+    if args.scheduler is not None and args.workers is not None:
+        ap.error("--workers sizes the local cluster; an existing --scheduler brings its own workers")
+    if args.scheduler is not None and "://" not in args.scheduler:
+        ap.error(f"--scheduler: expected an address like tcp://HOST:8786, got {args.scheduler!r}")
+    engine = (args.scheduler, args.workers)
+    try:
+        if args.which == "sweep":
+            try:
+                spec_cases = sweep.sweep_cases(sweep.load_spec(args.spec))
+            except sweep.SpecError as exc:
+                ap.error(f"{args.spec}: {exc}")
+            return _report_runs(sweep.run_spec(spec_cases, args.out, *engine), args.out)
+        if args.which == "robustness":
+            if args.runs > MAX_ROBUSTNESS_RUNS:
+                ap.error(f"--runs must be <= {MAX_ROBUSTNESS_RUNS}, got {args.runs}")
+            rob = run_robustness(args.out, args.runs, *engine)
+            print(f"summary in {args.out / 'robustness.md'}")
+            return 1 if rob["failed"] else 0
+        if args.which == "pose":
+            from fes_sim.pose_sweep import run_sweep
+            result = run_sweep(args.out, args.workers, args.scheduler)
+            print(f"chosen: {json.dumps(result['chosen'])}; table in {args.out / 'pose_sweep.md'}")
+            return 0
+        study = run_study(args.out, args.workers, args.scheduler)
+    except RunsFailed as exc:
+        print(f"fes-study: {exc}", file=sys.stderr)
+        return 1
     passed = sum(c["pass"] for c in study["claims"])
     print(f"{passed}/{len(study['claims'])} claims reproduced; see {args.out / 'study.md'}")
     for c in study["claims"]:
         print(f"  {'PASS' if c['pass'] else 'FAIL'} {c['id']} ({c['kind']}, Sec. {c['section']})"
               + (f": {c['reason']}" if not c["pass"] else ""))
     return 0
+
+
+def _report_runs(results: list[dict], out: Path) -> int:
+    """One line: runs, failed, where the table is; exit status 1 if any run failed."""
+    bad = failed(results)
+    print(f"{len(results)} runs, {len(bad)} failed; table in {out / 'table.csv'}")
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
