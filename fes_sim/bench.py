@@ -2,6 +2,7 @@
 
     fes-bench plant [--json] [--duration 5] [--rate-hz 100]
     fes-bench loop --strategy S [--duration 5] [--rate-hz 100] [--python] [--json]
+    fes-bench study --runs N [--workers W | --scheduler tcp://HOST:8786]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
 support, inputs held over each control tick); reports simulated seconds per wall second.
@@ -10,18 +11,23 @@ support, inputs held over each control tick); reports simulated seconds per wall
 run (compiled kernels loaded or compiled outside the timing); reports simulated seconds per
 wall second and the strategy's time per tick (mean, p50, p99 [µs]).  `--python` runs CHRELMS
 and PDMR on their Python implementation (the oracle of the compiled tick) instead.
+
+`study`: `fes-study robustness --runs N` (N runs per error level and strategy, 6 N runs) into a
+temporary folder; prints one JSON line: runs per second, wall seconds (the whole command,
+cluster start included), workers.
 """
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import time
 
 import numpy as np
 
 from fes_controller_node.strategies import strategy_names
-from fes_sim.argtypes import positive_float
+from fes_sim.argtypes import positive_float, positive_int
 
 #: The constant pattern of `fes-bench plant`: pulse width [µs] per channel (gluteal, quadriceps,
 #: hamstrings, triceps surae, tibialis) at 30 Hz.
@@ -82,6 +88,26 @@ def bench_loop(strategy: str, duration_s: float, rate_hz: float, python: bool = 
                               "p99": float(np.percentile(tick_us, 99))}}
 
 
+def bench_study(runs: int, workers: int | None, scheduler: str | None) -> dict:
+    import os
+    import tempfile
+    from fes_sim.engine import dask_client
+    from fes_sim.study import run_robustness
+
+    if scheduler is None:
+        n_workers = workers or os.cpu_count() or 1
+    else:
+        with dask_client(scheduler, None) as client:
+            n_workers = len(client.nthreads())
+    with tempfile.TemporaryDirectory(prefix="fes-bench-study-") as tmp:
+        start = time.perf_counter()
+        result = run_robustness(Path(tmp), runs, scheduler, workers)
+        wall = time.perf_counter() - start
+    total = sum(r.get("runs", 0) + r["failed"] for r in result["summary"])
+    return {"benchmark": "study", "study": "robustness", "runs_per_level_and_strategy": runs, "runs": total,
+            "failed": len(result["failed"]), "wall_s": wall, "runs_per_s": total / wall, "workers": n_workers}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fes-bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -96,7 +122,16 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate (default 100)")
     q.add_argument("--python", action="store_true", help="chrelms, pdmr: the Python controller (oracle)")
     q.add_argument("--json", action="store_true", help="print one JSON line instead of a sentence")
+    s = sub.add_parser("study", help="fes-study robustness --runs N on Dask: runs per second")
+    s.add_argument("--runs", type=positive_int, required=True, help="runs per error level and strategy")
+    s.add_argument("--workers", type=positive_int, default=None, help="local cluster's workers (default: one per core)")
+    s.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None, help="an existing Dask scheduler instead")
     args = ap.parse_args(argv)
+    if args.which == "study":
+        if args.scheduler is not None and args.workers is not None:
+            ap.error("--workers sizes the local cluster; an existing --scheduler brings its own workers")
+        print(json.dumps(bench_study(args.runs, args.workers, args.scheduler)))
+        return 0
     if args.which == "plant":
         result = bench_plant(args.duration, args.rate_hz)
         if args.json:
