@@ -457,6 +457,11 @@ def main(argv: list[str] | None = None) -> int:
     except RunsFailed as exc:
         print(f"fes-study: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        if args.scheduler is None:
+            raise
+        print(f"fes-study: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        return 1
     passed = sum(c["pass"] for c in study["claims"])
     print(f"{passed}/{len(study['claims'])} claims reproduced; see {args.out / 'study.md'}")
     for c in study["claims"]:

@@ -7,6 +7,7 @@ import io
 import json
 import os
 from pathlib import Path
+import socket
 import subprocess
 import sys
 import threading
@@ -17,6 +18,7 @@ import dask
 import numpy as np
 import pytest
 
+from fes_sim import bench
 from fes_sim.engine import run_cases, table_csv
 from fes_sim.study import main, robustness_cases, run_case
 from fes_sim.sweep import SpecError, check_spec, sweep_cases
@@ -189,9 +191,9 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.wait()
 
 
-def test_robustness_table_is_the_same_on_any_workers(tmp_path):
+def test_robustness_table_is_the_same_on_any_workers(tmp_path, capsys):
     """A local cluster of 2 workers; a separately started scheduler with 2 workers, then with 1
-    (the other stopped: its runs cannot be spread)."""
+    (the other stopped: its runs cannot be spread); `fes-bench study` on that one."""
     outputs = {"local2": tmp_path / "local2", "ext2": tmp_path / "ext2", "ext1": tmp_path / "ext1"}
     assert main(["robustness", "--runs", "2", "--out", str(outputs["local2"]), "--workers", "2"]) == 0
     procs: list[subprocess.Popen] = []
@@ -202,6 +204,9 @@ def test_robustness_table_is_the_same_on_any_workers(tmp_path):
         _stop(procs[-1:])
         _wait_for_workers(address, 1)
         assert main(["robustness", "--runs", "2", "--out", str(outputs["ext1"]), "--scheduler", address]) == 0
+        capsys.readouterr()
+        assert bench.main(["study", "--runs", "1", "--scheduler", address]) == 0
+        timed = json.loads(capsys.readouterr().out)
     finally:
         _stop(procs)
     for f in ("table.csv", "robustness.json", "robustness.md"):
@@ -216,9 +221,24 @@ def test_robustness_table_is_the_same_on_any_workers(tmp_path):
     row = next(t for t in table if t["id"] == "robust_pdmr_10_0")
     assert float(row["arm_force_peak_n"]) == direct["arm_force_peak_n"]
     assert float(row["final_angles_deg.knee"]) == direct["final_angles_deg"]["knee"]
+    assert {k: timed[k] for k in ("benchmark", "runs_per_level_and_strategy", "runs", "failed", "workers")} == {
+        "benchmark": "study", "runs_per_level_and_strategy": 1, "runs": 6, "failed": 0, "workers": 1}
+    assert timed["runs_per_s"] == pytest.approx(6 / timed["wall_s"], rel=1e-12)
     summary = json.loads((outputs["local2"] / "robustness.json").read_text())["summary"]
     pdmr10 = next(s for s in summary if s["strategy"] == "pdmr" and s["error_pct"] == 10)
     knees = [float(t["final_angles_deg.knee"]) for t in table if t["id"].startswith("robust_pdmr_10_")]
     assert pdmr10["runs"] == 2 and pdmr10["failed"] == 0
     assert pdmr10["final_knee_deg"]["mean"] == pytest.approx(np.mean(knees), rel=1e-12)
     assert pdmr10["final_knee_deg"]["sd"] == pytest.approx(np.std(knees, ddof=1), rel=1e-12)
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
+    with socket.socket() as s:                     # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(["robustness", "--runs", "1", "--out", str(tmp_path / "out"), "--scheduler", address]) == 1
+    assert f"fes-study: --scheduler {address}: " in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["robustness", "--runs", "1", "--out", str(tmp_path / "out"), "--scheduler", address, "--workers", "2"])
+    assert exit_.value.code == 2
