@@ -381,8 +381,12 @@ def robustness_markdown(summary: list[dict], runs: int) -> str:
 
 
 def run_robustness(out: Path, runs: int, scheduler: str | None, workers: int | None) -> dict:
-    """`runs` seeded runs per error level and strategy: DIR/runs.jsonl (streamed), DIR/table.csv
-    (sorted by id), DIR/robustness.json and DIR/robustness.md (the summary)."""
+    """`runs` runs per strategy (PDMR, CHRELMS) and inverse-model error level (10, 20, 30 %: the
+    inverse model's segment masses, COM distances, inertias, F_max and l_opt each off by up to
+    +-level, uniform, run k of level e seeded 1000 * (e in %) + k; the plant nominal).  Writes
+    DIR/runs.jsonl (streamed), DIR/table.csv (sorted by id), DIR/robustness.json and
+    DIR/robustness.md (per level and strategy: stood up, aligned, final knee angle, peak and
+    standing arm force, mean and sd)."""
     todo = robustness_cases(runs, width=len(str(runs - 1)))
     out.mkdir(parents=True, exist_ok=True)
     results = run_cases(run_case, todo, out / "runs.jsonl", scheduler, workers)
