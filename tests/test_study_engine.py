@@ -13,7 +13,6 @@ import sys
 import threading
 import time
 
-import cloudpickle
 import dask
 import numpy as np
 import pytest
@@ -23,7 +22,6 @@ from fes_sim.engine import run_cases, table_csv
 from fes_sim.study import main, robustness_cases, run_case
 from fes_sim.sweep import SpecError, check_spec, sweep_cases
 
-cloudpickle.register_pickle_by_value(sys.modules[__name__])    # the workers cannot import tests/
 
 GOOD = {"patients": ["paper", "other"], "strategies": ["chrelms", "pdmr"], "seeds": [0, 1],
         "parameters": {"force_scale": [0.40, 0.45], "reference.lean_deg": {"linspace": [30, 35, 3]}},
@@ -95,59 +93,6 @@ def test_missing_required_key_and_cli_exit_2(tmp_path, capsys):
     assert not (tmp_path / "out").exists()                  # checked before anything runs
 
 
-def _probe(case: dict) -> dict:
-    """A run for the engine's own tests: sleeps `sleep_s`, raises if `boom`."""
-    time.sleep(case.get("sleep_s", 0.0))
-    if case.get("boom"):
-        raise ValueError(f"bad parameter in {case['id']}")
-    return {"case": case, "metrics": {"stood_up": True, "x": case["x"], "realtime_factor": time.perf_counter()}}
-
-
-def test_rows_stream_and_a_failed_run_is_a_row(tmp_path):
-    jsonl = tmp_path / "runs.jsonl"
-    todo = [{"id": f"c{k}", "x": float(k), "seed": k} for k in range(5)]
-    todo[2]["boom"] = True
-    todo[4]["sleep_s"] = 3.0                   # the study lasts >= 3 s; the others finish before it
-    seen: list[int] = []
-    done = threading.Event()
-
-    def watch() -> None:
-        while not done.is_set():
-            seen.append(len(jsonl.read_text().splitlines()) if jsonl.exists() else 0)
-            time.sleep(0.02)
-    watcher = threading.Thread(target=watch)
-    watcher.start()
-    try:
-        results = run_cases(_probe, todo, jsonl, workers=2)
-    finally:
-        done.set()
-        watcher.join()
-    assert any(0 < n < 5 for n in seen)        # rows were on disk while the study still ran
-    rows = [json.loads(line) for line in jsonl.read_text().splitlines()]
-    assert sorted(r["id"] for r in rows) == [f"c{k}" for k in range(5)]
-    bad = next(r for r in rows if r["id"] == "c2")
-    assert bad["error"] == "ValueError: bad parameter in c2" and "raise ValueError" in bad["traceback"]
-    assert "metrics" not in bad and bad["seed"] == 2
-    assert [r["case"]["id"] for r in results] == [c["id"] for c in todo]     # the order of the cases
-    table = list(csv.DictReader(io.StringIO(table_csv(results))))
-    assert [t["id"] for t in table] == [f"c{k}" for k in range(5)]
-    assert table[2]["error"] == "ValueError: bad parameter in c2" and table[2]["x"] == ""
-    assert table[3]["x"] == "3.0" and "realtime_factor" not in table[0]       # wall clock left out
-
-
-def test_sweep_records_a_bad_parameter_and_carries_on(tmp_path, capsys):
-    spec = tmp_path / "spec.yaml"
-    spec.write_text("patients: [paper]\nstrategies: [none]\nparameters:\n  force_scale: [-1.0, 0.45]\n")
-    assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "1"]) == 1
-    assert "2 runs, 1 failed" in capsys.readouterr().out
-    table = list(csv.DictReader((tmp_path / "out" / "table.csv").open()))
-    assert [t["id"] for t in table] == ["paper_none_g0000_d0000_s0", "paper_none_g0001_d0000_s0"]
-    assert table[0]["error"].startswith("ValueError: PlantParams.force_scale must be finite and >= 0")
-    assert table[1]["error"] == "" and table[1]["stood_up"] == "True"
-    assert float(table[1]["final_angles_deg.knee"]) > 10.0     # arm only: the knee stays flexed
-    assert len((tmp_path / "out" / "runs.jsonl").read_text().splitlines()) == 2
-
-
 def _start(cmd: list[str], procs: list[subprocess.Popen], log: Path) -> None:
     env = dict(os.environ, DASK_TEMPORARY_DIRECTORY=str(log.parent / "dask"))    # scratch space in tmp_path
     procs.append(subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=log.parent, env=env))
@@ -191,24 +136,98 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.wait()
 
 
-def test_robustness_table_is_the_same_on_any_workers(tmp_path, capsys):
-    """A local cluster of 2 workers; a separately started scheduler with 2 workers, then with 1
-    (the other stopped: its runs cannot be spread); `fes-bench study` on that one."""
-    outputs = {"local2": tmp_path / "local2", "ext2": tmp_path / "ext2", "ext1": tmp_path / "ext1"}
-    assert main(["robustness", "--runs", "2", "--out", str(outputs["local2"]), "--workers", "2"]) == 0
+@pytest.fixture(scope="module")
+def external(tmp_path_factory):
+    """(address, processes) of a separately started `dask scheduler` on a free port and two
+    single-thread `dask worker` processes; each killed by its PID at the end, also on failure."""
     procs: list[subprocess.Popen] = []
     try:
-        address = _external_cluster(tmp_path, procs)
-        assert address.startswith("tcp://127.0.0.1:") and not address.endswith(":8786")
-        assert main(["robustness", "--runs", "2", "--out", str(outputs["ext2"]), "--scheduler", address]) == 0
-        _stop(procs[-1:])
-        _wait_for_workers(address, 1)
-        assert main(["robustness", "--runs", "2", "--out", str(outputs["ext1"]), "--scheduler", address]) == 0
-        capsys.readouterr()
-        assert bench.main(["study", "--runs", "1", "--scheduler", address]) == 0
-        timed = json.loads(capsys.readouterr().out)
+        yield _external_cluster(tmp_path_factory.mktemp("cluster"), procs), procs
     finally:
         _stop(procs)
+
+
+def _probe(case: dict) -> dict:
+    """A run for the engine's own tests: sleeps `sleep_s`, raises if `boom` (a local cluster's
+    workers are spawned with this process's sys.path: they import this module)."""
+    time.sleep(case.get("sleep_s", 0.0))
+    if case.get("boom"):
+        raise ValueError(f"bad parameter in {case['id']}")
+    return {"case": case, "metrics": {"stood_up": True, "x": case["x"], "realtime_factor": time.perf_counter()}}
+
+
+def test_rows_stream_and_a_failed_run_is_a_row(tmp_path):
+    jsonl = tmp_path / "runs.jsonl"
+    todo = [{"id": f"c{k}", "x": float(k), "seed": k} for k in range(5)]
+    todo[2]["boom"] = True
+    todo[4]["sleep_s"] = 3.0                   # the study lasts >= 3 s; the others finish before it
+    seen: list[int] = []
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.is_set():
+            seen.append(len(jsonl.read_text().splitlines()) if jsonl.exists() else 0)
+            time.sleep(0.02)
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    try:
+        results = run_cases(_probe, todo, jsonl, workers=2)
+    finally:
+        done.set()
+        watcher.join()
+    assert any(0 < n < 5 for n in seen)        # rows were on disk while the study still ran
+    rows = [json.loads(line) for line in jsonl.read_text().splitlines()]
+    assert sorted(r["id"] for r in rows) == [f"c{k}" for k in range(5)]
+    bad = next(r for r in rows if r["id"] == "c2")
+    assert bad["error"] == "ValueError: bad parameter in c2" and "raise ValueError" in bad["traceback"]
+    assert "metrics" not in bad and bad["seed"] == 2
+    assert [r["case"]["id"] for r in results] == [c["id"] for c in todo]     # the order of the cases
+    table = list(csv.DictReader(io.StringIO(table_csv(results))))
+    assert [t["id"] for t in table] == [f"c{k}" for k in range(5)]
+    assert table[2]["error"] == "ValueError: bad parameter in c2" and table[2]["x"] == ""
+    assert table[3]["x"] == "3.0" and "realtime_factor" not in table[0]       # wall clock left out
+
+
+def test_sweep_records_a_bad_parameter_and_carries_on(tmp_path, capsys, external):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("patients: [paper]\nstrategies: [none]\nparameters:\n  force_scale: [-1.0, 0.45]\n")
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--scheduler", external[0]]) == 1
+    assert "2 runs, 1 failed" in capsys.readouterr().out
+    table = list(csv.DictReader((tmp_path / "out" / "table.csv").open()))
+    assert [t["id"] for t in table] == ["paper_none_g0000_d0000_s0", "paper_none_g0001_d0000_s0"]
+    assert table[0]["error"].startswith("ValueError: PlantParams.force_scale must be finite and >= 0")
+    assert table[1]["error"] == "" and table[1]["stood_up"] == "True"
+    assert float(table[1]["final_angles_deg.knee"]) > 10.0     # arm only: the knee stays flexed
+    assert len((tmp_path / "out" / "runs.jsonl").read_text().splitlines()) == 2
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
+    with socket.socket() as s:                     # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(["robustness", "--runs", "1", "--out", str(tmp_path / "out"), "--scheduler", address]) == 1
+    assert f"fes-study: --scheduler {address}: " in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["robustness", "--runs", "1", "--out", str(tmp_path / "out"), "--scheduler", address, "--workers", "2"])
+    assert exit_.value.code == 2
+
+
+def test_robustness_table_is_the_same_on_any_workers(tmp_path, capsys, external):
+    """A local cluster of 2 workers; the separately started scheduler with its 2 workers, then
+    with 1 (the other stopped: its runs cannot be spread); `fes-bench study` on that one.  Last
+    of the tests on `external`: it stops one of its workers."""
+    address, procs = external
+    assert address.startswith("tcp://127.0.0.1:") and not address.endswith(":8786")
+    outputs = {"local2": tmp_path / "local2", "ext2": tmp_path / "ext2", "ext1": tmp_path / "ext1"}
+    assert main(["robustness", "--runs", "2", "--out", str(outputs["local2"]), "--workers", "2"]) == 0
+    assert main(["robustness", "--runs", "2", "--out", str(outputs["ext2"]), "--scheduler", address]) == 0
+    _stop(procs[-1:])
+    _wait_for_workers(address, 1)
+    assert main(["robustness", "--runs", "2", "--out", str(outputs["ext1"]), "--scheduler", address]) == 0
+    capsys.readouterr()
+    assert bench.main(["study", "--runs", "1", "--scheduler", address]) == 0
+    timed = json.loads(capsys.readouterr().out)
     for f in ("table.csv", "robustness.json", "robustness.md"):
         ref = (outputs["local2"] / f).read_bytes()
         assert (outputs["ext2"] / f).read_bytes() == ref and (outputs["ext1"] / f).read_bytes() == ref, f
@@ -230,15 +249,3 @@ def test_robustness_table_is_the_same_on_any_workers(tmp_path, capsys):
     assert pdmr10["runs"] == 2 and pdmr10["failed"] == 0
     assert pdmr10["final_knee_deg"]["mean"] == pytest.approx(np.mean(knees), rel=1e-12)
     assert pdmr10["final_knee_deg"]["sd"] == pytest.approx(np.std(knees, ddof=1), rel=1e-12)
-
-
-def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
-    with socket.socket() as s:                     # a free port nobody listens on
-        s.bind(("127.0.0.1", 0))
-        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
-    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
-        assert main(["robustness", "--runs", "1", "--out", str(tmp_path / "out"), "--scheduler", address]) == 1
-    assert f"fes-study: --scheduler {address}: " in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exit_:
-        main(["robustness", "--runs", "1", "--out", str(tmp_path / "out"), "--scheduler", address, "--workers", "2"])
-    assert exit_.value.code == 2
