@@ -24,6 +24,7 @@ from std_msgs.msg import Bool, ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fes_msgs_py.channels import MUSCLE_GROUPS
+from fes_msgs_py.figure import FIGURE_FRAME_ID, Box, StickFigure
 from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems
@@ -396,47 +397,73 @@ def muscles_from_msg(msg: JointState, names: Sequence[str] = MUSCLE_GROUPS) -> M
 
 # ---------------------------------------------------------------------------- stick figure
 
-STICK_NS = "stick_figure"
+STICK_NS = "patient"
+#: Marker ids of plant/stick_figure (namespace STICK_NS, frame figure.FIGURE_FRAME_ID).
+MARKER_BODY, MARKER_JOINTS, MARKER_FOOT, MARKER_SEAT, MARKER_FLOOR = range(5)
+_BODY_RGBA = ColorRGBA(r=0.1, g=0.3, b=0.9, a=1.0)
+_JOINT_RGBA = ColorRGBA(r=0.9, g=0.2, b=0.1, a=1.0)
+_FOOT_RGBA = ColorRGBA(r=0.2, g=0.2, b=0.2, a=1.0)
+_SEAT_RGBA = ColorRGBA(r=0.55, g=0.35, b=0.2, a=0.6)
+_FLOOR_RGBA = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
 
 
-def stick_figure_msg(points_xy: Iterable[Sequence[float]], stamp_ns: int, *,
-                     line_width_m: float = 0.03, joint_diameter_m: float = 0.06) -> MarkerArray:
-    """plant/stick_figure: marker 0 = LINE_STRIP through the points (ankle, knee, hip,
-    shoulder, ... [m], ankle frame), marker 1 = SPHERE_LIST at the same points."""
-    pts = []
-    for k, p in enumerate(points_xy):
-        p = list(p)
-        if len(p) != 2:
-            raise ValueError(f"points_xy[{k}] must be (x, y), got {p!r}")
-        pts.append(Point(x=v.abs_max(f"points_xy[{k}].x", p[0], v.SHOULDER_POSITION_MAX_M, "m"),
-                         y=v.abs_max(f"points_xy[{k}].y", p[1], v.SHOULDER_POSITION_MAX_M, "m"), z=0.0))
+def _points(what: str, points_m) -> list[Point]:
+    return [Point(x=v.abs_max(f"{what}[{k}].x", p[0], v.SHOULDER_POSITION_MAX_M, "m"),
+                  y=v.abs_max(f"{what}[{k}].y", p[1], v.SHOULDER_POSITION_MAX_M, "m"),
+                  z=v.abs_max(f"{what}[{k}].z", p[2], v.SHOULDER_POSITION_MAX_M, "m"))
+            for k, p in enumerate(np.asarray(points_m, dtype=float).tolist())]
+
+
+def stick_figure_msg(fig: StickFigure, stamp_ns: int, *, line_width_m: float = 0.03,
+                     joint_diameter_m: float = 0.06) -> MarkerArray:
+    """plant/stick_figure in the ground frame (``fes_msgs_py.figure``: REP 103, x forward,
+    z up, floor z = 0) [m]: MARKER_BODY a LINE_STRIP ankle, knee, hip, shoulder; MARKER_JOINTS a
+    SPHERE_LIST at the same points; MARKER_FOOT a LINE_STRIP heel, ankle, toes, heel;
+    MARKER_SEAT a CUBE (left out when the figure has no seat); MARKER_FLOOR a CUBE whose top is z = 0."""
     stamp = ns_to_time(stamp_ns)
-    markers = []
-    for mid, mtype, scale, color in ((0, Marker.LINE_STRIP, line_width_m, ColorRGBA(r=0.1, g=0.3, b=0.9, a=1.0)),
-                                     (1, Marker.SPHERE_LIST, joint_diameter_m, ColorRGBA(r=0.9, g=0.2, b=0.1, a=1.0))):
+
+    def marker(mid: int, mtype: int, color: ColorRGBA) -> Marker:
         m = Marker()
         m.header.stamp = stamp
-        m.header.frame_id = FRAME_ID
+        m.header.frame_id = FIGURE_FRAME_ID
         m.ns = STICK_NS
         m.id = mid
         m.type = mtype
         m.action = Marker.ADD
         m.pose.orientation.w = 1.0
-        m.scale.x = m.scale.y = m.scale.z = float(scale)
         m.color = color
-        m.points = list(pts)
-        markers.append(m)
+        return m
+
+    def line(mid: int, mtype: int, color: ColorRGBA, points: list[Point], scale_m: float) -> Marker:
+        m = marker(mid, mtype, color)
+        m.scale.x = m.scale.y = m.scale.z = float(scale_m)
+        m.points = points
+        return m
+
+    def box(mid: int, color: ColorRGBA, b: Box) -> Marker:
+        m = marker(mid, Marker.CUBE, color)
+        m.pose.position = _points("box.center_m", [b.center_m])[0]
+        m.scale.x, m.scale.y, m.scale.z = (v.abs_max("box.size_m", x, v.SHOULDER_POSITION_MAX_M, "m") for x in b.size_m)
+        return m
+
+    body = _points("body_m", fig.body_m)
+    markers = [line(MARKER_BODY, Marker.LINE_STRIP, _BODY_RGBA, body, line_width_m),
+               line(MARKER_JOINTS, Marker.SPHERE_LIST, _JOINT_RGBA, list(body), joint_diameter_m),
+               line(MARKER_FOOT, Marker.LINE_STRIP, _FOOT_RGBA, _points("foot_m", fig.foot_m), line_width_m)]
+    if fig.seat is not None:
+        markers.append(box(MARKER_SEAT, _SEAT_RGBA, fig.seat))
+    markers.append(box(MARKER_FLOOR, _FLOOR_RGBA, fig.floor))
     return MarkerArray(markers=markers)
 
 
 def stick_figure_from_msg(msg: MarkerArray) -> tuple[np.ndarray, int]:
-    """Points (N, 2) [m] of the LINE_STRIP marker, and its stamp_ns."""
+    """Body points (N, 3) [m, ground frame] of the MARKER_BODY line strip, and its stamp_ns."""
     for m in msg.markers:
-        if m.type == Marker.LINE_STRIP:
-            pts = np.array([[v.finite("stick_figure.points.x", p.x), v.finite("stick_figure.points.y", p.y)]
-                            for p in m.points]).reshape(-1, 2)
+        if m.id == MARKER_BODY and m.type == Marker.LINE_STRIP:
+            pts = np.array([[v.finite(f"stick_figure.points.{a}", getattr(p, a)) for a in "xyz"]
+                            for p in m.points]).reshape(-1, 3)
             return pts, time_to_ns(m.header.stamp)
-    raise ValueError("plant/stick_figure has no LINE_STRIP marker")
+    raise ValueError(f"plant/stick_figure has no LINE_STRIP marker with id {MARKER_BODY}")
 
 
 # ----------------------------------------------------------------------------- diagnostics

@@ -48,8 +48,11 @@ Mappings (SI units; the paper's sign conventions, see ``fes_msgs_py/joints.py``)
     five stimulation ``CHANNELS``); ``position`` = activation [0..1];
     ``velocity`` = fitness [0..1] (1 = unfatigued); ``effort`` = muscle force [N].
 
-``plant/stick_figure`` (visualization_msgs/MarkerArray): a LINE_STRIP of the points
-    ankle(0,0), knee, hip, shoulder, head... in the ankle frame [m].
+``plant/stick_figure`` (visualization_msgs/MarkerArray), frame ``"ground"`` (REP 103: x forward,
+    y left, z up; origin on the floor under the ankle; ``fes_msgs_py.figure``), namespace
+    ``patient``: id 0 LINE_STRIP ankle, knee, hip, shoulder; 1 SPHERE_LIST at those joints;
+    2 LINE_STRIP the foot (heel, ankle, toes, heel); 3 CUBE the seat (absent without seat);
+    4 CUBE the floor (top at z = 0) [m] (``convert.stick_figure_msg``).
 
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): every node's health.
 

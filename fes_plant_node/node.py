@@ -38,6 +38,7 @@ from rclpy.node import Node
 
 from fes_msgs_py import auth, convert
 from fes_msgs_py import topics as T
+from fes_msgs_py.figure import stick_figure
 from fes_graph.counting import PublishCounts
 from fes_msgs_py.qos import qos_for
 from fes_msgs_py.channels import MUSCLE_GROUPS
@@ -98,6 +99,7 @@ class PlantNode(Node):
                                                        float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
+        self._figure_dims = self.loop.plant.params.figure_dims(self.loop.out.joint_angle_rad)   # seated at t = 0
         self._plant_started = False
         self._plant_reported_end = False
         self._plant_wait_start_ns = _mono_ns()
@@ -132,7 +134,7 @@ class PlantNode(Node):
         pub[T.SEAT_REACTION].publish(convert.reaction_msg(*o.seat_force_n, t))
         pub[T.MUSCLES].publish(convert.muscles_msg(o.activation, o.fitness, o.muscle_force_n, t,
                                                    names=MUSCLE_GROUPS))
-        pub[T.STICK_FIGURE].publish(convert.stick_figure_msg(((0.0, 0.0), o.knee_m, o.hip_m, o.shoulder_m), t))
+        pub[T.STICK_FIGURE].publish(convert.stick_figure_msg(stick_figure(o.joint_angle_rad, self._figure_dims), t))
 
     def _advance_and_publish(self, n: int = 1) -> None:
         """Advance n ticks, publishing the state of every tick reached.

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, fields, replace
 import math
 
 from fes_msgs_py.channels import GROUP_CHANNEL, MUSCLE_GROUPS, N_MUSCLES  # noqa: F401 (re-exported)
+from fes_msgs_py.figure import FigureDims, sagittal_points_m
 
 #: Accepted range of PlantParams.hip_moment_arm_hold_deg [deg] (validation): between the seated
 #: hip (-90 deg) and the first sign change of a hip extensor's moment arm (-134.5 deg).
@@ -238,6 +239,15 @@ class PlantParams:
         if self.seat.height_m is not None:
             return self.seat.height_m
         return self.segments.length_m[0] * math.cos(self.seated_theta1_rad)
+
+    def figure_dims(self, seated_phi_rad) -> FigureDims:
+        """Dimensions of the drawn stick figure (fes_msgs_py.figure): the chain, the foot, the
+        seat (None when disabled) with its contact point at the hip of the seated pose
+        ``seated_phi_rad`` (ankle, knee, hip) [rad]."""
+        chain = (self.segments.length_m[0], self.segments.length_m[1], self.segments.shoulder_m)
+        return FigureDims(chain, self.foot.heel_m, self.foot.toes_m, self.foot.ankle_height_m,
+                          self.seat_height_m if self.seat.enabled else None,
+                          float(sagittal_points_m(seated_phi_rad, chain)[2, 0]))
 
     def with_(self, **changes) -> "PlantParams":
         """A copy with some fields replaced (validated again)."""

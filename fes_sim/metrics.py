@@ -45,7 +45,7 @@ import math
 
 import numpy as np
 
-from fes_msgs_py.joints import segment_from_joint
+from fes_msgs_py.figure import sagittal_points_m
 
 #: Standing: hip above this fraction of its upright height (MODEL.md "Strategies": 93 %).
 STAND_HIP_FRACTION = 0.93
@@ -143,12 +143,7 @@ class RunArrays:
         """(n, 4, 2) points ankle, knee, hip, shoulder [m] from the joint angles and chain_m."""
         if self.chain_m is None:
             raise ValueError("RunArrays.chain_m is None: no segment lengths for body points")
-        theta = segment_from_joint(self.joint_angle_rad)
-        pts = np.zeros((theta.shape[0], 4, 2))
-        for i, (th, length) in enumerate(zip(theta.T, self.chain_m)):
-            pts[:, i + 1, 0] = pts[:, i, 0] + length * np.sin(th)
-            pts[:, i + 1, 1] = pts[:, i, 1] + length * np.cos(th)
-        return pts
+        return sagittal_points_m(self.joint_angle_rad, self.chain_m)
 
 
 def debug_series(debug: list[dict], key: str, width: int = 3) -> np.ndarray | None:

@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("vocabulary", ("fes_msgs_py", "fes_msgs_py.joints", "fes_msgs_py.channels", "fes_msgs_py.shoulder",
                     "fes_msgs_py.stimulation", "fes_msgs_py.timebase", "fes_msgs_py.seated",
                     "fes_msgs_py.fieldspec", "fes_msgs_py.validate",
-                    "fes_msgs_py.auth")),
+                    "fes_msgs_py.auth", "fes_msgs_py.figure")),
     ("cores", ("fes_plant_node", "arm_model_node", "fes_stimulator")),
     ("controller", ("fes_controller_node",)),
     ("node loops", ("fes_plant_node.loop", "arm_model_node.core", "fes_controller_node.core")),

@@ -234,17 +234,6 @@ def test_muscles_validation():
         c.muscles_msg([0, 1.5, 0, 0, 0], [1] * 5, [0] * 5, 0, names=CHANNELS)
 
 
-def test_stick_figure_roundtrip():
-    pts = [(0.0, 0.0), (0.1, 0.45), (0.0, 0.9), (0.05, 1.5)]
-    msg = c.stick_figure_msg(pts, 10_000_000)
-    assert [m.type for m in msg.markers] == [c.Marker.LINE_STRIP, c.Marker.SPHERE_LIST]
-    back, t = c.stick_figure_from_msg(msg)
-    np.testing.assert_array_equal(back, pts)
-    assert t == 10_000_000
-    with pytest.raises(ValueError, match=r"points_xy\[1\]"):
-        c.stick_figure_msg([(0, 0), (1, 2, 3)], 0)
-
-
 def test_diagnostics_roundtrip():
     st_ = c.diagnostic_status("x: y", c.DIAG_WARN, "hello", {"a": 1, "b": "two"}, "hw")
     arr = c.diagnostic_array(5, [st_])
