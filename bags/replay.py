@@ -11,6 +11,10 @@ wall time``) at HZ per wall second (default 100), or, with ``--clock 0``, once b
 message with that message's ``log_time``. A recorded ``/clock`` topic is then not replayed
 (two clocks would fight).
 
+``--foxglove [PORT]`` also serves every replayed message live to Foxglove
+(``bags.live.FoxgloveSink``, ``ws://127.0.0.1:PORT``, default 8765): a viewer then needs no ROS
+subscriber.  Its log time is the recorded ``log_time``.
+
 Exit codes: 0 done (also after SIGINT/SIGTERM), 2 bad bag or arguments.
 """
 from __future__ import annotations
@@ -20,6 +24,9 @@ import signal
 import sys
 import time
 
+from fes_sim.argtypes import FOXGLOVE_PORT, port_number
+
+from .live import FoxgloveSink
 from .reader import BagError, BagReader, message_class, open_bag
 
 CLOCK_TOPIC = "/clock"
@@ -70,7 +77,7 @@ def qos_from_profiles(profiles: list[dict]):
 class Player:
     def __init__(self, node, reader: BagReader, *, rate: float = 1.0,
                  topics: list[str] | None = None, remap: dict[str, str] | None = None,
-                 clock_hz: float | None = None, progress: bool = True, log=sys.stderr):
+                 clock_hz: float | None = None, progress: bool = True, log=sys.stderr, sink=None):
         if not rate > 0:
             raise ValueError(f"rate must be > 0, got {rate}")
         if clock_hz is not None and clock_hz < 0:
@@ -95,6 +102,8 @@ class Player:
                   file=self.log)
         self.pubs = {}
         self.counts = {}
+        self.sink = sink            # also write every message there (bags.live.FoxgloveSink)
+        self.remap = remap
         for t in sorted(wanted):
             try:
                 cls = message_class(info[t].type)
@@ -104,6 +113,8 @@ class Player:
             self.pubs[t] = node.create_publisher(cls, remap.get(t, t),
                                                  qos_from_profiles(info[t].qos_profiles()))
             self.counts[t] = 0
+            if sink is not None:
+                sink.add_topic(remap.get(t, t), info[t].type)
         self.clock_pub = None
         if clock_hz is not None:
             from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -163,6 +174,8 @@ class Player:
             if self.clock_pub is not None and not self.clock_hz:
                 self._publish_clock(m.log_time_ns)
             self.pubs[m.topic].publish(m.data)
+            if self.sink is not None:
+                self.sink.write(self.remap.get(m.topic, m.topic), m.data, m.log_time_ns)
             self.counts[m.topic] += 1
             published += 1
             now = time.monotonic()
@@ -199,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="first wait up to S seconds until every topic has a subscriber")
     p.add_argument("--strict", action="store_true", help="refuse truncated bags")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    p.add_argument("--foxglove", type=port_number, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+                   help=f"also serve the messages to Foxglove on ws://127.0.0.1:PORT (default {FOXGLOVE_PORT})")
     args = p.parse_args(argv)
     try:
         remap = parse_remaps(args.remap)
@@ -207,9 +222,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.start_delay < 0 or args.wait_for_subscribers < 0:
             raise ValueError("--start-delay and --wait-for-subscribers must be >= 0")
         reader = open_bag(args.bag, strict=args.strict)
-    except (BagError, ValueError) as exc:
+        sink = None if args.foxglove is None else FoxgloveSink(port=args.foxglove)
+    except (BagError, ValueError, RuntimeError) as exc:
         print(f"fes-replay: error: {exc}", file=sys.stderr)
         return 2
+    if sink is not None:
+        print(f"fes-replay: serving Foxglove on ws://{sink.host}:{sink.port}", flush=True)
     if not reader.complete:
         print(f"fes-replay: warning: {reader.path} is incomplete ({reader.problem}); "
               f"replaying the {reader.message_count} readable messages", file=sys.stderr)
@@ -221,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             player = Player(node, reader, rate=args.rate, topics=args.topics, remap=remap,
-                            clock_hz=args.clock, progress=not args.quiet)
+                            clock_hz=args.clock, progress=not args.quiet, sink=sink)
         except (BagError, ValueError) as exc:
             print(f"fes-replay: error: {exc}", file=sys.stderr)
             return 2
@@ -257,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(0.2)   # let reliable writers deliver the last samples before teardown
         return 0
     finally:
+        if sink is not None:
+            sink.close()
         node.destroy_node()
         rclpy.try_shutdown()
         if cli:   # done: a late signal during interpreter teardown must not kill us (rc -2)

@@ -5,6 +5,7 @@
                [--domain-id N] [--without plant|arm|controller|stimulator ...]
                [--record PATH.mcap [--record-compression none|lz4|zstd]]
                [--tick-log PATH.npz] [--log-dir DIR [--clean-log-dir]] [--hang-timeout S]
+               [--foxglove [PORT]]
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``fes-stimulator-driver`` (and ``fes-record`` with ``--record``), each in its own process group
@@ -51,7 +52,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-from fes_sim.argtypes import positive_float
+from fes_sim.argtypes import FOXGLOVE_PORT, port_number, positive_float
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
 from fes_graph.run_records import RUN_DIR_ENV, exit_record_name, read_record
@@ -69,6 +70,7 @@ _EXEC = {
     "controller": ("fes-controller-node", "fes_controller_node.node", "controller"),
     "stimulator": ("fes-stimulator-driver", "fes_stimulator.node", "stimulator_driver"),
     "recorder": ("fes-record", "bags.recorder", None),
+    "foxglove": ("fes-foxglove", "bags.live", None),
 }
 _KEY_OF = {ros_name: key for key, (_, _, ros_name) in _EXEC.items() if ros_name is not None}
 GRAPH_UP_TIMEOUT_S = 60.0
@@ -153,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--hang-timeout", type=positive_float, default=HANG_TIMEOUT_S, metavar="S",
                     help=f"a node that was up and sends no /diagnostics for S wall seconds is hung: the graph "
                          f"is stopped, exit 1 (default {HANG_TIMEOUT_S:g})")
+    ap.add_argument("--foxglove", type=port_number, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+                    help=f"also start fes-foxglove: every graph topic live in Foxglove on ws://127.0.0.1:PORT "
+                         f"(default {FOXGLOVE_PORT}; layout docs/foxglove/fes_layout.json)")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node (default {GRAPH_UP_TIMEOUT_S:g})")
     return ap
@@ -319,6 +324,8 @@ class Launch:
                             "--ready-when-matched", *ready_when_matched(self.nodes)]
                 rec = self._start("recorder", _argv("recorder", *rec_args, *(["--use-sim-time"] if self.lockstep else [])))
                 self._wait_record(RECORDING, 30.0, stop)
+            if a.foxglove is not None:
+                self._start("foxglove", _argv("foxglove", "--port", str(a.foxglove)))
             for key in self.nodes:
                 if stop.signum is None:
                     self._start(key, _argv(key, *self._ros_args(key)))

@@ -38,3 +38,15 @@ def nonnegative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
     return value
+
+
+#: The Foxglove app's default WebSocket port (fes-foxglove, fes-launch / fes-replay --foxglove).
+FOXGLOVE_PORT = 8765
+
+
+def port_number(text: str) -> int:
+    """A TCP port: 0 (any free one) .. 65535."""
+    value = nonnegative_int(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}")
+    return value
