@@ -1,4 +1,4 @@
-"""``fes-report BAG --out DIR``: metrics and figure of a run recorded from the node graph.
+"""``fes-report BAG --out DIR [--animation OUT.gif]``: metrics, figure and animation of a run recorded from the node graph.
 
 Reads the contract topics (``fes_msgs_py.topics``) from an MCAP bag, decodes them with
 ``fes_msgs_py.convert``, aligns them per tick by header stamp, builds the same
@@ -7,6 +7,10 @@ Reads the contract topics (``fes_msgs_py.topics``) from an MCAP bag, decodes the
 * ``DIR/metrics.json``: ``{"metrics": compute_metrics(...), "source": {...}, "run_config": {...}}``
   (``source`` says which bag, topics, ticks and reference were used);
 * ``DIR/run.png``: :func:`fes_sim.plots.plot_run`;
+* with ``--animation OUT.gif``: the stick figure over time (:func:`fes_sim.animation.write_animation`,
+  the geometry of the ``plant/stick_figure`` markers, REP 103 seen from the patient's right, the
+  seat placed under the first tick's hip), ``--fps`` frames per second of the run (default 20);
+  ``--out`` may then be left out;
 
 and prints the human summary (``fes_sim.metrics.summary_text``).
 
@@ -79,6 +83,7 @@ class BagRun:
     arrays: object                     # fes_sim.metrics.RunArrays
     source: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    plant_params: object = None        # fes_plant_node.params.PlantParams of the run
 
 
 def resolve_topics(reader: BagReader, namespace: str | None = None) -> dict[str, str]:
@@ -314,7 +319,7 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
         "last_stamp_s": ticks[-1] / 1e9, "tick_s": step_ns / 1e9, "reference": ref_source,
         "patient": patient,
     }
-    return BagRun(arrays, source, warnings)
+    return BagRun(arrays, source, warnings, plant_params=p)
 
 
 # ----------------------------------------------------------------------------------- CLI
@@ -331,8 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
                        "Warnings (dropped ticks, truncated bag with --allow-truncated) go to stderr.")
     p.add_argument("bag", help="MCAP file recorded from the node graph (or a rosbag2 directory "
                                "holding one)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="output directory (created if missing): metrics.json and run.png")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory (created if missing): metrics.json and run.png (needed "
+                        "unless --animation is given)")
+    p.add_argument("--animation", metavar="OUT.gif",
+                   help="also write the stick figure over time as an animated GIF")
+    from fes_sim.animation import DEFAULT_FPS
+    from fes_sim.argtypes import positive_float
+    p.add_argument("--fps", type=positive_float, default=DEFAULT_FPS, metavar="N",
+                   help=f"frames per second of the run in --animation (default {DEFAULT_FPS:g})")
     p.add_argument("--reference-csv", metavar="FILE",
                    help="reference trajectory for shoulder_tracking_rms_m (columns t_s, "
                         "shoulder_x_m, shoulder_y_m, trunk_inclination_rad); default: the bag's "
@@ -361,9 +373,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prog}: error: {' '.join(str(msg).split())}", file=sys.stderr)
         return 2
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
+    if args.out is None and args.animation is None:
+        return fail("nothing to write: give --out DIR and/or --animation OUT.gif (see --help)")
+    out = None if args.out is None else Path(args.out)
+    if out is not None and out.exists() and not out.is_dir():
         return fail(f"--out {out} exists and is not a directory")
+    if args.animation is not None and Path(args.animation).suffix.lower() != ".gif":
+        return fail(f"--animation {args.animation}: the file name must end in .gif")
     try:
         reader = open_bag(args.bag)
         if not reader.complete and not args.allow_truncated:
@@ -385,16 +401,27 @@ def main(argv: list[str] | None = None) -> int:
     strategy = args.strategy or (rc.get("strategy") if isinstance(rc.get("strategy"), str) else None) \
         or "unknown"
     metrics = compute_metrics(run.arrays, strategy)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        _write_json(out / "metrics.json", {"metrics": metrics, "source": run.source,
-                                           "warnings": run.warnings, "run_config": rc})
-        plot_run(run.arrays, out / "run.png",
-                 title=f"{strategy} (from {os.path.basename(reader.path)}, {run.source['ticks']} ticks)")
-    except OSError as exc:
-        return fail(f"cannot write to {out}: {exc.strerror or exc}")
+    title = f"{strategy} (from {os.path.basename(reader.path)}, {run.source['ticks']} ticks)"
+    if out is not None:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            _write_json(out / "metrics.json", {"metrics": metrics, "source": run.source,
+                                               "warnings": run.warnings, "run_config": rc})
+            plot_run(run.arrays, out / "run.png", title=title)
+        except OSError as exc:
+            return fail(f"cannot write to {out}: {exc.strerror or exc}")
     print(summary_text(metrics))
-    print(f"wrote {out / 'metrics.json'} and {out / 'run.png'}")
+    if out is not None:
+        print(f"wrote {out / 'metrics.json'} and {out / 'run.png'}")
+    if args.animation is not None:
+        from fes_sim.animation import write_animation
+        a = run.arrays
+        try:
+            n = write_animation(a.t_s, a.joint_angle_rad, run.plant_params.figure_dims(a.joint_angle_rad[0]),
+                                args.animation, fps=args.fps, title=title)
+        except OSError as exc:
+            return fail(f"cannot write {args.animation}: {exc.strerror or exc}")
+        print(f"wrote {args.animation} ({n} frames, {args.fps:g} fps)")
     return 0
 
 
