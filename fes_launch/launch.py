@@ -355,7 +355,7 @@ class Launch:
         if a.record and "recorder" in self.procs:
             last = [ln for ln in self.procs["recorder"].output().splitlines() if ln.strip()][-1:]
             print(f"{PROG}: bag {a.record}" + (f" ({last[0].strip()})" if last else ""))
-            rec = recording_summary(self.run_dir, {k: _EXEC[k][0] for k in self.procs if k != "recorder"})
+            rec = recording_summary(self.run_dir, {k: _EXEC[k][0] for k in self.procs if k in NODES})
             if rec:
                 n_early = sum(rec["early"].values())
                 total = sum(rec["published"].values()) - n_early
