@@ -9,7 +9,9 @@ ones DDS delivered, forwarded as they are: the bridge is the recorder's node
 ``fes_msgs_py.topics.GRAPH_TOPICS`` with the contract's QoS) writing into a
 :class:`FoxgloveSink` instead of a bag.  A channel is advertised when its topic's first message
 arrives; log time = receive time [ns, wall clock].  ``fes-replay --foxglove`` feeds the same sink
-from a bag.  Layout for the app: ``docs/foxglove/fes_layout.json``.
+from a bag.  Layout for the app: ``docs/foxglove/fes_layout.json``.  foxglove-sdk 0.30 may
+advertise a channel a moment before it accepts subscriptions to it (``status`` "Unknown channel
+ID: N"): a client that subscribes at once may have to ask again (the tests' client does).
 
 ``fes-launch --foxglove [PORT]`` starts this bridge beside the nodes.  Alone::
 

@@ -83,6 +83,15 @@ def _receive(port: int, n_each: int, timeout_s: float) -> tuple[dict, dict[str, 
                             new.append({"id": sid, "channelId": ch["id"]})
                     if new:
                         ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                elif op["op"] == "status":
+                    # foxglove-sdk 0.30 can advertise a channel a moment before it accepts
+                    # subscriptions to it ("Unknown channel ID: N"): ask again
+                    m = re.fullmatch(r"Unknown channel ID: (\d+)", op["message"])
+                    assert m, op
+                    cid = int(m.group(1))
+                    sid = next(i for i, t in sub_topic.items() if channels[t]["id"] == cid)
+                    time.sleep(0.05)
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": cid}]}))
                 continue
             opcode, sid, log_ns = _FRAME.unpack_from(frame)
             assert opcode == 0x01 and sid in sub_topic, (opcode, sid)
