@@ -51,7 +51,7 @@ def test_lockstep_pdmr_on_estimated_states(launch, tmp_path):
     bag, summary = tmp_path / "imu.mcap", tmp_path / "summary.json"
     proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--duration", "2", "--sensors", "imu",
                   "--record", str(bag), "--summary-json", str(summary))
-    code = _wait(proc, 80.0)
+    code = _wait(proc, 120.0)           # start-up alone took 34 s on the loaded 2-core machine
     out = proc.output()
     assert code == 0, out[-3000:]
     assert set(launched_children(out)) == {"recorder", "plant", "arm", "controller", "stimulator", "estimator"}
