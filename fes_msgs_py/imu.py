@@ -2,7 +2,8 @@
 
 The model is planar (``fes_msgs_py/joints.py``: x anterior, y up, segment angles theta from the
 vertical, + when the segment's upper end tilts forward).  IMU quantities use a REP 103 world
-frame ``world`` (X forward, Y left, Z up) whose sagittal plane is X-Z:
+frame (X forward, Y left, Z up; the axes of ``fes_msgs_py.figure``'s ``ground`` frame, whose origin
+on the floor does not matter for orientations) whose sagittal plane is X-Z:
 
     world X = model x (anterior),  world Z = model y (up),  world Y = left (out of the plane;
     the model's z = x cross y points to the right, so model z = -Y).
@@ -37,10 +38,6 @@ from numpy.typing import ArrayLike, NDArray
 
 #: The three instrumented segments, in chain order (their absolute angles theta1..3).
 SEGMENTS: tuple[str, ...] = ("shank", "thigh", "trunk")
-#: Frame of the orientation quaternion (REP 103 world frame, sagittal plane X-Z).
-WORLD_FRAME_ID = "world"
-
-
 def sensor_frame_id(segment: str) -> str:
     """The frame_id an IMU's readings are expressed in: ``imu_<segment>``."""
     if segment not in SEGMENTS:
