@@ -3,27 +3,27 @@
 from __future__ import annotations
 
 import os
-import signal
 import sys
 from typing import Any, Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 from fes_graph.params import ConfigError, one_line
 from fes_graph.run_records import exit_record_name, write_record
+from fes_graph.spin import StopSignals, make_executor
 
 
 def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = None) -> int:
     """Boilerplate main of a graph node.
 
-    rclpy without its signal handlers; SIGINT / SIGTERM set a flag that ends the spin loop, so
-    the node's ``close()`` (if any: final logs, per-tick files) runs before the context shuts
-    down; then its exit record (``fes_graph.run_records``: pid, exit code, ``stopped_by`` (the
-    signal's name, or None), its ``publish_counts``, its ``final_state()`` if it has one) goes
-    to the run directory.  The handlers are installed explicitly, so a node started with SIGINT
-    ignored (a shell's background job) still stops on it.  ConfigError -> one line on stderr,
+    rclpy without its signal handlers; the node spins on the executor of ``$FES_EXECUTOR``
+    (``fes_graph.spin``: ``events`` by default, ``single_threaded``) until SIGINT / SIGTERM
+    (``StopSignals``: no polling), so the node's ``close()`` (if any: final logs, per-tick
+    files) runs before the context shuts down; then its exit record (``fes_graph.run_records``:
+    pid, exit code, ``stopped_by`` (the signal's name, or None), its ``publish_counts``, its
+    ``final_state()`` if it has one) goes to the run directory.  ConfigError (also a bad ``$FES_EXECUTOR``) -> one line on stderr,
     exit 2; any other error -> one line, exit 1.
     """
     args = sys.argv if argv is None else argv
@@ -32,36 +32,26 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
     except Exception as exc:  # bad --ros-args syntax, unreadable params file
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
-    stop: dict[str, Any] = {"flag": False, "by": None}
-
-    def on_signal(signum, frame):
-        stop["flag"] = True
-        stop["by"] = stop["by"] or signal.Signals(signum).name
-
-    for s in (signal.SIGINT, signal.SIGTERM):   # kept until exit: a second signal must not kill
-        signal.signal(s, on_signal)             # the node half-way through writing its log
     node = None
+    executor = None
     code = 0
+    stop = StopSignals()    # also when started with SIGINT ignored (a shell's background job)
     try:
-        node = factory()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop["flag"]:
-            executor.spin_once(timeout_sec=0.05)
-    except ConfigError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # a runtime failure: one line, non-zero exit
-        print(f"{prog}: error: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
-        code = 1
+        with stop:          # on leaving, SIGINT / SIGTERM are ignored to the end of the process:
+            try:            # a second one must not kill the node half-way through its log
+                node = factory()
+                executor = make_executor()
+                executor.add_node(node)
+                stop.spin(executor)
+            except ConfigError as exc:
+                print(f"{prog}: error: {exc}", file=sys.stderr)
+                code = 2
+            except (KeyboardInterrupt, ExternalShutdownException):
+                pass
+            except Exception as exc:  # a runtime failure: one line, non-zero exit
+                print(f"{prog}: error: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
+                code = 1
     finally:
-        # Ignore further stop signals from here to the end of the process: interpreter
-        # finalisation resets Python-level handlers to SIG_DFL (not SIG_IGN), and a second
-        # SIGINT during it would kill the process with -2 instead of its exit code.
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, signal.SIG_IGN)
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
@@ -73,9 +63,11 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
             node.publish_counts.wait_for_all_acked()
             final = getattr(node, "final_state", None)
             write_record(exit_record_name(prog), {"prog": prog, "pid": os.getpid(), "exit_code": code,
-                                                  "stopped_by": stop["by"],
+                                                  "stopped_by": stop.name,
                                                   **node.publish_counts.record(),
                                                   "final": final() if final is not None else None})
+            if executor is not None:
+                executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
     return code
