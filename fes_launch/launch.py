@@ -49,12 +49,13 @@ import tempfile
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from fes_sim.argtypes import positive_float
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
 from fes_graph.run_records import RUN_DIR_ENV, exit_record_name, read_record
+from fes_graph.spin import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS, StopSignals, make_executor
 from fes_launch.config import check_params_file
 from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env, script_argv
 from fes_launch.rundir import prepare_log_dir
@@ -77,6 +78,8 @@ DIAGNOSTICS_PERIOD_S = 0.5     # what fes-launch gives every node (a params file
 #: A gap between two supervision loop passes longer than this [s]: fes-launch itself was not
 #: scheduled, so the nodes' silence in that time is not theirs (the hang clocks restart).
 LAUNCHER_STALL_S = 1.0
+#: The supervision pass's period when no /diagnostics comes [s, steady].
+SUPERVISE_PERIOD_S = 0.05
 KEY_FILE = "auth.key"
 PROG = "fes-launch"
 
@@ -153,30 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--hang-timeout", type=positive_float, default=HANG_TIMEOUT_S, metavar="S",
                     help=f"a node that was up and sends no /diagnostics for S wall seconds is hung: the graph "
                          f"is stopped, exit 1 (default {HANG_TIMEOUT_S:g})")
+    ap.add_argument("--executor", choices=EXECUTORS, default=os.environ.get(EXECUTOR_ENV) or DEFAULT_EXECUTOR,
+                    help=f"the rclpy executor of every node and of fes-launch (${EXECUTOR_ENV} of the children; "
+                         f"default ${EXECUTOR_ENV} or {DEFAULT_EXECUTOR}; single_threaded: the fallback)")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node (default {GRAPH_UP_TIMEOUT_S:g})")
     return ap
-
-
-class _Stop:
-    """SIGINT / SIGTERM -> a flag (the loop then stops the graph cleanly).  Installed explicitly,
-    so it works also when fes-launch was started with SIGINT ignored (a shell's background job)."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old = {}
-
-    def __enter__(self) -> "_Stop":
-        for s in (signal.SIGINT, signal.SIGTERM):
-            self._old[s] = signal.signal(s, self._on)
-        return self
-
-    def _on(self, signum, frame) -> None:
-        self.signum = signum
-
-    def __exit__(self, *exc) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
 
 
 def _tail(proc: ManagedProcess, n: int = 6) -> str:
@@ -231,6 +216,9 @@ class Launch:
         self.diag_msg: dict[str, str] = {}
         self.diag_at: dict[str, float] = {}      # ROS node name -> when its last /diagnostics came [s, monotonic]
         self.failed = False
+        self._after_diag: Callable[[], None] | None = None     # the supervision pass, once it runs
+        self.t_start = time.monotonic()
+        self.graph_up_s: float | None = None     # from the start of the run to every node's /diagnostics [s]
 
     def _check_params_file(self) -> None:
         """Every key of --params-file declared by its node, every value valid: else exit 2."""
@@ -295,13 +283,14 @@ class Launch:
         return p
 
     # ---------------------------------------------------------------------------- run
-    def run(self, stop: _Stop) -> int:
+    def run(self, stop: StopSignals) -> int:
         a = self.args
         lease = None if a.domain_id is not None else DomainLease()
         self.domain_id = a.domain_id if a.domain_id is not None else lease.domain_id
         self.base_env = dict(os.environ)
         self.base_env["ROS_LOG_DIR"] = str(self.run_dir / "ros_logs")
         self.base_env[RUN_DIR_ENV] = str(self.run_dir)        # every child's run records go here
+        self.base_env[EXECUTOR_ENV] = a.executor
         if a.record:     # the nodes count what they publish before they matched the recorder
             self.base_env[RECORDER_ENV] = RECORDER_NODE
         else:
@@ -310,6 +299,7 @@ class Launch:
               f"ROS_DOMAIN_ID {self.domain_id}, logs in {self.run_dir}", flush=True)
         code = 1
         ctx = None
+        self.t_start = time.monotonic()
         try:
             if a.record:
                 meta = self.run_dir / "metadata.json"
@@ -376,7 +366,7 @@ class Launch:
                 print(f"{PROG}: process logs kept in {self.run_dir}", file=sys.stderr)
         return code
 
-    def _wait_record(self, name: str, timeout_s: float, stop: _Stop) -> None:
+    def _wait_record(self, name: str, timeout_s: float, stop: StopSignals) -> None:
         deadline = time.monotonic() + timeout_s
         while read_record(self.run_dir, name) is None:
             self._check_exits()
@@ -384,7 +374,7 @@ class Launch:
                 return
             if time.monotonic() > deadline:
                 raise LaunchError(f"no run record {name!r} within {timeout_s:g} s")
-            time.sleep(0.05)
+            stop.wait(0.05)
 
     def _ros(self):
         import rclpy
@@ -410,6 +400,8 @@ class Launch:
                 self.diag[name] = s.values
                 self.diag_msg[name] = s.message
                 self.diag_at[name] = time.monotonic()
+            if self._after_diag is not None:
+                self._after_diag()
 
         node.create_subscription(convert.DiagnosticArray, T.DIAGNOSTICS, on_diag, qos_for(T.DIAGNOSTICS))
         return ctx, node
@@ -463,61 +455,77 @@ class Launch:
             raise LaunchError(f"{key} (pid {p.pid}) hung: no /diagnostics for {now - t:.1f} s "
                               f"(--hang-timeout {self.args.hang_timeout:g} s); killed")
 
-    def _supervise(self, ctx, node, stop: _Stop) -> int:
-        from rclpy.executors import SingleThreadedExecutor
+    def _supervise(self, ctx, node, stop: StopSignals) -> int:
+        """Spin fes-launch's node until the run is finished (0), a signal came (1) or a fault
+        (LaunchError, raised by a pass).  A pass runs after every /diagnostics message and every
+        SUPERVISE_PERIOD_S [s] (a steady timer: child exits and hangs have no message)."""
+        from rclpy.clock import Clock, ClockType
 
         a = self.args
-        ex = SingleThreadedExecutor(context=ctx)
+        ex = make_executor(a.executor, context=ctx)
         ex.add_node(node)
         expected = {_EXEC[k][2] for k in self.nodes}
+        done = stop.future(ex)
         t0 = time.monotonic()
-        up_at = None
-        last_print = 0.0
-        gate = None if a.record else False      # the recording handshake (None: still closed)
-        last_pass = time.monotonic()
-        while True:
-            ex.spin_once(timeout_sec=0.05)
-            if stop.signum is not None:
-                return 1
-            if self._check_exits():
-                print(f"{PROG}: run finished: the plant exited after the end of the run", flush=True)
-                return 0
-            now = time.monotonic()
-            if now - last_pass > LAUNCHER_STALL_S:      # we were not scheduled: not the nodes' silence
-                self.diag_at = dict.fromkeys(self.diag_at, now)
-            last_pass = now
-            self._check_hangs(now)
-            if gate is None and recording_connected(self.run_dir, self.diag, expected):
-                from std_msgs.msg import Empty
+        st: dict[str, Any] = {"up_at": None, "last_print": 0.0, "last_pass": t0,
+                              "gate": None if a.record else False}    # the recording handshake (None: still closed)
 
-                from fes_msgs_py.topics import RECORDING_READY
-                gate = node.create_subscription(Empty, RECORDING_READY, lambda _m: None, 1)
-                print(f"{PROG}: recording connected after {now - t0:.1f} s (the recorder and every "
-                      f"publisher matched): the plant may start", flush=True)
-            if up_at is None:
-                if expected <= set(self.diag):
-                    up_at = now
-                    print(f"{PROG}: graph up after {now - t0:.1f} s: {', '.join(sorted(expected))}", flush=True)
-                elif now - t0 > a.graph_timeout:
-                    missing = sorted(expected - set(self.diag))
-                    raise LaunchError(f"graph not up within {a.graph_timeout:g} s: no /diagnostics from "
-                                      f"{', '.join(missing)}")
-                continue
-            if "plant" in self.nodes:
-                plant = self.diag.get("plant", {})
-                if plant.get("state") == "finished":
-                    print(f"{PROG}: run finished: {self.diag_msg.get('plant', '')}", flush=True)
-                    return 0
-                if now - last_print >= 1.0:
-                    last_print = now
-                    print(f"{PROG}: {self.diag_msg.get('plant', 'waiting for the plant')}", flush=True)
-            else:
-                if now - up_at >= a.duration:
-                    print(f"{PROG}: {a.duration:g} wall seconds elapsed (no plant)", flush=True)
-                    return 0
-                if now - last_print >= 1.0:
-                    last_print = now
-                    print(f"{PROG}: running without plant: {now - up_at:.1f} / {a.duration:g} s", flush=True)
+        def supervise() -> None:
+            if done.done():
+                return
+            code = self._pass(node, expected, t0, st)
+            if code is not None:
+                done.set_result(code)
+
+        self._after_diag = supervise
+        node.create_timer(SUPERVISE_PERIOD_S, supervise, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        stop.spin(ex, done)
+        return 1 if stop.signum is not None else done.result()
+
+    def _pass(self, node, expected: set[str], t0: float, st: dict[str, Any]) -> int | None:
+        """One supervision pass: 0 when the run is finished, None to go on; LaunchError on a fault."""
+        a = self.args
+        if self._check_exits():
+            print(f"{PROG}: run finished: the plant exited after the end of the run", flush=True)
+            return 0
+        now = time.monotonic()
+        if now - st["last_pass"] > LAUNCHER_STALL_S:      # we were not scheduled: not the nodes' silence
+            self.diag_at = dict.fromkeys(self.diag_at, now)
+        st["last_pass"] = now
+        self._check_hangs(now)
+        if st["gate"] is None and recording_connected(self.run_dir, self.diag, expected):
+            from std_msgs.msg import Empty
+
+            from fes_msgs_py.topics import RECORDING_READY
+            st["gate"] = node.create_subscription(Empty, RECORDING_READY, lambda _m: None, 1)
+            print(f"{PROG}: recording connected after {now - t0:.1f} s (the recorder and every "
+                  f"publisher matched): the plant may start", flush=True)
+        if st["up_at"] is None:
+            if expected <= set(self.diag):
+                st["up_at"] = now
+                self.graph_up_s = now - self.t_start
+                print(f"{PROG}: graph up after {self.graph_up_s:.1f} s: {', '.join(sorted(expected))}", flush=True)
+            elif now - t0 > a.graph_timeout:
+                missing = sorted(expected - set(self.diag))
+                raise LaunchError(f"graph not up within {a.graph_timeout:g} s: no /diagnostics from "
+                                  f"{', '.join(missing)}")
+            return None
+        if "plant" in self.nodes:
+            plant = self.diag.get("plant", {})
+            if plant.get("state") == "finished":
+                print(f"{PROG}: run finished: {self.diag_msg.get('plant', '')}", flush=True)
+                return 0
+            if now - st["last_print"] >= 1.0:
+                st["last_print"] = now
+                print(f"{PROG}: {self.diag_msg.get('plant', 'waiting for the plant')}", flush=True)
+        else:
+            if now - st["up_at"] >= a.duration:
+                print(f"{PROG}: {a.duration:g} wall seconds elapsed (no plant)", flush=True)
+                return 0
+            if now - st["last_print"] >= 1.0:
+                st["last_print"] = now
+                print(f"{PROG}: running without plant: {now - st['up_at']:.1f} / {a.duration:g} s", flush=True)
+        return None
 
     # -------------------------------------------------------------------------- summary
     def _summary(self) -> dict | None:
@@ -533,6 +541,7 @@ class Launch:
 
         cols, stats = read_plant_log(str(self.plant_log))
         summary: dict = {"strategy": self.args.strategy, "mode": self.args.mode, "rate_hz": self.args.rate_hz,
+                         "executor": self.args.executor, "graph_up_s": self.graph_up_s,
                          "graph": stats}
         if not stats["finished"]:
             print(f"{PROG}: partial run: the plant stopped at t = {stats['t_s']:.3f} s of {self.args.duration:g} s")
@@ -569,7 +578,7 @@ def _json_default(o):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        with _Stop() as stop:
+        with StopSignals(restore=True) as stop:   # also when started with SIGINT ignored
             return Launch(args).run(stop)
     except LaunchError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
