@@ -47,7 +47,6 @@ import argparse
 import json
 import os
 import platform
-import signal
 import socket
 import struct
 import sys
@@ -59,6 +58,11 @@ from fes_graph.run_records import write_record
 from . import msgdefs
 from .writer import (DEFAULT_CHUNK_SIZE, DEFAULT_MAX_CHUNK_INTERVAL_S, INFINITE_NS, LIBRARY,
                      BagWriter, duration_dict)
+
+#: How often the start handshake and topics given by name are looked at until found [s, steady].
+CHECK_S = 0.05
+#: The drain at exit ends after this long without a message [s].
+DRAIN_QUIET_S = 0.1
 
 _STAMP = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")
@@ -335,18 +339,17 @@ def main(argv: list[str] | None = None) -> int:
         unknown = []
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.clock import Clock, ClockType
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
+    from fes_graph.spin import StopSignals, make_executor
 
     rclpy.init(args=["fes-record", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"flag": False, "signal": None}
-
-    def on_signal(signum, _frame):
-        stop["flag"], stop["signal"] = True, signal.Signals(signum).name
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    # run as a program: SIGINT / SIGTERM ignored after the spin (a late one during interpreter
+    # teardown must not kill us: rc -2); called in-process: the old handlers back
+    stop = StopSignals(restore=not cli).install()
 
     node = rclpy.create_node(args.node_name, parameter_overrides=[
         Parameter("use_sim_time", Parameter.Type.BOOL, bool(args.use_sim_time))])
@@ -358,6 +361,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fes-record: error: cannot write {output!r}: {exc}", file=sys.stderr)
         node.destroy_node()
         rclpy.try_shutdown()
+        stop.uninstall()
         return 2
 
     recorder_info = {
@@ -380,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
                                   "application/json")
 
     rec = Recorder(node, writer, topics, discover_all=args.all, qos_depth=args.qos_depth)
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
 
     # topics outside the contract given by name: wait for their type to appear
@@ -388,55 +392,62 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fes-record: recording {len(rec.subs)} topics to {output}"
           + (f" (waiting for types of {pending})" if pending else ""), flush=True)
     write_record("fes-record.recording", {"pid": os.getpid(), "output": output, "topics": sorted(rec.subs)})
-    t_end = None if args.max_duration is None else time.monotonic() + args.max_duration
     ready_when = {node.resolve_topic_name(t): n for t, n in ready_when.items()}
     exit_code = 0
     not_recorded = sorted(t for t in ready_when if t not in rec.subs)
-    if not_recorded:
-        print(f"fes-record: error: --ready-when-matched: not recorded: {', '.join(not_recorded)}",
-              file=sys.stderr)
-        ready_when, stop["flag"], exit_code = {}, True, 2
-    ready = False
+    state = {"ready": False, "timer": None}
+
+    def check() -> None:
+        """The start handshake and the topics waited for by name: DDS match counts and the
+        graph have no event in the executor, so a steady timer looks at them until both are done."""
+        if ready_when and not state["ready"] and all(
+                rec.subs[t].get_publisher_count() >= n for t, n in ready_when.items()):
+            state["ready"] = True
+            matched = {t: rec.subs[t].get_publisher_count() for t in sorted(ready_when)}
+            print("fes-record: ready (matched " + ", ".join(f"{t} {n}" for t, n in matched.items()) + ")",
+                  flush=True)
+            write_record("fes-record.ready", {"matched": matched})
+        if pending:
+            found = dict(node.get_topic_names_and_types())
+            for t in list(pending):
+                resolved = node.resolve_topic_name(t)
+                if resolved in found and len(found[resolved]) == 1:
+                    rec.subscribe(resolved, found[resolved][0])
+                    pending.remove(t)
+        if (state["ready"] or not ready_when) and not pending and state["timer"] is not None:
+            node.destroy_timer(state["timer"])
+            state["timer"] = None
+
     try:
-        while not stop["flag"] and (t_end is None or time.monotonic() < t_end):
-            executor.spin_once(timeout_sec=0.05)
-            if ready_when and not ready and all(
-                    rec.subs[t].get_publisher_count() >= n for t, n in ready_when.items()):
-                ready = True
-                matched = {t: rec.subs[t].get_publisher_count() for t in sorted(ready_when)}
-                print("fes-record: ready (matched " + ", ".join(f"{t} {n}" for t, n in matched.items()) + ")",
-                      flush=True)
-                write_record("fes-record.ready", {"matched": matched})
-            if pending:
-                found = dict(node.get_topic_names_and_types())
-                for t in list(pending):
-                    resolved = node.resolve_topic_name(t)
-                    if resolved in found and len(found[resolved]) == 1:
-                        rec.subscribe(resolved, found[resolved][0])
-                        pending.remove(t)
-        # drain: take what DDS already holds (until 0.1 s without a message, at most 2 s)
+        if not_recorded:
+            print(f"fes-record: error: --ready-when-matched: not recorded: {', '.join(not_recorded)}",
+                  file=sys.stderr)
+            exit_code = 2
+        else:
+            state["timer"] = node.create_timer(CHECK_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            check()
+            stop.spin(executor, timeout_sec=args.max_duration)
+        # drain: take what DDS already holds (until DRAIN_QUIET_S without a message, at most 2 s)
         t_drain_end = time.monotonic() + 2.0
-        last = rec.received
-        quiet_since = time.monotonic()
-        while time.monotonic() < t_drain_end and time.monotonic() - quiet_since < 0.1:
-            executor.spin_once(timeout_sec=0.01)
-            if rec.received != last:
-                last, quiet_since = rec.received, time.monotonic()
+        never = Future()
+        while time.monotonic() < t_drain_end:
+            last = rec.received
+            executor.spin_until_future_complete(never, timeout_sec=DRAIN_QUIET_S)
+            if rec.received == last:
+                break
     finally:
         rec.close()
         executor.shutdown(timeout_sec=0.5)
         node.destroy_node()
         rclpy.try_shutdown()
-        if cli:   # done: a late signal during interpreter teardown must not kill us (rc -2)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        stop.uninstall()
     total = sum(rec.counts.values())
     for topic, n in sorted(rec.counts.items()):
         print(f"fes-record: {topic}: {n}")
     print(f"fes-record: {total} messages in {output}"
-          + (f" (stopped by {stop['signal']})" if stop["signal"] else ""), flush=True)
+          + (f" (stopped by {stop.name})" if stop.name else ""), flush=True)
     write_record("fes-record.exit", {"exit_code": exit_code, "output": output, "recorded": dict(sorted(rec.counts.items())),
-                                     "messages": total, "stopped_by": stop["signal"]})
+                                     "messages": total, "stopped_by": stop.name})
     return exit_code
 
 
