@@ -11,18 +11,24 @@ wall time``) at HZ per wall second (default 100), or, with ``--clock 0``, once b
 message with that message's ``log_time``. A recorded ``/clock`` topic is then not replayed
 (two clocks would fight).
 
+The player only publishes (no callbacks, so no executor spins): it sleeps until each message's
+time on an event that SIGINT/SIGTERM set at once (``fes_graph.spin.StopSignals``), not in
+polling steps.
+
 Exit codes: 0 done (also after SIGINT/SIGTERM), 2 bad bag or arguments.
 """
 from __future__ import annotations
 
 import argparse
-import signal
+import threading
 import sys
 import time
 
 from .reader import BagError, BagReader, message_class, open_bag
 
 CLOCK_TOPIC = "/clock"
+#: How often --wait-for-subscribers looks at the publishers' matched counts [s].
+MATCH_CHECK_S = 0.02
 
 
 def parse_remaps(items: list[str]) -> dict[str, str]:
@@ -70,7 +76,10 @@ def qos_from_profiles(profiles: list[dict]):
 class Player:
     def __init__(self, node, reader: BagReader, *, rate: float = 1.0,
                  topics: list[str] | None = None, remap: dict[str, str] | None = None,
-                 clock_hz: float | None = None, progress: bool = True, log=sys.stderr):
+                 clock_hz: float | None = None, progress: bool = True, log=sys.stderr,
+                 stop_event: threading.Event | None = None):
+        """stop_event: set to stop (``fes_graph.spin.StopSignals.event``); every wait of the
+        player wakes at once when it is set."""
         if not rate > 0:
             raise ValueError(f"rate must be > 0, got {rate}")
         if clock_hz is not None and clock_hz < 0:
@@ -78,7 +87,7 @@ class Player:
         self.node, self.reader, self.rate = node, reader, rate
         self.clock_hz = clock_hz
         self.progress, self.log = progress, log
-        self.stop = False
+        self.stopped = stop_event if stop_event is not None else threading.Event()
         remap = remap or {}
         info = reader.topics
         if topics:
@@ -116,6 +125,10 @@ class Player:
                            durability=DurabilityPolicy.VOLATILE))
         self.clock_count = 0
 
+    @property
+    def stop(self) -> bool:
+        return self.stopped.is_set()
+
     def wait_for_subscribers(self, timeout_s: float) -> bool:
         """Wait until every publisher has a subscriber (True) or timeout (False)."""
         pubs = list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
@@ -123,7 +136,7 @@ class Player:
         while time.monotonic() < deadline and not self.stop:
             if all(p.get_subscription_count() > 0 for p in pubs):
                 return True
-            time.sleep(0.02)
+            self.stopped.wait(MATCH_CHECK_S)     # match counts have no event here
         return all(p.get_subscription_count() > 0 for p in pubs)
 
     def _publish_clock(self, t_ns: int) -> None:
@@ -144,7 +157,7 @@ class Player:
             if now >= target:
                 return True
             wake = min(target, next_clock[0]) if periodic else target
-            time.sleep(min(max(wake - now, 0.0), 0.05))
+            self.stopped.wait(max(wake - now, 0.0))
         return False
 
     def play_once(self) -> int:
@@ -216,29 +229,27 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+
+    from fes_graph.spin import StopSignals
     rclpy.init(args=["fes-replay", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    # run as a program: SIGINT / SIGTERM ignored once done (a late one during interpreter
+    # teardown must not kill us: rc -2); called in-process: the old handlers back
+    stop = StopSignals(restore=not cli).install()
     node = rclpy.create_node("fes_player")
     try:
         try:
             player = Player(node, reader, rate=args.rate, topics=args.topics, remap=remap,
-                            clock_hz=args.clock, progress=not args.quiet)
+                            clock_hz=args.clock, progress=not args.quiet, stop_event=stop.event)
         except (BagError, ValueError) as exc:
             print(f"fes-replay: error: {exc}", file=sys.stderr)
             return 2
 
-        def on_signal(signum, _frame):
-            player.stop = True
-
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
         if args.wait_for_subscribers:
             if not player.wait_for_subscribers(args.wait_for_subscribers):
                 print("fes-replay: warning: not every topic has a subscriber; playing anyway",
                       file=sys.stderr)
         if args.start_delay:
-            t_end = time.monotonic() + args.start_delay
-            while time.monotonic() < t_end and not player.stop:
-                time.sleep(0.02)
+            stop.wait(args.start_delay)
         print(f"fes-replay: playing {reader.message_count} messages, "
               f"{reader.duration_ns / 1e9:.3f} s of bag at rate {args.rate}", flush=True)
         t0 = time.monotonic()
@@ -259,9 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        if cli:   # done: a late signal during interpreter teardown must not kill us (rc -2)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        stop.uninstall()
 
 
 if __name__ == "__main__":
