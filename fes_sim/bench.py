@@ -2,6 +2,8 @@
 
     fes-bench plant [--json] [--duration 5] [--rate-hz 100]
     fes-bench loop --strategy S [--duration 5] [--rate-hz 100] [--python] [--json]
+    fes-bench graph --mode lockstep|realtime [--rate-hz 100] [--strategy pdmr] [--duration 5]
+                    [--executor events|single_threaded]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
 support, inputs held over each control tick); reports simulated seconds per wall second.
@@ -15,7 +17,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -82,6 +87,35 @@ def bench_loop(strategy: str, duration_s: float, rate_hz: float, python: bool = 
                               "p99": float(np.percentile(tick_us, 99))}}
 
 
+GRAPH_MODES = ("lockstep", "realtime")
+
+
+def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, executor: str | None) -> dict:
+    """One fes-launch run (executor None: fes-launch's default); RuntimeError with its last
+    output lines if it failed."""
+    with tempfile.TemporaryDirectory(prefix="fes-bench-graph-") as tmp:
+        summary_path = os.path.join(tmp, "summary.json")
+        argv = [sys.executable, "-m", "fes_launch.launch", "--mode", mode, "--rate-hz", repr(rate_hz),
+                "--strategy", strategy, "--duration", repr(duration_s), "--summary-json", summary_path,
+                *(["--executor", executor] if executor else [])]
+        start = time.perf_counter()
+        proc = subprocess.run(argv, capture_output=True, text=True)
+        launch_wall = time.perf_counter() - start
+        if proc.returncode != 0 or not os.path.exists(summary_path):
+            tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-8:])
+            raise RuntimeError(f"fes-launch exited with code {proc.returncode}:\n{tail}")
+        with open(summary_path) as f:
+            summary = json.load(f)
+    g = summary["graph"]
+    return {"benchmark": "graph", "mode": mode, "rate_hz": rate_hz, "strategy": strategy,
+            "executor": summary["executor"],
+            "simulated_s": g["t_s"], "wall_s": g["wall_s"], "realtime_factor": g["realtime_factor"],
+            "ticks": g["ticks"], "deadline_misses": g["deadline_misses"],
+            "deadline_miss_fraction": g["deadline_miss_fraction"],
+            "latency_ms": {"p50": g["latency_p50_ms"], "p99": g["latency_p99_ms"], "max": g["latency_max_ms"]},
+            "graph_up_s": summary["graph_up_s"], "launch_wall_s": launch_wall}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fes-bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -96,7 +130,22 @@ def main(argv: list[str] | None = None) -> int:
     q.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate (default 100)")
     q.add_argument("--python", action="store_true", help="chrelms, pdmr: the Python controller (oracle)")
     q.add_argument("--json", action="store_true", help="print one JSON line instead of a sentence")
+    g = sub.add_parser("graph", help="the node graph as separate processes (one fes-launch run)")
+    g.add_argument("--mode", choices=GRAPH_MODES, required=True)
+    g.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate (default 100)")
+    g.add_argument("--strategy", choices=strategy_names(), default="pdmr", help="(default pdmr)")
+    g.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
+    g.add_argument("--executor", metavar="{events,single_threaded}",
+                   help="the nodes' rclpy executor, passed to fes-launch --executor (default: fes-launch's)")
     args = ap.parse_args(argv)
+    if args.which == "graph":
+        try:
+            result = bench_graph(args.mode, args.rate_hz, args.strategy, args.duration, args.executor)
+        except RuntimeError as exc:
+            print(f"fes-bench: error: {exc}", file=sys.stderr)
+            return 1
+        print(json.dumps(result))
+        return 0
     if args.which == "plant":
         result = bench_plant(args.duration, args.rate_hz)
         if args.json:
