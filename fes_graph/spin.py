@@ -84,6 +84,13 @@ class StopSignals:
         return None if self.signum is None else signal.Signals(self.signum).name
 
     def __enter__(self) -> "StopSignals":
+        return self.install()
+
+    def __exit__(self, *exc: object) -> None:
+        self.uninstall()
+
+    def install(self) -> "StopSignals":
+        """The handlers and the wake-up pipe (what ``with`` does on entry)."""
         r, w = os.pipe()
         os.set_blocking(w, False)
         self._pipe = (r, w)
@@ -94,7 +101,8 @@ class StopSignals:
         self._thread.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def uninstall(self) -> None:
+        """SIGINT / SIGTERM ignored or restored, the pipe closed (what ``with`` does on exit)."""
         for s in STOP_SIGNALS:
             signal.signal(s, self._old[s] if self.restore else signal.SIG_IGN)
         signal.set_wakeup_fd(self._old_fd)

@@ -473,14 +473,21 @@ class Launch:
         def supervise() -> None:
             if done.done():
                 return
-            code = self._pass(node, expected, t0, st)
+            try:
+                code = self._pass(node, expected, t0, st)
+            except LaunchError as exc:     # raised after the spin, not through the executor
+                code = exc
             if code is not None:
                 done.set_result(code)
 
         self._after_diag = supervise
         node.create_timer(SUPERVISE_PERIOD_S, supervise, clock=Clock(clock_type=ClockType.STEADY_TIME))
         stop.spin(ex, done)
-        return 1 if stop.signum is not None else done.result()
+        if stop.signum is not None:
+            return 1
+        if isinstance(done.result(), LaunchError):
+            raise done.result()
+        return done.result()
 
     def _pass(self, node, expected: set[str], t0: float, st: dict[str, Any]) -> int | None:
         """One supervision pass: 0 when the run is finished, None to go on; LaunchError on a fault."""
