@@ -108,12 +108,6 @@ def launched_children(output: str) -> dict[str, int]:
     return {name: int(pid) for name, pid in STARTED_LINE.findall(output)}
 
 
-def _yaml_float(x: float) -> str:
-    """x as a YAML float that parses back to the same double (repr, with a '.' YAML 1.1 needs)."""
-    r = repr(float(x))
-    return r if "." in r or "n" in r else r.replace("e", ".0e")
-
-
 def _argv(key: str, *args: str) -> list[str]:
     script, module, _ = _EXEC[key]
     return script_argv(script, module, *args)
@@ -249,14 +243,9 @@ class Launch:
         elif key == "stimulator":
             pre += ["-p", f"watchdog_s:={max(0.1, 3.0 / a.rate_hz)!r}"]   # as fes_sim.runner
             post += ["-p", f"use_sim_time:={sim}", "-p", f"estop_state_file:={self.estop_file}"]
-        elif key == "arm":
-            from dataclasses import fields
-
-            from fes_plant_node.seated_pose import patient_seated_pose
-            pose = patient_seated_pose(self.patient.params)
-            post += ["-p", f"use_sim_time:={sim}", "-p", "seated_pose_from_patient:=false"]
-            for f in fields(pose):
-                post += ["-p", f"seated_{f.name}:={_yaml_float(getattr(pose, f.name))}"]
+        elif key == "arm":    # the arm solves the run's seated pose from patient.json itself: not
+            # fes-launch before the nodes start (about 2 s of imports and solve on the start's path)
+            post += ["-p", f"use_sim_time:={sim}", "-p", "seated_pose_from_patient:=true"]
         if key in ("plant", "controller", "arm"):
             post += ["-p", f"patient:={self.patient_file}"]
         if key in ("plant", "controller", "stimulator"):
