@@ -3,6 +3,8 @@
     fes-bench plant [--json] [--duration 5] [--rate-hz 100]
     fes-bench loop --strategy S [--duration 5] [--rate-hz 100] [--python] [--json]
     fes-bench study --runs N [--workers W | --scheduler tcp://HOST:8786]
+    fes-bench graph --mode lockstep|realtime [--rate-hz 100] [--strategy pdmr] [--duration 5]
+                    [--executor events|single_threaded]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
 support, inputs held over each control tick); reports simulated seconds per wall second.
@@ -20,8 +22,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -89,8 +94,6 @@ def bench_loop(strategy: str, duration_s: float, rate_hz: float, python: bool = 
 
 
 def bench_study(runs: int, workers: int | None, scheduler: str | None) -> dict:
-    import os
-    import tempfile
     from fes_sim.engine import dask_client
     from fes_sim.study import run_robustness
 
@@ -106,6 +109,35 @@ def bench_study(runs: int, workers: int | None, scheduler: str | None) -> dict:
     total = sum(r.get("runs", 0) + r["failed"] for r in result["summary"])
     return {"benchmark": "study", "study": "robustness", "runs_per_level_and_strategy": runs, "runs": total,
             "failed": len(result["failed"]), "wall_s": wall, "runs_per_s": total / wall, "workers": n_workers}
+
+
+GRAPH_MODES = ("lockstep", "realtime")
+
+
+def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, executor: str | None) -> dict:
+    """One fes-launch run (executor None: fes-launch's default); RuntimeError with its last
+    output lines if it failed."""
+    with tempfile.TemporaryDirectory(prefix="fes-bench-graph-") as tmp:
+        summary_path = os.path.join(tmp, "summary.json")
+        argv = [sys.executable, "-m", "fes_launch.launch", "--mode", mode, "--rate-hz", repr(rate_hz),
+                "--strategy", strategy, "--duration", repr(duration_s), "--summary-json", summary_path,
+                *(["--executor", executor] if executor else [])]
+        start = time.perf_counter()
+        proc = subprocess.run(argv, capture_output=True, text=True)
+        launch_wall = time.perf_counter() - start
+        if proc.returncode != 0 or not os.path.exists(summary_path):
+            tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-8:])
+            raise RuntimeError(f"fes-launch exited with code {proc.returncode}:\n{tail}")
+        with open(summary_path) as f:
+            summary = json.load(f)
+    g = summary["graph"]
+    return {"benchmark": "graph", "mode": mode, "rate_hz": rate_hz, "strategy": strategy,
+            "executor": summary["executor"],
+            "simulated_s": g["t_s"], "wall_s": g["wall_s"], "realtime_factor": g["realtime_factor"],
+            "ticks": g["ticks"], "deadline_misses": g["deadline_misses"],
+            "deadline_miss_fraction": g["deadline_miss_fraction"],
+            "latency_ms": {"p50": g["latency_p50_ms"], "p99": g["latency_p99_ms"], "max": g["latency_max_ms"]},
+            "graph_up_s": summary["graph_up_s"], "launch_wall_s": launch_wall}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,11 +158,26 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--runs", type=positive_int, required=True, help="runs per error level and strategy")
     s.add_argument("--workers", type=positive_int, default=None, help="local cluster's workers (default: one per core)")
     s.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None, help="an existing Dask scheduler instead")
+    g = sub.add_parser("graph", help="the node graph as separate processes (one fes-launch run)")
+    g.add_argument("--mode", choices=GRAPH_MODES, required=True)
+    g.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate (default 100)")
+    g.add_argument("--strategy", choices=strategy_names(), default="pdmr", help="(default pdmr)")
+    g.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
+    g.add_argument("--executor", metavar="{events,single_threaded}",
+                   help="the nodes' rclpy executor, passed to fes-launch --executor (default: fes-launch's)")
     args = ap.parse_args(argv)
     if args.which == "study":
         if args.scheduler is not None and args.workers is not None:
             ap.error("--workers sizes the local cluster; an existing --scheduler brings its own workers")
         print(json.dumps(bench_study(args.runs, args.workers, args.scheduler)))
+        return 0
+    if args.which == "graph":
+        try:
+            result = bench_graph(args.mode, args.rate_hz, args.strategy, args.duration, args.executor)
+        except RuntimeError as exc:
+            print(f"fes-bench: error: {exc}", file=sys.stderr)
+            return 1
+        print(json.dumps(result))
         return 0
     if args.which == "plant":
         result = bench_plant(args.duration, args.rate_hz)
