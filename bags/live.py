@@ -25,6 +25,7 @@ import argparse
 import signal
 import sys
 
+from fes_graph.cli import split_ros_args
 from fes_sim.argtypes import FOXGLOVE_PORT, port_number
 
 from . import msgdefs
@@ -96,11 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     cli = argv is None
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
         sink = FoxgloveSink(args.host, args.port)

@@ -54,6 +54,7 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 
+from fes_graph.cli import split_ros_args
 from fes_graph.run_records import write_record
 
 from . import msgdefs
@@ -300,11 +301,7 @@ def parse_ready_args(items: list[str]) -> dict[str, int]:
 
 def main(argv: list[str] | None = None) -> int:
     cli = argv is None
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
         run_config = parse_metadata_args(args.metadata, args.metadata_file)

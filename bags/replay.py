@@ -28,6 +28,7 @@ import threading
 import sys
 import time
 
+from fes_graph.cli import split_ros_args
 from fes_sim.argtypes import FOXGLOVE_PORT, port_number
 
 from .live import FoxgloveSink
@@ -205,11 +206,7 @@ class Player:
 
 def main(argv: list[str] | None = None) -> int:
     cli = argv is None
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog="fes-replay", description=__doc__.split("\n\n")[0])
     p.add_argument("bag")
     p.add_argument("-r", "--rate", type=float, default=1.0, help="playback speed factor")

@@ -171,3 +171,10 @@ def test_shoulder_state_trunk_round_trip_is_exact(th):
     assert back.trunk_rad == th
     qz, qw = c.trunk_quaternion(th)
     assert abs(math.hypot(qz, qw) - 1.0) < 1e-15 and qz == pytest.approx(math.sin(-th / 2), abs=1e-15)
+
+
+def test_split_ros_args_keeps_the_programs_options_and_hands_the_rest_to_rclpy():
+    from fes_graph.cli import split_ros_args
+    assert split_ros_args(["-o", "x.mcap", "--ros-args", "-p", "a:=1"]) == (["-o", "x.mcap"], ["--ros-args", "-p", "a:=1"])
+    assert split_ros_args(("bag.mcap", "--rate", "2")) == (["bag.mcap", "--rate", "2"], [])
+    assert split_ros_args(["--ros-args"]) == ([], ["--ros-args"])
