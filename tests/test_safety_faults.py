@@ -182,8 +182,13 @@ def test_rogue_publisher_changes_nothing_the_plant_receives(launch, ros_domain, 
     thread.start()
     ticks = tmp_path / "ticks.npz"
     try:
+        # --hang-timeout 15: the flood starts before the driver is up; on EventsExecutor (FIFO events)
+        # a slow VM's driver can then fall > 3 s behind on its /diagnostics timer, and fes-launch
+        # stops the graph as hung (fails closed; seen 1 run in 4, docs/SAFETY.md). What is asserted
+        # here is that nothing of the stranger's reaches the plant.
         proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration",
-                      str(duration), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"))
+                      str(duration), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"),
+                      "--hang-timeout", "15")
         code = proc.wait(90)
     finally:
         rogue.stop.set()
