@@ -98,7 +98,7 @@ class ArmModelNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("fes-arm-model-node", ArmModelNode, argv)
+    return run_node("fes-arm-model-node", ArmModelNode, argv, params=PARAMETERS, about=__doc__ or "")
 
 
 if __name__ == "__main__":

@@ -35,6 +35,8 @@ from .live import FoxgloveSink
 from .reader import BagError, BagReader, message_class, open_bag
 
 CLOCK_TOPIC = "/clock"
+#: How long the player waits at the end for reliable subscribers to acknowledge [s].
+ACK_TIMEOUT_S = 10.0
 #: How often --wait-for-subscribers looks at the publishers' matched counts [s].
 MATCH_CHECK_S = 0.02
 
@@ -141,15 +143,27 @@ class Player:
     def stop(self) -> bool:
         return self.stopped.is_set()
 
+    def _all_publishers(self) -> list:
+        return list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
+
     def wait_for_subscribers(self, timeout_s: float) -> bool:
         """Wait until every publisher has a subscriber (True) or timeout (False)."""
-        pubs = list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
+        pubs = self._all_publishers()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not self.stop:
             if all(p.get_subscription_count() > 0 for p in pubs):
                 return True
             self.stopped.wait(MATCH_CHECK_S)     # match counts have no event here
         return all(p.get_subscription_count() > 0 for p in pubs)
+
+    def wait_for_acks(self, timeout_s: float) -> bool:
+        """Wait until every reliable subscriber acknowledged every message published (True), or
+        timeout (False): tearing down earlier would drop the last samples on a loaded machine."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout_s
+        pubs = self._all_publishers()
+        return all(p.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.0)))
+                   for p in pubs)
 
     def _publish_clock(self, t_ns: int) -> None:
         msg = self._Clock()
@@ -281,7 +295,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fes-replay: {t}: {n}")
         print(f"fes-replay: published {total} messages in {passes} pass(es), {wall:.3f} s wall"
               + (f", {player.clock_count} /clock" if player.clock_pub else ""), flush=True)
-        time.sleep(0.2)   # let reliable writers deliver the last samples before teardown
+        if not player.stop and not player.wait_for_acks(ACK_TIMEOUT_S):
+            print(f"fes-replay: warning: not every message was acknowledged by its reliable subscribers "
+                  f"within {ACK_TIMEOUT_S:g} s", file=sys.stderr)
         return 0
     finally:
         if sink is not None:

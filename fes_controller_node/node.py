@@ -123,7 +123,7 @@ class ControllerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("fes-controller-node", ControllerNode, argv)
+    return run_node("fes-controller-node", ControllerNode, argv, params=PARAMETERS, about=__doc__ or "")
 
 
 if __name__ == "__main__":

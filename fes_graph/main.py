@@ -10,13 +10,23 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from fes_graph.params import ConfigError, one_line
+from fes_graph.params import ConfigError, Param, one_line, param_help
 from fes_graph.run_records import exit_record_name, write_record
 from fes_graph.spin import StopSignals, make_executor
 
 
-def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = None) -> int:
+def wants_help(args: list[str]) -> bool:
+    """-h / --help among the program's own arguments (before ``--ros-args``)."""
+    own = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    return "-h" in own or "--help" in own
+
+
+def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = None,
+             params: tuple[Param, ...] = (), about: str = "") -> int:
     """Boilerplate main of a graph node.
+
+    ``-h`` / ``--help``: print :func:`fes_graph.params.param_help` (`about`: the node module's
+    docstring; `params`: what the node declares) and exit 0 without starting the node.
 
     rclpy without its signal handlers; the node spins on the executor of ``$FES_EXECUTOR``
     (``fes_graph.spin``: ``events`` by default, ``single_threaded``) until SIGINT / SIGTERM
@@ -27,6 +37,9 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
     exit 2; any other error -> one line, exit 1.
     """
     args = sys.argv if argv is None else argv
+    if wants_help(args):
+        print(param_help(prog, about, params))
+        return 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # bad --ros-args syntax, unreadable params file

@@ -47,6 +47,21 @@ ROS_STANDARD_PARAMS: tuple[Param, ...] = (
 )
 
 
+def param_help(prog: str, about: str, params: tuple[Param, ...]) -> str:
+    """The ``--help`` text of a graph node: usage, the first paragraph of `about` (the node
+    module's docstring), and every parameter with its type, range or choices and default."""
+    lines = [f"usage: {prog} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]", ""]
+    lines += [about.strip().split("\n\n")[0], "", "parameters (read-only; unknown names are refused):"]
+    for p in params + ROS_STANDARD_PARAMS:
+        kind = type(p.default).__name__
+        if p.choices:
+            kind += f", one of {', '.join(p.choices)}"
+        elif p.lo is not None:
+            kind += f" in {'(' if p.lo_open else '['}{p.lo:g}, {p.hi:g}]"
+        lines += [f"  {p.name} ({kind}; default {p.default!r})", f"      {p.description}"]
+    return "\n".join(lines)
+
+
 def unknown_param_message(node_name: str, key: str, declared: list[str]) -> str:
     """One line naming the node and the undeclared key, with the closest declared names."""
     by_lower = {n.lower(): n for n in declared}

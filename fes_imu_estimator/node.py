@@ -88,7 +88,7 @@ class ImuEstimatorNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("fes-imu-estimator", ImuEstimatorNode, argv)
+    return run_node("fes-imu-estimator", ImuEstimatorNode, argv, params=PARAMETERS, about=__doc__ or "")
 
 
 if __name__ == "__main__":

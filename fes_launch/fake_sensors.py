@@ -81,7 +81,7 @@ class FakeSensorsNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("fes-fake-sensors", FakeSensorsNode, argv)
+    return run_node("fes-fake-sensors", FakeSensorsNode, argv, params=PARAMETERS, about=__doc__ or "")
 
 
 if __name__ == "__main__":

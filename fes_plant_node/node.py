@@ -280,7 +280,7 @@ class PlantNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node("fes-plant-node", PlantNode, argv)
+    return run_node("fes-plant-node", PlantNode, argv, params=PARAMETERS, about=__doc__ or "")
 
 
 if __name__ == "__main__":

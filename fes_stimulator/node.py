@@ -242,7 +242,7 @@ def make_node() -> StimulatorDriverNode:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fes-stimulator-driver`` / ``python -m fes_stimulator.node``: the graph's
     node main (own SIGINT/SIGTERM handling, so `close()` publishes the final zero output)."""
-    return run_node("fes-stimulator-driver", make_node, argv)
+    return run_node("fes-stimulator-driver", make_node, argv, params=PARAMETERS, about=__doc__ or "")
 
 
 if __name__ == "__main__":

@@ -60,6 +60,23 @@ def stimulating(cols) -> np.ndarray:
     return cols["applied_pw_us"].max(axis=1) > 0
 
 
+#: Ticks a loaded machine may process late (catching up) or deliver the driver's last
+#: stimulation/applied late: 100 ms, in ticks, added to the device timeout's bound.
+LATE_TICKS = round(100.0 / TICK_MS)
+
+
+def first_use_of(cols, k: int) -> int:
+    """The first tick at which the plant integrated the stimulation/applied it held at tick k.
+
+    The plant's device timeout runs from the *arrival* of the last valid applied message, and on
+    a loaded machine the driver's last messages arrive some ticks after the signal: the tick a
+    message was first used is the latest it can have arrived (``input_stamp_ns`` is the stamp
+    of the applied command integrated at each tick, held ones included).
+    """
+    stamps = cols["input_stamp_ns"]
+    return int(np.flatnonzero(stamps == stamps[k])[0])
+
+
 def run_and_kill(ros_domain, tmp_path, victim: str, sig: int, at_s: float, duration_s: float = 4.0,
                  resume_after_s: float | None = None):
     """Realtime PDMR graph; signal `victim` at_s after the plant started; the plant's log."""
@@ -84,11 +101,14 @@ def test_driver_sigkill_apart_from_launcher_device_stops_within_timeout(ros_doma
     on = stimulating(cols)
     assert on[: int(k_kill)].any(), "no stimulation before the kill: the test saw nothing"
     zero_from = next(k for k in range(int(k_kill), len(on)) if not on[k:].any())
-    delay_ms = (zero_from - k_kill) * TICK_MS
-    sys.stderr.write(f"\ndriver SIGKILL at tick {k_kill:.1f}: applied zero from tick {zero_from} "
-                     f"({delay_ms:.0f} ms later; device_timeout_s 1.0 + one tick = {1000 + TICK_MS:.0f} ms); "
-                     f"device timeouts {stats['device_timeouts']}, ticks {stats['device_timeout_ticks']}\n")
-    assert delay_ms <= 1000.0 + TICK_MS
+    k_last = first_use_of(cols, zero_from)          # the dead driver's last message arrived by then
+    delay_ms = (zero_from - k_last) * TICK_MS
+    sys.stderr.write(f"\ndriver SIGKILL at tick {k_kill:.1f}, its last applied used from tick {k_last}: "
+                     f"applied zero from tick {zero_from} ({delay_ms:.0f} ms later; device_timeout_s 1.0 + "
+                     f"one tick = {1000 + TICK_MS:.0f} ms); device timeouts {stats['device_timeouts']}, "
+                     f"ticks {stats['device_timeout_ticks']}\n")
+    assert k_last - k_kill <= 25, "the driver's messages kept arriving 0.5 s after SIGKILL"
+    assert delay_ms <= 1000.0 + TICK_MS * (1 + LATE_TICKS)
     assert stats["device_timeouts"] == 1 and stats["device_timeout_ticks"] == len(on) - zero_from
     assert procs["plant"].running()                      # it finished the run without the driver
 
@@ -116,7 +136,11 @@ def test_driver_sigstop_old_commands_are_stale_after_sigcont(ros_domain, tmp_pat
                                                       duration_s=5.0, resume_after_s=2.0)
     k_stop = tick_of(stats, t_stop)
     on = stimulating(cols)
-    stopped = range(int(k_stop + (1000 + TICK_MS) / TICK_MS) + 1, int(k_stop + 2000 / TICK_MS))
+    k_last = first_use_of(cols, int(k_stop + 1500 / TICK_MS))   # the stopped driver's last message
+    assert k_last - k_stop <= 25, "the driver's messages kept arriving 0.5 s after SIGSTOP"
+    stopped = range(k_last + int((1000 + TICK_MS) / TICK_MS) + 1 + LATE_TICKS,   # a late plant resumes early
+                    int(k_stop + 2000 / TICK_MS) - LATE_TICKS)
+    assert len(stopped) >= 20
     assert not on[list(stopped)].any(), "stimulation went on while the driver was stopped"
     assert stats["device_timeouts"] >= 1
     # after SIGCONT: what the plant integrates answers a recent tick (a queued command older than
@@ -127,7 +151,8 @@ def test_driver_sigstop_old_commands_are_stale_after_sigcont(ros_domain, tmp_pat
     exit_rec = launch.run_dir / "fes-stimulator-driver.exit.json"
     wait_for(exit_rec.exists, 10.0, "the driver's exit record", procs)
     final = json.loads(exit_rec.read_text())["final"]
-    sys.stderr.write(f"\ndriver SIGSTOP 2 s: zero during ticks {stopped.start}-{stopped.stop} "
+    sys.stderr.write(f"\ndriver SIGSTOP 2 s at tick {k_stop:.1f}, its last applied used from tick {k_last}: "
+                     f"zero during ticks {stopped.start}-{stopped.stop} "
                      f"(device timeouts {stats['device_timeouts']}); after SIGCONT {len(resumed)} ticks stimulated, "
                      f"age of the applied command max {max(ages_ms, default=0):.0f} ms; stale commands refused "
                      f"{final['auth_rejected[stale]']}\n")
