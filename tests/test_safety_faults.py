@@ -60,9 +60,10 @@ def stimulating(cols) -> np.ndarray:
     return cols["applied_pw_us"].max(axis=1) > 0
 
 
-#: Ticks a loaded machine may process late (catching up) or deliver the driver's last
-#: stimulation/applied late: 100 ms, in ticks, added to the device timeout's bound.
-LATE_TICKS = round(100.0 / TICK_MS)
+#: Ticks a loaded plant may process late (a tick processed late starts the device timeout's
+#: clock late, or sees SIGCONT's first message early): 250 ms, in ticks, added to the bounds
+#: (seen: 160 ms with the load average at 6 on 2 cores).
+LATE_TICKS = round(250.0 / TICK_MS)
 
 
 def first_use_of(cols, k: int) -> int:
