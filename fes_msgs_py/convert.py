@@ -508,6 +508,20 @@ def stick_figure_msg(fig: StickFigure, stamp_ns: int, *, line_width_m: float = 0
     return MarkerArray(markers=markers)
 
 
+def stick_figure_update(msg: MarkerArray, fig: StickFigure, stamp_ns: int) -> MarkerArray:
+    """msg, a :func:`stick_figure_msg` of a figure with the same ``FigureDims``, moved in place to
+    fig's pose at stamp_ns: every marker's stamp and the body points (MARKER_BODY, MARKER_JOINTS);
+    the foot, seat and floor depend on the dims only (``figure.stick_figure``) and are kept.
+    Cheaper than building the five markers again (the plant publishes a figure every few ticks)."""
+    stamp = ns_to_time(stamp_ns)
+    body = _points("body_m", fig.body_m)
+    for m in msg.markers:
+        m.header.stamp = stamp
+        if m.id in (MARKER_BODY, MARKER_JOINTS):
+            m.points = list(body)
+    return msg
+
+
 def stick_figure_from_msg(msg: MarkerArray) -> tuple[np.ndarray, int]:
     """Body points (N, 3) [m, ground frame] of the MARKER_BODY line strip, and its stamp_ns."""
     for m in msg.markers:

@@ -27,6 +27,16 @@ def tick_seconds(t_ns: int) -> float:
     return t_ns * 1e-9
 
 
+def starts_period(k: int, rate_hz: float, period_ns: int) -> bool:
+    """Is tick k the first tick at or after a multiple of period_ns [ns] of plant time?  Tick 0
+    always is, every tick is when period_ns <= 0; a topic published at a viewer rate
+    (``plant/stick_figure``) is decided on plant time alone, so a run publishes it on the same
+    ticks in both modes, every time."""
+    if k == 0 or period_ns <= 0:
+        return True
+    return tick_ns(k, rate_hz) // period_ns > tick_ns(k - 1, rate_hz) // period_ns
+
+
 def check_rate_hz(rate_hz: float) -> None:
     """ValueError unless rate_hz [Hz] is finite, > 0 and its tick a whole number of 1 ms steps."""
     if not (math.isfinite(rate_hz) and rate_hz > 0):

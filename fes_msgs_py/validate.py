@@ -76,12 +76,19 @@ def array(field: str, values: Iterable[Any], n: int, names: Sequence[str] | None
     if len(vals) != n:
         raise InputError(f"{field} must have {n} values (one per {'/'.join(names) if names else 'entry'}), "
                          f"got {len(vals)}: {vals!r}", "lengths")
-    out = []
-    for k, v in enumerate(vals):
+    try:
+        out = tuple(map(float, vals))
+        if all(math.isfinite(x) and lo <= x <= hi for x in out):
+            return out                  # the common case: no label built per element
+    except (TypeError, ValueError):
+        pass
+    for k, v in enumerate(vals):        # a bad element: the first one raises, labelled
         label = f"{field}[{names[k] if names else k}]"
-        out.append(in_range(label, v, lo, hi, unit) if (math.isfinite(lo) or math.isfinite(hi))
-                   else finite(label, v))
-    return tuple(out)
+        if math.isfinite(lo) or math.isfinite(hi):
+            in_range(label, v, lo, hi, unit)
+        else:
+            finite(label, v)
+    raise AssertionError(f"{field}: a value failed the check but not its labelled repeat")
 
 
 def names_equal(field: str, got: Iterable[str], expected: Sequence[str]) -> None:

@@ -4,7 +4,8 @@ Publishes, stamped t_k (lockstep: plant time since the start of the run, int ns;
 time, the wall clock when tick 0 was first published + plant time, ``PlantLoop.stamp_ns``):
 ``/clock`` (lockstep only, before everything else), ``joint_states``, ``shoulder_state``,
 ``plant/ground_reaction`` (torque.z = COP x * F_y), ``plant/seat_reaction``, ``plant/muscles``
-(the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` and ``/diagnostics``.
+(the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` (at a viewer rate:
+``stick_figure_period_s``, decided on plant time, so the same ticks in every run) and ``/diagnostics``.
 With ``sensors:=imu`` the exact ``joint_states`` / ``shoulder_state`` go to ``plant/true_joint_states`` /
 ``plant/true_shoulder_state`` and the plant also publishes ``imu/shank``, ``imu/thigh``, ``imu/trunk``
 (``fes_plant_node.imu``, parameters ``imu_*``; best-effort sensor QoS) for ``fes-imu-estimator``.
@@ -43,6 +44,7 @@ from rclpy.node import Node
 from fes_msgs_py import auth, convert
 from fes_msgs_py import topics as T
 from fes_msgs_py.figure import stick_figure
+from fes_msgs_py.timebase import starts_period
 from fes_graph.counting import PublishCounts
 from fes_msgs_py.qos import qos_for, subscription_qos
 from fes_msgs_py.channels import MUSCLE_GROUPS
@@ -77,6 +79,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("recorder_node", "fes_recorder", "wait_for_recorder: the recorder's node name"),
     Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    Param("stick_figure_period_s", 0.04, "plant/stick_figure at a viewer rate: on tick 0 and the first tick of "
+          "every period of plant time (fes_msgs_py.timebase.starts_period) [s]; 0 = every tick", 0.0, 60.0),
     Param("device_timeout_s", 1.0, "realtime: the emulated stimulator stops (zero stimulation) after this "
           "long without a valid stimulation/applied [s, monotonic clock] (RehaStim 2: about 1 s)", 0.01, 60.0),
     Param("max_applied_age_s", 0.25, "refuse a stimulation/applied signed longer ago than this [s; plant time "
@@ -112,6 +116,8 @@ class PlantNode(Node):
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
         self._figure_dims = self.loop.plant.params.figure_dims(self.loop.out.joint_angle_rad)   # seated at t = 0
+        self._figure_msg = convert.stick_figure_msg(stick_figure(self.loop.out.joint_angle_rad, self._figure_dims), 0)
+        self._figure_period_ns = convert.seconds_to_ns(p["stick_figure_period_s"])
         self.imu = (ImuModel(dataclass_from_params(ImuParams, p, "imu_"), self.loop.out.chain_m,
                              self.loop.plant.params.segments.gravity_m_s2) if p["sensors"] == "imu" else None)
         self._plant_started = False
@@ -159,7 +165,9 @@ class PlantNode(Node):
         pub[T.SEAT_REACTION].publish(convert.reaction_msg(*o.seat_force_n, t))
         pub[T.MUSCLES].publish(convert.muscles_msg(o.activation, o.fitness, o.muscle_force_n, t,
                                                    names=MUSCLE_GROUPS))
-        pub[T.STICK_FIGURE].publish(convert.stick_figure_msg(stick_figure(o.joint_angle_rad, self._figure_dims), t))
+        if starts_period(self.loop.k, self.loop.rate_hz, self._figure_period_ns):
+            fig = stick_figure(o.joint_angle_rad, self._figure_dims)
+            pub[T.STICK_FIGURE].publish(convert.stick_figure_update(self._figure_msg, fig, t))
 
     def _advance_and_publish(self, n: int = 1) -> None:
         """Advance n ticks, publishing the state of every tick reached.

@@ -27,13 +27,16 @@ import numpy as np
 import pytest
 
 from fes_launch.processes import script_argv
+from fes_msgs_py.timebase import starts_period
 
 ROOT = Path(__file__).resolve().parent.parent
 GRAPH_BAG = ROOT / "tests" / "data" / "graph_pdmr_lockstep_100hz_1p5s.mcap"
 
 #: Topics published once per tick (plus republished ticks) - the recorder must have all.
 PLANT_TOPICS = ("/joint_states", "/shoulder_state", "/plant/ground_reaction", "/plant/seat_reaction",
-                "/plant/muscles", "/plant/stick_figure")
+                "/plant/muscles")
+#: The plant's default stick_figure_period_s as ns: plant/stick_figure on tick 0 and every 40 ms.
+STICK_FIGURE_PERIOD_NS = 40_000_000
 TICK_TOPICS = PLANT_TOPICS + ("/handle_wrench", "/stimulation/command")
 def _run_launch(launch, *args: str, timeout_s: float = 90.0) -> tuple[int, str]:
     """Run fes-launch (conftest's `launch`) to completion: (exit code, output)."""
@@ -115,6 +118,13 @@ def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode:
             answered = {_stamp(m) for _, m in msgs[topic]}
             assert answered <= set(t_ns) and len(answered) >= 0.5 * len(t_ns), (topic, len(answered), len(t_ns))
         assert counts["/stimulation/applied"] > 0
+    # the stick figure at its viewer rate, on the ticks plant time decides, nothing lost
+    figure_ticks = [t for k, t in enumerate(t_ns) if starts_period(k, stats["rate_hz"], STICK_FIGURE_PERIOD_NS)]
+    figures = msgs["/plant/stick_figure"]
+    assert pub["/plant/stick_figure"] == len(figures) <= len(figure_ticks) + stats["republished"]
+    assert sorted({_stamp(m.markers[0]) for _, m in figures}) == figure_ticks
+    per_figure = round(STICK_FIGURE_PERIOD_NS * stats["rate_hz"] / 1e9)    # 40 ms: 4 ticks at 100 Hz, 2 at 50
+    assert len(figure_ticks) == len(range(0, ticks, per_figure))
     # every tick's state is in the bag, stamped t_k (realtime: caught-up ticks too)
     assert sorted({_stamp(m) for _, m in msgs["/joint_states"]}) == t_ns
     assert {_stamp(m) for _, m in msgs["/shoulder_state"]} == set(t_ns)
@@ -239,6 +249,7 @@ def test_bag_info_shows_the_run_configuration():
     assert s["complete"] and s["metadata"]["run_config"]["strategy"] == "pdmr"
     counts = {t["topic"]: t["count"] for t in s["topics"]}
     assert all(counts[t] == 150 for t in TICK_TOPICS + ("/clock",)), counts
+    assert counts["/plant/stick_figure"] == 150     # recorded before stick_figure_period_s: every tick
 
 
 def test_recorder_ready_when_matched_arguments():

@@ -1,6 +1,8 @@
-"""The stick figure in REP 103 (fes_msgs_py.figure) and its markers (convert.stick_figure_msg)."""
+"""The stick figure in REP 103 (fes_msgs_py.figure), its markers (convert.stick_figure_msg,
+stick_figure_update) and the ticks the plant publishes them on (timebase.starts_period)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -75,3 +77,20 @@ def test_no_seat_no_seat_marker_and_bad_input():
         FigureDims((0.45, 0.5, 0.5), 0.05, 0.15, 0.0, 0.4, -0.3)
     with pytest.raises(ValueError, match="no LINE_STRIP marker with id 0"):
         c.stick_figure_from_msg(c.MarkerArray())
+
+
+def test_update_moves_a_built_figure_to_a_new_pose_exactly():
+    built = c.stick_figure_msg(stick_figure(SEATED_PHI, DIMS), 0)
+    standing = [0.0, 0.0, 0.0]
+    moved = c.stick_figure_update(built, stick_figure(standing, DIMS), 20_000_000)
+    assert moved is built and moved == _markers(standing)[0]       # as if built anew, stamps included
+    with pytest.raises(ValueError, match="body_m"):
+        c.stick_figure_update(built, stick_figure([0.0, 0.0, 0.0], dataclasses.replace(DIMS, chain_m=(5.0, 5.0, 5.0))), 0)
+
+
+def test_viewer_rate_ticks_are_decided_on_plant_time():
+    from fes_msgs_py.timebase import starts_period
+    every_40_ms = [k for k in range(20) if starts_period(k, 100.0, 40_000_000)]
+    assert every_40_ms == [0, 4, 8, 12, 16]
+    assert [k for k in range(11) if starts_period(k, 100.0, 25_000_000)] == [0, 3, 5, 8, 10]    # not a whole tick
+    assert all(starts_period(k, 100.0, 0) for k in range(5))          # period 0: every tick
