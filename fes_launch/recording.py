@@ -22,7 +22,8 @@ RECORDER_PROG = "fes-record"
 RECORDING = f"{RECORDER_PROG}.recording"
 READY = f"{RECORDER_PROG}.ready"
 
-#: The topics each node publishes once per tick or per command (the recorder must match them).
+#: The topics each node publishes once per tick or per command (the stick figure at its viewer
+#: rate; the recorder must match them all).
 NODE_TOPICS: dict[str, tuple[str, ...]] = {
     "plant": (T.CLOCK, T.JOINT_STATES, T.SHOULDER_STATE, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
               T.STICK_FIGURE),

@@ -52,7 +52,8 @@ Mappings (SI units; the paper's sign conventions, see ``fes_msgs_py/joints.py``)
     y left, z up; origin on the floor under the ankle; ``fes_msgs_py.figure``), namespace
     ``patient``: id 0 LINE_STRIP ankle, knee, hip, shoulder; 1 SPHERE_LIST at those joints;
     2 LINE_STRIP the foot (heel, ankle, toes, heel); 3 CUBE the seat (absent without seat);
-    4 CUBE the floor (top at z = 0) [m] (``convert.stick_figure_msg``).
+    4 CUBE the floor (top at z = 0) [m] (``convert.stick_figure_msg``).  At a viewer rate, not
+    every tick (the plant's ``stick_figure_period_s``, 25 Hz; stamp = the tick drawn).
 
 ``imu/shank``, ``imu/thigh``, ``imu/trunk`` (sensor_msgs/Imu; best-effort sensor QoS): one IMU per
     segment (``fes_msgs_py/imu.py``): ``header.frame_id`` = ``imu_<segment>`` (the sensor frame:
