@@ -60,6 +60,8 @@ class CountingPublisher:
                 self._early[self._topic] += 1
 
     def _all_matched(self) -> bool:
+        if self._pub.get_subscription_count() == 0:     # no graph query: nothing matched yet
+            return False
         if self._recorder is None:
             known = self._node.count_subscribers(self._topic)
         else:
@@ -99,6 +101,7 @@ class PublishCounts:
         self.published: dict[str, int] = {}
         self.early: dict[str, int] = {}
         self.publishers: list[CountingPublisher] = []
+        self._settled: dict[str, tuple[int, str]] = {}    # topic -> (matched, report) once all matched
 
     def counted(self, node, pub) -> CountingPublisher:
         """Wrap ``pub`` (created on ``node``) so it counts here."""
@@ -110,16 +113,30 @@ class PublishCounts:
         """Per counted publisher, ``"subscribers <topic>": "<matched> matched of <known>: a,b"``
         (matched: the writer's matched count; known: the subscriptions in the node's graph
         view, by node name).  In every node's /diagnostics, so ``fes-launch --record`` can see
-        from the publishers' side that each of them has matched the recorder."""
+        from the publishers' side that each of them has matched the recorder.
+
+        The graph query (the costly part) is skipped while a publisher stays settled: its last
+        report had every known subscriber matched and its matched count has not changed since."""
         out: dict[str, str] = {}
         for pub in self.publishers:
             try:
-                names = sorted(i.node_name for i in node.get_subscriptions_info_by_topic(pub.topic_name))
-                out[SUBSCRIBERS_KEY + pub.topic_name] = (f"{pub.get_subscription_count()} matched of "
-                                                         f"{len(names)}: {','.join(names)}")
+                out[SUBSCRIBERS_KEY + pub.topic_name] = self._report(node, pub)
             except Exception:     # publisher destroyed (lifecycle cleanup) or context shut down
                 continue
         return out
+
+    def _report(self, node, pub: CountingPublisher) -> str:
+        topic, matched = pub.topic_name, pub.get_subscription_count()
+        settled = self._settled.get(topic)
+        if settled is not None and settled[0] == matched:
+            return settled[1]
+        names = sorted(i.node_name for i in node.get_subscriptions_info_by_topic(topic))
+        report = f"{matched} matched of {len(names)}: {','.join(names)}"
+        if matched == len(names) >= 1:
+            self._settled[topic] = (matched, report)
+        else:
+            self._settled.pop(topic, None)
+        return report
 
     def wait_for_all_acked(self, timeout_s: float = 0.5) -> bool:
         """At exit, before the node is destroyed: wait until every matched reliable subscriber
