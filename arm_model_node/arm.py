@@ -16,7 +16,7 @@ from dataclasses import dataclass, fields
 import math
 
 from arm_model_node.fuzzy import ControlPlane, default_plane
-from arm_model_node.reference import MinJerkReference, Reference
+from arm_model_node.reference import DesiredShoulder, MinJerkReference, Reference
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
 
 #: Velocity inputs of the plane: "deviation_rate" = actual - desired velocity (MODEL.md
@@ -88,6 +88,10 @@ class ArmModel:
 
         Raises ValueError for a non-finite t_s (ShoulderState rejects non-finite values).
         """
+        return self.load_and_desired(t_s, state)[0]
+
+    def load_and_desired(self, t_s: float, state: ShoulderState) -> tuple[ShoulderLoad, DesiredShoulder]:
+        """load() and the desired shoulder state it tracked at t_s (one reference evaluation)."""
         if not math.isfinite(t_s):
             raise ValueError(f"ArmModel.load t_s must be finite, got {t_s!r}")
         d = self.reference.desired(t_s)
@@ -107,4 +111,4 @@ class ArmModel:
             force_x_n=x_limit * plane((state.x_m - d.x_m) * x_dev, x_vel * x_vel_scale),
             force_y_n=y_limit * plane((state.y_m - d.y_m) * y_dev, y_vel * y_vel_scale),
             moment_nm=t_limit * plane((state.trunk_rad - d.trunk_rad) * t_dev,
-                                      trunk_vel * t_vel_scale))
+                                      trunk_vel * t_vel_scale)), d

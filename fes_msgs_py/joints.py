@@ -34,9 +34,13 @@ def joint_from_segment(theta: ArrayLike) -> NDArray[np.float64]:
     scalar copy (fes_plant_node/dynamics.py, fes_controller_node/kernels.py)."""
     th = np.asarray(theta, dtype=np.float64)
     if th.ndim == 1:                       # one row: the per-tick hot path, no stacking
-        a, b, c = th.tolist()
-        return np.array([-a, a - b, b - c])
+        return np.array(joint_row_from_segment(*th.tolist()))
     return np.stack([-th[..., 0], th[..., 0] - th[..., 1], th[..., 1] - th[..., 2]], axis=-1)
+
+
+def joint_row_from_segment(th1: float, th2: float, th3: float) -> tuple[float, float, float]:
+    """phi = T theta of one row of floats, as floats: (-th1, th1 - th2, th2 - th3)."""
+    return -th1, th1 - th2, th2 - th3
 
 
 def segment_from_joint(phi: ArrayLike) -> NDArray[np.float64]:

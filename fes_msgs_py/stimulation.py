@@ -79,11 +79,17 @@ class StimulationCommand:
 DEFAULT_CURRENT_MA = 100.0
 
 
+def _as_list(values: Iterable[Any]) -> Iterable[Any]:
+    """An array's values as Python numbers (tolist(): no numpy scalar per element), else values."""
+    tolist = getattr(values, "tolist", None)
+    return tolist() if callable(tolist) else values
+
+
 def stimulation_command(pulse_width_us: Iterable[float], frequency_hz: Iterable[float], t_ns: int,
                         current_ma: float = DEFAULT_CURRENT_MA) -> StimulationCommand:
     """The command for a strategy's answer: ``current_ma`` on active channels, 0 mA elsewhere."""
-    pw = tuple(map(float, pulse_width_us))
-    fr = tuple(map(float, frequency_hz))
+    pw = tuple(map(float, _as_list(pulse_width_us)))
+    fr = tuple(map(float, _as_list(frequency_hz)))
     cur = [current_ma if p > 0 and f > 0 else 0.0 for p, f in zip(pw, fr)]
     return StimulationCommand.from_arrays(pw, fr, cur, t_ns)
 

@@ -18,7 +18,7 @@ from . import layout as L
 from .dynamics import rhs
 from .integrate import evaluate_output, tick
 from fes_msgs_py.channels import N_CHANNELS
-from fes_msgs_py.joints import joint_from_segment
+from fes_msgs_py.joints import joint_from_segment, joint_row_from_segment
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
 from .params import N_MUSCLES, PlantParams
 from .segments import inertia_coefficients
@@ -105,6 +105,16 @@ class PlantOutput:
         """(ankle, knee, hip) rates [rad/s], signs as joint_angle_rad."""
         return joint_from_segment(self.theta_dot_rad_s)
 
+    @property
+    def joint_angle_tuple_rad(self) -> tuple[float, float, float]:
+        """joint_angle_rad as floats (what a Measurement holds; no array built)."""
+        return joint_row_from_segment(*self.state[L.TH:L.TH + 3].tolist())
+
+    @property
+    def joint_rate_tuple_rad_s(self) -> tuple[float, float, float]:
+        """joint_rate_rad_s as floats (what a Measurement holds; no array built)."""
+        return joint_row_from_segment(*self.state[L.OM:L.OM + 3].tolist())
+
     knee_m = property(lambda self: _point(self.theta_rad, self.chain_m, 1))
     hip_m = property(lambda self: _point(self.theta_rad, self.chain_m, 2))
     shoulder_m = property(lambda self: _point(self.theta_rad, self.chain_m, 3))
@@ -116,7 +126,8 @@ class PlantOutput:
     @property
     def shoulder_state(self) -> ShoulderState:
         """What the arm model senses (shoulder position, trunk inclination, their rates)."""
-        th, om = self.theta_rad.tolist(), self.theta_dot_rad_s.tolist()
+        th_om = self.state[L.TH:L.OM + 3].tolist()       # theta then omega (layout.py)
+        th, om = th_om[:3], th_om[3:]
         (x, y), (vx, vy) = _point(th, self.chain_m, 3), _velocity(th, om, self.chain_m)
         return ShoulderState(x, y, th[2], vx, vy, om[2])
 

@@ -112,11 +112,11 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
     for k in range(config.ticks):
         t_ns = tick_ns(k, config.rate_hz)
         t_s = t_ns * 1e-9
-        load = arm.load(t_s, out.shoulder_state)
-        m = Measurement(t_s, tuple(out.joint_angle_rad.tolist()), tuple(out.joint_rate_rad_s.tolist()), load)
+        load, desired = arm.load_and_desired(t_s, out.shoulder_state)
+        m = Measurement(t_s, out.joint_angle_tuple_rad, out.joint_rate_tuple_rad_s, load)
         stim = strategy.command(sensor(m) if sensor else m)
         applied = gate.submit(stimulation_command(stim.pulse_width_us, stim.frequency_hz, t_ns), t_ns).output
-        trace.add(out, load, arm.reference.desired(t_s), stim.pulse_width_us, applied, stim.debug)
+        trace.add(out, load, desired, stim.pulse_width_us, applied, stim.debug)
         out = plant.step(applied.pulse_width_us, applied.frequency_hz, load, dt)
         if progress:
             progress(k + 1, config.ticks)
