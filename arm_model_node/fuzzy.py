@@ -28,8 +28,11 @@ aggregation lets their clipped set shrink and grow again, so F rises again by up
 from __future__ import annotations
 
 from functools import cache
+from pathlib import Path
 
 import numpy as np
+
+from fes_plant_node import solution_cache
 
 #: Peaks of the deviation sets NB, NS, Z, PS, PB (MODEL.md [assumed]).
 DEVIATION_PEAKS: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
@@ -98,6 +101,15 @@ def mamdani_centroid(deviation: np.ndarray, velocity: np.ndarray,
     return np.sum(aggregated * y, axis=-1) / np.sum(aggregated, axis=-1)
 
 
+def _raw_table(grid_intervals: int, output_intervals: int) -> np.ndarray:
+    """mamdani_centroid on the grid (deviation along axis 0), from the solution cache when
+    computed before (about a second of numpy at every arm model start otherwise)."""
+    grid = _universe(grid_intervals)
+    key = solution_cache.problem_key("fuzzy_plane", [grid_intervals, output_intervals],
+                                     sources=(Path(__file__).resolve(),))
+    return solution_cache.cached(key, lambda: np.stack([mamdani_centroid(e, grid, output_intervals) for e in grid]))
+
+
 class ControlPlane:
     """Table I's control plane as a look-up table with bilinear interpolation (Fig. 3).
 
@@ -115,7 +127,7 @@ class ControlPlane:
         self.grid_intervals = grid_intervals
         self.output_intervals = output_intervals
         self.grid = _universe(grid_intervals)
-        raw = np.stack([mamdani_centroid(e, self.grid, output_intervals) for e in self.grid])
+        raw = _raw_table(grid_intervals, output_intervals)
         # The rule table is odd; remove summation rounding (~1e-16) so F(-e,-v) = -F(e,v) and
         # F(0, 0) = 0 exactly.
         raw = 0.5 * (raw - raw[::-1, ::-1])

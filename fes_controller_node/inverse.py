@@ -25,10 +25,9 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from fes_controller_node.lp import distribute_moments
-from fes_plant_node import layout as L
+from fes_plant_node import layout as L, solution_cache
 from fes_plant_node.dynamics import exp_sin_terms
 from fes_msgs_py.channels import N_CHANNELS
 from fes_stimulator.limits import PULSE_WIDTH_CEILING_US
@@ -163,6 +162,15 @@ class MuscleModel:
         return np.minimum(pw, self.inverse.pulse_width_max_us)
 
 
+def _expm(m: np.ndarray) -> np.ndarray:
+    """scipy.linalg.expm(m), from the solution cache when computed before (no scipy import)."""
+    def compute() -> np.ndarray:
+        from scipy.linalg import expm     # here: a cached matrix needs no scipy (0.3-1 s of imports)
+        return expm(m)
+
+    return solution_cache.cached(solution_cache.problem_key("expm", m), compute)
+
+
 class CalciumInverse:
     """u = (1 + T s)^2 / (1 + T_lp s)^2 a_d per channel, exact ZOH discretisation."""
 
@@ -173,7 +181,7 @@ class CalciumInverse:
         b_c = np.array([1 / tl, 0.0])
         big = np.zeros((3, 3))
         big[:2, :2], big[:2, 2] = a_c * dt_s, b_c * dt_s
-        e = expm(big)
+        e = _expm(big)
         self.ad, self.bd = e[:2, :2], e[:2, 2]
         self.tl = tl
         self.state = np.zeros((2, len(self.t_ca)))

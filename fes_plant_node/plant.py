@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.optimize import fsolve
 
-from . import layout as L
+from . import layout as L, solution_cache
 from .dynamics import rhs
 from .integrate import evaluate_output, tick
 from fes_msgs_py.channels import N_CHANNELS
@@ -272,11 +271,19 @@ def seated_equilibrium(params: PlantParams, load: ShoulderLoad = ShoulderLoad())
     # start 1.4 cm into the seat (hip lower than the knee) so that the contact acts
     l1, l2 = params.segments.length_m[:2]
     z0 = np.array([-math.pi / 2 - 0.028, 0.0, l1 * math.sin(th1) - l2])
-    z, _, _, msg = fsolve(residual, z0, full_output=True, xtol=1e-14)
+    key = solution_cache.problem_key("seated_equilibrium", pv, mus, ma, gch, np.array([th1]), z0, load_v)
+    cached = solution_cache.load_solution(key)
+    if cached is None:
+        from scipy.optimize import fsolve    # here: a cached pose needs no scipy (0.5-1 s of imports)
+        z, _, _, msg = fsolve(residual, z0, full_output=True, xtol=1e-14)
+    else:
+        z, msg = cached, "cached"
     worst = float(np.max(np.abs(residual(z))))
     if worst > 1e-8:
         raise RuntimeError(f"no seated static equilibrium found for these parameters "
                            f"(residual {worst:.3g} rad/s^2): {msg}")
     if aux[L.AUX_SLIDE] or not aux[L.AUX_CONTACT]:
         raise RuntimeError("the seated equilibrium would need the hip to slide or leave the seat")
+    if cached is None:
+        solution_cache.store_solution(key, z)
     return seated_state((th1, z[0], z[1])), float(z[2])
