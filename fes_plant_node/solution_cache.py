@@ -80,8 +80,11 @@ def store_solution(key: str, z: np.ndarray) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+    except OSError:
+        return
+    try:
         with os.fdopen(fd, "wb") as fh:
             np.save(fh, np.asarray(z, dtype=np.float64), allow_pickle=False)
         os.replace(tmp, folder / f"{key}.npy")
     except OSError:
-        return
+        Path(tmp).unlink(missing_ok=True)
