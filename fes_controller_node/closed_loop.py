@@ -27,10 +27,8 @@ import numpy as np
 
 from fes_controller_node.inverse import InverseModel, InverseParams
 from fes_controller_node.kernels import CompiledInverse
-from fes_controller_node.strategy import Measurement, Stimulation
+from fes_controller_node.strategy import H_CHOICES, Measurement, Stimulation
 from fes_plant_node.params import PlantParams
-
-H_CHOICES = ("one", "integrator")
 
 
 class _InverseStrategy:

@@ -14,8 +14,7 @@ from importlib.metadata import entry_points
 import math
 from typing import Any, Callable
 
-from fes_controller_node.closed_loop import H_CHOICES, Chrelms, Pdmr
-from fes_controller_node.strategy import Measurement, NoStimulation, OpenLoop, Strategy
+from fes_controller_node.strategy import H_CHOICES, Measurement, NoStimulation, OpenLoop, Strategy
 from fes_msgs_py.fieldspec import described, range_problems
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node.params import PlantParams
@@ -65,12 +64,16 @@ class PdmrOptions:
     compiled: bool = described(True, "pdmr: the compiled tick (kernels.py); false: the Python oracle")
 
 
+# closed_loop is imported by the factories: naming the strategies (fes-launch's options) loads
+# no inverse model and no compiled kernels (numba)
 def _chrelms(ctx: StrategyContext, o: ChrelmsOptions) -> Strategy:
+    from fes_controller_node.closed_loop import Chrelms
     return Chrelms(ctx.plant_params, ctx.rate_hz, h=o.h, integrator_gain_per_s=o.integrator_gain_per_s,
                    loop_gain=o.loop_gain, compiled=o.compiled)
 
 
 def _pdmr(ctx: StrategyContext, o: PdmrOptions) -> Strategy:
+    from fes_controller_node.closed_loop import Pdmr
     return Pdmr(ctx.plant_params, ctx.rate_hz, hold_when_standing=o.hold_when_standing, compiled=o.compiled)
 
 

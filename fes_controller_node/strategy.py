@@ -18,6 +18,10 @@ from fes_msgs_py.joints import segment_from_joint
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_stimulator.limits import PULSE_WIDTH_CEILING_US
 
+#: CHRELMS's H(z) (closed_loop.Chrelms): 1, or an integrator K_I T / (1 - z^-1); here, below the
+#: compiled strategies, so that the registry (strategies.py) names it without loading them.
+H_CHOICES = ("one", "integrator")
+
 
 @dataclass(frozen=True)
 class Measurement:

@@ -3,21 +3,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from arm_model_node.core import reference_from_seated_pose
 from fes_msgs_py.timebase import tick_seconds
 from fes_plant_node.params import PlantParams
-from fes_plant_node.plant import Plant
+from fes_plant_node.seated_pose import patient_seated_pose
 from fes_plant_node.segments import body_com_m
 from fes_sim.metrics import RunArrays
-from fes_sim.runner import make_arm
 
 
 def run_arrays_from_log(cols: dict[str, np.ndarray], plant_params: PlantParams, wall_s: float = 0.0) -> RunArrays:
     """RunArrays from a plant log of a run of the patient ``plant_params`` (desired shoulder
-    path: the default reference from that patient's seated pose, as ``fes_sim.runner.run``)."""
+    path: the default reference from that patient's seated pose, as ``fes_sim.runner.run``;
+    the pose from the solution cache, so no plant kernels are loaded for it)."""
     p = plant_params
-    arm = make_arm(Plant(p))
+    reference = reference_from_seated_pose(patient_seated_pose(p))
     t_s = np.array([tick_seconds(int(t)) for t in cols["t_ns"]])
-    desired = np.array([arm.reference.desired(float(t))[:2] for t in t_s]).reshape(-1, 2)
+    desired = np.array([reference.desired(float(t))[:2] for t in t_s]).reshape(-1, 2)
     return RunArrays(
         t_s=t_s, joint_angle_rad=cols["joint_angle_rad"], hip_y_m=cols["hip_xy_m"][:, 1],
         upright_hip_y_m=p.segments.length_m[0] + p.segments.length_m[1],
