@@ -53,12 +53,7 @@ def param_help(prog: str, about: str, params: tuple[Param, ...]) -> str:
     lines = [f"usage: {prog} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]", ""]
     lines += [about.strip().split("\n\n")[0], "", "parameters (read-only; unknown names are refused):"]
     for p in params + ROS_STANDARD_PARAMS:
-        kind = type(p.default).__name__
-        if p.choices:
-            kind += f", one of {', '.join(p.choices)}"
-        elif p.lo is not None:
-            kind += f" in {'(' if p.lo_open else '['}{p.lo:g}, {p.hi:g}]"
-        lines += [f"  {p.name} ({kind}; default {p.default!r})", f"      {p.description}"]
+        lines += [f"  {p.name} ({accepted(p)}; default {p.default!r})", f"      {p.description}"]
     return "\n".join(lines)
 
 
@@ -70,15 +65,18 @@ def unknown_param_message(node_name: str, key: str, declared: list[str]) -> str:
     return f"{node_name}: unknown parameter {key!r}{hint}"
 
 
+def accepted(p: Param) -> str:
+    """What p accepts: 'one of a, b', or its type with its range ('float in [0, 1]')."""
+    if p.choices:
+        return f"one of {', '.join(p.choices)}"
+    kind = type(p.default).__name__
+    return kind if p.lo is None else f"{kind} in {'(' if p.lo_open else '['}{p.lo:g}, {p.hi:g}]"
+
+
 def check_param(p: Param, value) -> object:
     """The value converted to p's type and checked; ConfigError (one line) otherwise."""
     kind = type(p.default)
-    expected = f"{kind.__name__}"
-    if p.lo is not None:
-        expected += f" in {'(' if p.lo_open else '['}{p.lo:g}, {p.hi:g}]"
-    if p.choices:
-        expected = f"one of {', '.join(p.choices)}"
-    bad = ConfigError(f"parameter {p.name}: expected {expected}, got {value!r} "
+    bad = ConfigError(f"parameter {p.name}: expected {accepted(p)}, got {value!r} "
                       f"(default {p.default!r}; {p.description})")
     if kind is bool:
         if not isinstance(value, bool):
