@@ -56,6 +56,7 @@ import json
 import os
 import re
 import shutil
+import secrets
 import signal
 import sys
 import tempfile
@@ -271,6 +272,7 @@ class Launch:
         from fes_msgs_py.auth import new_key_file
         self.key_file = new_key_file(self.run_dir / KEY_FILE).resolve()
         self.estop_file = (self.run_dir / "stimulator_driver.estop").resolve()
+        self.recording_token = f"r{secrets.token_hex(8)}"    # this run's recording gate (topics.recording_ready_topic)
         self.patient_file = self.run_dir / "patient.json"      # the whole set, given to every node
         self.patient_file.write_text(json.dumps(self.patient.as_dict()["params"]))
         self.group = ProcessGroup()
@@ -308,7 +310,8 @@ class Launch:
                      "-p", f"log_path:={self.plant_log}", "-p", f"min_joint_states_subscribers:={n_js}",
                      "-p", f"min_shoulder_state_subscribers:={n_sh}"]
             if a.record:      # tick 0 only once the recorder has matched every publisher
-                post += ["-p", "wait_for_recorder:=true", "-p", f"recorder_node:={RECORDER_NODE}"]
+                post += ["-p", "wait_for_recorder:=true", "-p", f"recorder_node:={RECORDER_NODE}",
+                         "-p", f"recording_token:={self.recording_token}"]
         elif key == "estimator":
             post += ["-p", f"use_sim_time:={sim}"]
         elif key == "controller":
@@ -569,8 +572,9 @@ class Launch:
         if st["gate"] is None and recording_connected(self.run_dir, self.diag, expected):
             from std_msgs.msg import Empty
 
-            from fes_msgs_py.topics import RECORDING_READY
-            st["gate"] = node.create_subscription(Empty, RECORDING_READY, lambda _m: None, 1)
+            from fes_msgs_py.topics import recording_ready_topic
+            st["gate"] = node.create_subscription(Empty, recording_ready_topic(self.recording_token),
+                                                  lambda _m: None, 1)
             print(f"{PROG}: recording connected after {now - t0:.1f} s (the recorder and every "
                   f"publisher matched): the plant may start", flush=True)
         if st["up_at"] is None:

@@ -309,8 +309,13 @@ class DomainLease:
 
     preferred: first id to try (default derived from the PID); ids are probed cyclically.
     Locks live in ``<tmp>/fes_ros_domain_<id>.lock``; the kernel drops a lock when its holder
-    dies, so a crashed run never leaks an id.
+    dies, so a crashed run never leaks an id.  release() stamps the file's mtime, and an id
+    released less than ``QUARANTINE_S`` ago is taken only when no other is free: DDS keeps a
+    killed run's participants (and their reliable readers) listed until their lease runs out
+    (Fast DDS: 20 s), and the next run on that id would see them.
     """
+
+    QUARANTINE_S = 25.0
 
     def __init__(self, preferred: int | None = None, lock_dir: str | os.PathLike | None = None) -> None:
         span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
@@ -321,9 +326,11 @@ class DomainLease:
         self._dir = Path(lock_dir or tempfile.gettempdir())
         self._fh: IO[str] | None = None
         self.domain_id: int | None = None
-        for k in range(span):
-            cand = DOMAIN_ID_MIN + (preferred - DOMAIN_ID_MIN + k) % span
-            fh = open(self._dir / f"fes_ros_domain_{cand}.lock", "a")
+        ids = [DOMAIN_ID_MIN + (preferred - DOMAIN_ID_MIN + k) % span for k in range(span)]
+        now = time.time()
+        rested = [i for i in ids if now - self._released_at(i) >= self.QUARANTINE_S]
+        for cand in rested + sorted(set(ids) - set(rested), key=self._released_at):
+            fh = open(self._path(cand), "a")
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
@@ -334,8 +341,19 @@ class DomainLease:
         if self.domain_id is None:
             raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}")
 
+    def _path(self, domain_id: int) -> Path:
+        return self._dir / f"fes_ros_domain_{domain_id}.lock"
+
+    def _released_at(self, domain_id: int) -> float:
+        """Wall time of the id's last release (0 when never used here)."""
+        try:
+            return self._path(domain_id).stat().st_mtime
+        except FileNotFoundError:
+            return 0.0
+
     def release(self) -> None:
         if self._fh is not None:
+            os.utime(self._fh.fileno())
             fcntl.flock(self._fh, fcntl.LOCK_UN)
             self._fh.close()
             self._fh = None

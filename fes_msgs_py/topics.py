@@ -83,6 +83,8 @@ Authentication: ``stimulation/command`` (signed by the controller) and ``stimula
 """
 from __future__ import annotations
 
+import re
+
 import importlib
 
 CLOCK = "/clock"
@@ -115,8 +117,20 @@ STIM_CONTROL_TYPE = "std_msgs/msg/String"
 #: publisher (``fes-record --ready-when-matched``, reader side) and every node reports in
 #: /diagnostics that each of its publishers has matched the recorder (writer side).  A plant
 #: started with ``wait_for_recorder:=true`` waits for it before tick 0.  Type
-#: std_msgs/msg/Empty; nothing is ever published.
+#: std_msgs/msg/Empty; nothing is ever published.  Each run uses its own topic below it,
+#: :func:`recording_ready_topic` of a token fes-launch draws, so that a launcher of an earlier
+#: run on the same ROS_DOMAIN_ID that DDS still lists (a killed participant stays until its
+#: lease runs out) cannot open this run's gate.
 RECORDING_READY = "/_fes_launch/recording_ready"
+_TOKEN = re.compile(r"[a-z][a-z0-9_]{0,62}")
+
+
+def recording_ready_topic(token: str) -> str:
+    """This run's handshake topic, ``RECORDING_READY/<token>``; token: a lower-case letter, then
+    up to 62 of ``[a-z0-9_]`` (ValueError otherwise: a bad token must not open any gate)."""
+    if not isinstance(token, str) or not _TOKEN.fullmatch(token):
+        raise ValueError(f"recording token must match {_TOKEN.pattern}, got {token!r}")
+    return f"{RECORDING_READY}/{token}"
 
 #: Frame of every planar quantity: the ankle, x anterior, y up.
 FRAME_ID = "ankle"

@@ -73,9 +73,11 @@ PARAMETERS: tuple[Param, ...] = (
     Param("min_shoulder_state_subscribers", 1, "start ticking once shoulder_state has this many "
           "subscribers (arm model, recorder)", 0, 100),
     Param("wait_for_recorder", False, "also wait for a recorder before tick 0: fes-launch's "
-          "recording handshake (a subscriber on the hidden topic " + T.RECORDING_READY + ") and, on "
-          "every topic the plant publishes, the node recorder_node among the subscribers and every "
+          "recording handshake (a subscriber on the hidden topic " + T.RECORDING_READY + "/<recording_token>) "
+          "and, on every topic the plant publishes, the node recorder_node among the subscribers and every "
           "known subscriber matched (fes-launch --record sets it)"),
+    Param("recording_token", "", "wait_for_recorder: this run's handshake token (a lower-case letter, then "
+          "[a-z0-9_]; fes-launch draws one per run); required with wait_for_recorder"),
     Param("recorder_node", "fes_recorder", "wait_for_recorder: the recorder's node name"),
     Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
@@ -113,6 +115,7 @@ class PlantNode(Node):
                                   dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"])
             self.loop.applied_verifier = auth.Verifier(auth.load_key(str(p["auth_key_file"])), auth.APPLIED,
                                                        float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))
+            self._gate_topic = T.recording_ready_topic(p["recording_token"]) if p["wait_for_recorder"] else None
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
         self._figure_dims = self.loop.plant.params.figure_dims(self.loop.out.joint_angle_rad)   # seated at t = 0
@@ -239,7 +242,7 @@ class PlantNode(Node):
     def _recorder_ready(self) -> bool:
         """The recording is connected both ways (fes-launch's handshake subscription exists)
         and the recorder is among the matched subscribers of every topic the plant publishes."""
-        if self.count_subscribers(T.RECORDING_READY) < 1:
+        if self.count_subscribers(self._gate_topic) < 1:
             return False
         for pub in self._pubs.values():
             known = self.get_subscriptions_info_by_topic(pub.topic_name)

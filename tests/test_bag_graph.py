@@ -259,3 +259,53 @@ def test_recorder_ready_when_matched_arguments():
     for bad in ("handle_wrench", "=1", "x=one", "x=-1"):
         with pytest.raises(ValueError, match="ready-when-matched"):
             parse_ready_args([bad])
+
+
+def test_plant_recording_gate_opens_only_for_its_own_token(rclpy_context, tmp_path):
+    """A stale launcher's handshake subscriber (the untokenised topic, or another run's token)
+    does not open the plant's recording gate; this run's token does. A bad token is refused."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Empty
+
+    from fes_graph.params import ConfigError
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.auth import new_key_file
+    from fes_plant_node.node import PlantNode
+
+    key = str(new_key_file(tmp_path / "k"))
+
+    def plant(token: str) -> PlantNode:
+        return PlantNode(context=rclpy_context, parameter_overrides=[
+            Parameter("wait_for_recorder", value=True), Parameter("recording_token", value=token),
+            Parameter("auth_key_file", value=key)])
+
+    for bad in ("", "R1", "1abc", "a/b", "a" * 64):
+        with pytest.raises(ConfigError, match="recording token"):
+            plant(bad)
+    node = plant("rthisrun")
+    recorder = Node("fes_recorder", context=rclpy_context)
+    subs = [recorder.create_subscription(T.msg_type(topic), topic, lambda _m: None, 10) for topic in node._pubs]
+
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(recorder)
+
+    def ready_after(seconds: float) -> bool:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+            if node._recorder_ready():
+                return True
+        return False
+
+    try:
+        stale = [recorder.create_subscription(Empty, t, lambda _m: None, 1)
+                 for t in (T.RECORDING_READY, T.recording_ready_topic("rotherrun"))]
+        assert not ready_after(1.5), "a stale launcher's gate opened this run's"
+        subs.append(recorder.create_subscription(Empty, T.recording_ready_topic("rthisrun"), lambda _m: None, 1))
+        assert ready_after(5.0), f"the run's own gate did not open ({len(stale)} stale gates beside it)"
+    finally:
+        ex.shutdown()
+        recorder.destroy_node()
+        node.destroy_node()

@@ -1,6 +1,7 @@
 """fes_launch.processes: isolation env, stop escalation by own pgid, domain leases."""
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import textwrap
@@ -103,7 +104,26 @@ def test_domain_leases_are_exclusive(tmp_path):
         a.release()
         b.release()
     with DomainLease(preferred=5, lock_dir=tmp_path) as c:
-        assert c.domain_id == 5
+        assert c.domain_id == 7          # 5 and 6 were just released: quarantined
+    old = time.time() - DomainLease.QUARANTINE_S - 1
+    os.utime(tmp_path / "fes_ros_domain_5.lock", (old, old))
+    with DomainLease(preferred=5, lock_dir=tmp_path) as c:
+        assert c.domain_id == 5          # rested long enough
+
+
+def test_domain_lease_takes_the_longest_rested_id_when_all_are_quarantined(tmp_path):
+    now = time.time()
+    for i in range(1, 102):
+        (tmp_path / f"fes_ros_domain_{i}.lock").touch()
+        os.utime(tmp_path / f"fes_ros_domain_{i}.lock", (now - i * 0.01, now - i * 0.01))
+    os.utime(tmp_path / "fes_ros_domain_40.lock", (now - 10, now - 10))
+    held = DomainLease(preferred=5, lock_dir=tmp_path)
+    try:
+        assert held.domain_id == 40
+        with DomainLease(preferred=5, lock_dir=tmp_path) as nxt:
+            assert nxt.domain_id == 101      # then the next longest rested (1.01 s)
+    finally:
+        held.release()
 
 
 def test_python_module_argv():
