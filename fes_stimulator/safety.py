@@ -15,7 +15,11 @@ Nothing unsafe leaves the gate, whatever the controller sends:
   reported as tripped.  It is evaluated on every :meth:`submit` and :meth:`tick`.  The next
   valid command clears it and output ramps up again.  The reference time is set by
   :meth:`reset` (activation); time running backwards (a restarted sim clock) restarts the
-  reference at the new time.
+  reference at the new time.  A valid command stamped *ahead* of the caller's clock feeds it
+  up to its stamp, at most one ``watchdog_s`` ahead of the clock: the clock lags (a sim-time
+  node whose best-effort ``/clock`` samples were lost under load) and the command proves the
+  controller alive at its stamp.  Without that, the next ``/clock`` sample jumps the clock past
+  the reference and trips the watchdog before the queued commands are taken.
 * **Ramp up and rate of rise.**  Every output rises at most at ``rise_rate_max_us_per_s``; for
   ``ramp_up_s`` after a start (:meth:`reset`), an e-stop reset or a watchdog recovery, at most
   at ``pulse_width_max_us / ramp_up_s``.  Timed by command stamps (``fes_stimulator.ramps``).
@@ -139,6 +143,7 @@ class SafetyGate:
         self._extra_check = extra_check
         self._status = GateStatus()
         self._ref_ns: int | None = None      # last valid command (or reset) time
+        self._clock_ns: int | None = None    # the latest caller's time seen (to see it run backwards)
         self._last_update_ns: int | None = None
         self._output = zero_command(0)
         self.ramps = ramps if ramps is not None else RampParams()
@@ -175,7 +180,7 @@ class SafetyGate:
 
     def reset(self, now_ns: int) -> StimulationCommand:
         """Start (or restart) at now_ns: output zero, watchdog counts from now (activation)."""
-        self._ref_ns = int(now_ns)
+        self._ref_ns = self._clock_ns = int(now_ns)
         self._last_update_ns = None
         self._status.watchdog_tripped = False
         self._trip = None
@@ -184,10 +189,9 @@ class SafetyGate:
         return self._output
 
     def _expired(self, now_ns: int) -> bool:
-        if self._ref_ns is None:
-            self._ref_ns = now_ns
-        if now_ns < self._ref_ns:           # clock ran backwards: restart the reference
-            self._ref_ns = now_ns
+        if self._ref_ns is None or (self._clock_ns is not None and now_ns < self._clock_ns):
+            self._ref_ns = now_ns           # first time, or the clock ran backwards: restart the reference
+        self._clock_ns = now_ns
         return now_ns - self._ref_ns >= self.watchdog_ns
 
     def _zero(self, stamp_ns: int) -> StimulationCommand:
@@ -260,7 +264,8 @@ class SafetyGate:
             return GateOutput(out, accepted=False, reasons=tuple(reasons))
         # valid command
         s.accepted += 1
-        self._ref_ns = now_ns
+        self._expired(now_ns)               # notes the clock (a clock run backwards restarts the reference)
+        self._ref_ns = max(now_ns, min(stamp, now_ns + self.watchdog_ns))   # a lagging clock: the stamp
         s.watchdog_tripped = False
         if self._trip is not None:           # recovery during the ramp down: ramp up from here
             self._ramp_output(now_ns, stamp)
@@ -316,6 +321,6 @@ class SafetyGate:
         if s.estop_input:
             return False, "emergency stop input still asserted (publish false on fes/estop first)"
         s.estop_latched = False
-        self._ref_ns = None  # watchdog restarts at the next submit/tick
+        self._ref_ns = self._clock_ns = None  # watchdog restarts at the next submit/tick
         self._resume_pending = True
         return True, "emergency stop reset; output stays zero until the next valid command, then ramps up"

@@ -126,10 +126,10 @@ def test_gate_constructor_validation():
 
 def test_watchdog_zeroes_after_timeout_and_recovers():
     gate = started(SafetyGate(watchdog_s=0.1, ramps=INSTANT))
-    gate.submit(GOOD.with_stamp(10 * MS), 0)
-    assert gate.tick(99 * MS) is None and not gate.output.is_zero()
-    assert gate.tick(100 * MS) is not None      # trips: the ramp down starts from the output
-    z = gate.tick(101 * MS)                     # (INSTANT: over after 1 ns)
+    gate.submit(GOOD.with_stamp(10 * MS), 0)    # stamped 10 ms ahead of the clock: feeds to 10 ms
+    assert gate.tick(109 * MS) is None and not gate.output.is_zero()
+    assert gate.tick(110 * MS) is not None      # trips: the ramp down starts from the output
+    z = gate.tick(111 * MS)                     # (INSTANT: over after 1 ns)
     assert z is not None and z.is_zero() and gate.output.is_zero()
     assert gate.tick(150 * MS) is None          # trips once
     s = gate.status()
@@ -139,12 +139,33 @@ def test_watchdog_zeroes_after_timeout_and_recovers():
     gate2.submit(GOOD.with_stamp(10 * MS), 0)
     for k in range(1, 20):
         out = gate2.submit(cmd(pw=[math.nan] * 5, stamp=k * 10 * MS), k * 10 * MS)
-        assert out.output.is_zero() == (k * 10 > 100)   # trips at 100 ms, INSTANT ramp over after
+        assert out.output.is_zero() == (k * 10 > 110)   # trips at 110 ms, INSTANT ramp over after
     assert gate2.status().watchdog_tripped
     # a valid command clears it; the output ramps up from zero (the next command is through)
     out = gate.submit(GOOD.with_stamp(200 * MS), 200 * MS)
     assert out.accepted and not gate.status().watchdog_tripped and out.output.is_zero()
     assert gate.submit(GOOD.with_stamp(210 * MS), 210 * MS).output.pulse_width_us == GOOD.pulse_width_us
+
+
+def test_watchdog_fed_up_to_the_stamp_of_a_command_ahead_of_a_lagging_clock():
+    """Lockstep under a flood: the driver's sim clock stuck at 480 ms (its /clock samples lost)
+    while the commands of ticks 490..580 ms are taken; the next /clock jumps it to 600 ms before
+    the 600-ms command: no trip (the commands proved the controller alive up to 580 ms)."""
+    gate = started(SafetyGate(watchdog_s=0.1, ramps=INSTANT), 480 * MS)
+    for t in range(490, 590, 10):
+        assert gate.submit(GOOD.with_stamp(t * MS), 480 * MS).accepted
+    assert gate.tick(600 * MS) is None and not gate.status().watchdog_tripped
+    assert gate.tick(679 * MS) is None
+    assert gate.tick(680 * MS) is not None and gate.status().watchdog_trips == 1   # 580 + 100 ms
+    # the credit is one watchdog period at most: a command stamped 500 ms ahead feeds to now + 100 ms
+    gate = started(SafetyGate(watchdog_s=0.1, ramps=INSTANT), 0)
+    gate.submit(GOOD.with_stamp(500 * MS), 0)
+    assert gate.tick(199 * MS) is None
+    assert gate.tick(200 * MS) is not None
+    # a stamp behind the clock feeds from the clock, as before
+    gate = started(SafetyGate(watchdog_s=0.1, ramps=INSTANT), 0)
+    gate.submit(GOOD.with_stamp(0), 50 * MS)
+    assert gate.tick(149 * MS) is None and gate.tick(150 * MS) is not None
 
 
 def test_watchdog_counts_from_reset_and_survives_clock_jump_back():
