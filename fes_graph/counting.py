@@ -26,6 +26,9 @@ from rclpy.duration import Duration
 
 #: Environment variable naming the recorder's node (set by ``fes-launch --record``).
 RECORDER_ENV = "FES_RECORDER_NODE"
+#: rclpy's node name of a subscription whose node the graph does not know yet (discovery of
+#: the participant's node list lags the endpoint's).
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 class CountingPublisher:
@@ -102,6 +105,7 @@ class PublishCounts:
         self.early: dict[str, int] = {}
         self.publishers: list[CountingPublisher] = []
         self._settled: dict[str, tuple[int, str]] = {}    # topic -> (matched, report) once all matched
+        self._recorder = os.environ.get(RECORDER_ENV) or None
 
     def counted(self, node, pub) -> CountingPublisher:
         """Wrap ``pub`` (created on ``node``) so it counts here."""
@@ -116,7 +120,9 @@ class PublishCounts:
         from the publishers' side that each of them has matched the recorder.
 
         The graph query (the costly part) is skipped while a publisher stays settled: its last
-        report had every known subscriber matched and its matched count has not changed since."""
+        report had every known subscriber matched, each by its node name (none still
+        ``UNKNOWN_NODE``, and the ``$FES_RECORDER_NODE`` recorder among them when set), and its
+        matched count has not changed since."""
         out: dict[str, str] = {}
         for pub in self.publishers:
             try:
@@ -132,7 +138,8 @@ class PublishCounts:
             return settled[1]
         names = sorted(i.node_name for i in node.get_subscriptions_info_by_topic(topic))
         report = f"{matched} matched of {len(names)}: {','.join(names)}"
-        if matched == len(names) >= 1:
+        named = UNKNOWN_NODE not in names and (self._recorder is None or self._recorder in names)
+        if matched == len(names) >= 1 and named:
             self._settled[topic] = (matched, report)
         else:
             self._settled.pop(topic, None)

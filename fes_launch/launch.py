@@ -231,7 +231,7 @@ def _resolve_defaults(args: argparse.Namespace) -> None:
 
 class Launch:
     def __init__(self, args: argparse.Namespace) -> None:
-        from fes_sim.runner import RunConfig
+        from fes_sim.run_config import RunConfig
         _resolve_defaults(args)
         discovery_env(args.discovery, args.static_peer)      # a bad --static-peer: exit 2 before anything
         try:

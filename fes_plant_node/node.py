@@ -55,6 +55,7 @@ from fes_graph.names import PLANT_NODE
 from fes_graph.params import ConfigError, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
 from fes_plant_node.imu import ImuModel, ImuParams
 from fes_plant_node.loop import MODES, PlantLoop
+from fes_plant_node.numba_start import load_cpu_target_without_blas_probe
 
 SENSORS: tuple[str, ...] = ("ideal", "imu")
 
@@ -110,6 +111,7 @@ class PlantNode(Node):
         self.publish_counts = PublishCounts()
         self.params = declare_params(self, PARAMETERS)
         p = self.params
+        load_cpu_target_without_blas_probe()       # about 0.5 s less start-up (numba_start.py)
         try:
             self.loop = PlantLoop(p["mode"], p["rate_hz"], p["duration_s"], patient_from_param(p).params,
                                   dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"])

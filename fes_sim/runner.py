@@ -11,7 +11,6 @@ The tick order is ARCHITECTURE.md's, so a lockstep run of the node graph reprodu
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import math
 import time
 from typing import Callable
 
@@ -26,7 +25,8 @@ from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_plant_node.seated_pose import seated_pose
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
-from fes_msgs_py.timebase import check_rate_hz, tick_ns
+from fes_msgs_py.timebase import tick_ns
+from fes_sim.run_config import RunConfig
 from fes_stimulator.safety import SafetyGate
 
 
@@ -61,23 +61,6 @@ class Trace:
 
     def series(self, getter: Callable[[PlantOutput], object]) -> np.ndarray:
         return np.array([getter(o) for o in self.outputs], dtype=float)
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """One closed-loop run: duration [s] and control rate [Hz] (the plant steps inside)."""
-
-    duration_s: float = 5.0
-    rate_hz: float = 100.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(f"duration_s must be > 0 s, got {self.duration_s!r}")
-        check_rate_hz(self.rate_hz)
-
-    @property
-    def ticks(self) -> int:
-        return round(self.duration_s * self.rate_hz)
 
 
 def default_reference(plant: Plant, params: ReferenceParams | None = None) -> MinJerkReference:

@@ -178,3 +178,62 @@ def test_split_ros_args_keeps_the_programs_options_and_hands_the_rest_to_rclpy()
     assert split_ros_args(["-o", "x.mcap", "--ros-args", "-p", "a:=1"]) == (["-o", "x.mcap"], ["--ros-args", "-p", "a:=1"])
     assert split_ros_args(("bag.mcap", "--rate", "2")) == (["bag.mcap", "--rate", "2"], [])
     assert split_ros_args(["--ros-args"]) == ([], ["--ros-args"])
+
+
+class _FakeInfo:
+    def __init__(self, node_name):
+        self.node_name = node_name
+
+
+class _FakeGraph:
+    """A node's graph view and one writer's matched count, set by the test; counts queries."""
+
+    def __init__(self):
+        self.names, self.matched, self.queries = [], 0, 0
+
+    def get_subscriptions_info_by_topic(self, topic):
+        self.queries += 1
+        return [_FakeInfo(n) for n in self.names]
+
+
+class _FakePub:
+    topic_name = "/stimulation/command"
+
+    def __init__(self, graph):
+        self.graph = graph
+
+    def get_subscription_count(self):
+        return self.graph.matched
+
+
+@pytest.mark.parametrize("recorder", [None, "fes_recorder"])
+def test_subscriber_report_does_not_settle_on_a_subscriber_not_yet_named(monkeypatch, recorder):
+    """The recorder's subscription listed as _NODE_NAME_UNKNOWN_ (discovery of node names lags
+    the endpoint's) with every writer matched: the report must be asked again, or fes-launch
+    never sees the recorder by name and the recording never counts as connected."""
+    from fes_graph.counting import RECORDER_ENV, UNKNOWN_NODE, PublishCounts
+
+    if recorder is None:
+        monkeypatch.delenv(RECORDER_ENV, raising=False)
+    else:
+        monkeypatch.setenv(RECORDER_ENV, recorder)
+    graph = _FakeGraph()
+    counts = PublishCounts()
+    counts.counted(graph, _FakePub(graph))
+    key = "subscribers /stimulation/command"
+    graph.names, graph.matched = [UNKNOWN_NODE, "stimulator_driver"], 2
+    assert counts.subscriber_report(graph)[key] == f"2 matched of 2: {UNKNOWN_NODE},stimulator_driver"
+    graph.names = ["fes_recorder", "stimulator_driver"]              # same matched count, now named
+    assert counts.subscriber_report(graph)[key] == "2 matched of 2: fes_recorder,stimulator_driver"
+    settled_at = graph.queries
+    assert counts.subscriber_report(graph)[key] == "2 matched of 2: fes_recorder,stimulator_driver"
+    assert graph.queries == settled_at                               # settled: no graph query
+    graph.matched = 3                                                # a change is seen at once
+    graph.names = ["fes_recorder", "plant", "stimulator_driver"]
+    assert counts.subscriber_report(graph)[key].startswith("3 matched of 3")
+    if recorder is not None:      # without the recorder among them a report never settles
+        graph.names, graph.matched = ["stimulator_driver"], 1
+        counts.subscriber_report(graph)
+        before = graph.queries
+        counts.subscriber_report(graph)
+        assert graph.queries == before + 1
