@@ -204,7 +204,7 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     from arm_model_node.arm import ArmParams
     from fes_msgs_py.channels import CHANNELS
     from fes_msgs_py.joints import segment_from_joint
-    from fes_plant_node.segments import body_com_m
+    from fes_plant_node.com import body_com_m
     from fes_sim.metrics import RunArrays
 
     warnings: list[str] = []

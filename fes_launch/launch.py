@@ -612,7 +612,7 @@ class Launch:
         if not self.plant_log.exists():
             print(f"{PROG}: the plant wrote no per-tick log: no metrics", file=sys.stderr)
             return None
-        from fes_plant_node.loop import read_plant_log
+        from fes_plant_node.tick_log import read_plant_log
         from fes_sim.plant_log import run_arrays_from_log
         from fes_sim.metrics import compute_metrics, summary_text
 

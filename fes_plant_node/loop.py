@@ -22,6 +22,7 @@ from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
+from fes_plant_node.tick_log import LOG_COLUMNS
 from fes_stimulator.limits import DeviceLimits
 from fes_stimulator.safety import command_problems
 
@@ -34,11 +35,6 @@ MODES: tuple[str, ...] = ("lockstep", "realtime")
 def _percentile_ms(values_ns: list[int], q: float) -> float | None:
     return float(np.percentile(np.asarray(values_ns, dtype=float), q) / 1e6) if values_ns else None
 
-
-#: Per-tick log columns written by PlantLoop.write_log (arrays over ticks k = 0..n-1).
-LOG_COLUMNS = ("t_ns", "joint_angle_rad", "joint_rate_rad_s", "theta_rad", "hip_xy_m", "shoulder_xy_m",
-               "seat_force_n", "ground_force_n", "cop_m", "cop_ok", "load", "applied_pw_us",
-               "applied_f_hz", "missed_load", "missed_applied", "latency_ns", "input_stamp_ns")
 
 
 class PlantLoop:
@@ -339,10 +335,3 @@ class PlantLoop:
             if os.path.exists(tmp):
                 os.unlink(tmp)
 
-
-def read_plant_log(path: str) -> tuple[dict[str, np.ndarray], dict]:
-    """(columns, stats) of a log written by PlantLoop.write_log."""
-    with np.load(path) as z:
-        cols = {k: z[k] for k in z.files if k != "stats_json"}
-        stats = json.loads(str(z["stats_json"]))
-    return cols, stats

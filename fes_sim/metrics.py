@@ -98,14 +98,14 @@ class RunArrays:
     required_moment_nm: np.ndarray | None = None
     #: arm limits |F_x|, |F_y| [N], |M| [N m] (ArmParams, Sec. II-C) for the figures
     arm_limits: tuple[float, float, float] | None = None
-    #: body centre of mass x from the ankle [m] (n,) (fes_plant_node.segments.body_com_m)
+    #: body centre of mass x from the ankle [m] (n,) (fes_plant_node.com.body_com_m)
     com_x_m: np.ndarray | None = None
 
     @classmethod
     def from_trace(cls, trace, plant_params=None, arm_params=None) -> "RunArrays":
         from arm_model_node.arm import ArmParams
         from fes_plant_node.params import PlantParams
-        from fes_plant_node.segments import body_com_m
+        from fes_plant_node.com import body_com_m
         p = plant_params or PlantParams()
         a = arm_params or ArmParams()
         outs = trace.outputs

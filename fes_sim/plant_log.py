@@ -7,7 +7,7 @@ from arm_model_node.core import reference_from_seated_pose
 from fes_msgs_py.timebase import tick_seconds
 from fes_plant_node.params import PlantParams
 from fes_plant_node.seated_pose import patient_seated_pose
-from fes_plant_node.segments import body_com_m
+from fes_plant_node.com import body_com_m
 from fes_sim.metrics import RunArrays
 
 

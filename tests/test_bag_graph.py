@@ -150,7 +150,7 @@ def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode:
 def test_recorded_run_has_every_published_message(launch, tmp_path, mode, strategy, duration_s, rate_hz):
     from bags.reader import open_bag
     from bags.report import arrays_from_bag
-    from fes_plant_node.loop import read_plant_log
+    from fes_plant_node.tick_log import read_plant_log
 
     bag, summary, ticks = tmp_path / "run.mcap", tmp_path / "summary.json", tmp_path / "ticks.npz"
     wall0 = time.time_ns()

@@ -31,7 +31,7 @@ def _wait(proc, timeout_s: float) -> int:
 @pytest.mark.parametrize("strategy, duration_s", [("open_loop", 1.5), ("pdmr", 1.0)])
 def test_lockstep_graph_reproduces_in_process_runner(launch, tmp_path, strategy, duration_s):
     from fes_controller_node.strategies import make_strategy
-    from fes_plant_node.loop import read_plant_log
+    from fes_plant_node.tick_log import read_plant_log
     from fes_sim.runner import RunConfig, run
 
     if strategy == "pdmr":

@@ -16,7 +16,7 @@ DURATION_S = "1.5"
 
 def test_other_patient_through_launch_bag_and_report_equals_fes_sim(launch, tmp_path):
     from bags.reader import open_bag
-    from fes_plant_node.loop import read_plant_log
+    from fes_plant_node.tick_log import read_plant_log
     from fes_sim import cli
 
     bag, ticks, summary = tmp_path / "x.mcap", tmp_path / "ticks.npz", tmp_path / "summary.json"

@@ -16,7 +16,7 @@ from fes_plant_node.muscle import exp_sin_integral, moment_arm, moment_arm_integ
 from fes_plant_node.params import MUSCLE_GROUPS, PlantParams, SeatParams
 from fes_plant_node.plant import Plant
 from fes_msgs_py.joints import joint_from_segment, segment_from_joint
-from fes_plant_node.segments import body_com_m
+from fes_plant_node.com import body_com_m
 from fes_sim.metrics import RunArrays, compute_metrics
 from fes_sim import pose_sweep
 

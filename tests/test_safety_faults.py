@@ -23,7 +23,7 @@ from fes_msgs_py import convert as c
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
 from fes_msgs_py.stimulation import StimulationCommand
-from fes_plant_node.loop import read_plant_log
+from fes_plant_node.tick_log import read_plant_log
 
 RATE_HZ = 50.0
 TICK_MS = 1000.0 / RATE_HZ
