@@ -2,6 +2,7 @@
 0 / 1 runtime error / 2 bad configuration, and the node's exit record in the run directory."""
 from __future__ import annotations
 
+import gc
 import os
 import sys
 from typing import Any, Callable
@@ -35,6 +36,12 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
     pid, exit code, ``stopped_by`` (the signal's name, or None), its ``publish_counts``, its
     ``final_state()`` if it has one) goes to the run directory.  ConfigError (also a bad ``$FES_EXECUTOR``) -> one line on stderr,
     exit 2; any other error -> one line, exit 1.
+
+    ``gc.freeze()`` once the node is built and again at the end: the cyclic collector then never
+    walks the objects of the start-up.  With numba's registries and kernels loaded a process
+    tracks about 130,000 objects; a full collection of them takes about 0.1 s on the 2-core VM
+    (a stall, should one fall into a tick), and the interpreter's collections at exit took 0.42 s
+    of the plant's exit (0.06 s frozen), on every run's path.
     """
     args = sys.argv if argv is None else argv
     if wants_help(args):
@@ -55,6 +62,7 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
                 node = factory()
                 executor = make_executor()
                 executor.add_node(node)
+                gc.freeze()     # the start-up's objects are never walked again (see above)
                 stop.spin(executor)
             except ConfigError as exc:
                 print(f"{prog}: error: {exc}", file=sys.stderr)
@@ -83,4 +91,5 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
                 executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
+        gc.freeze()             # nor by the interpreter's collections at exit
     return code
