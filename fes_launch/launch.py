@@ -73,7 +73,7 @@ from fes_graph.spin import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS, StopSignal
 from fes_launch.config import check_params_file
 from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env, script_argv
 from fes_launch.rundir import prepare_log_dir
-from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected,
+from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected, recording_gaps,
                                  recording_summary)
 
 NODES = ("plant", "arm", "controller", "stimulator")
@@ -193,7 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"the rclpy executor of every node and of fes-launch (${EXECUTOR_ENV} of the children; "
                          f"default ${EXECUTOR_ENV} or {DEFAULT_EXECUTOR}; single_threaded: the fallback)")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
-                    help=f"seconds to wait for every node (default {GRAPH_UP_TIMEOUT_S:g})")
+                    help=f"seconds to wait for every node and, with --record, as long again from then for the "
+                         f"recording to connect (default {GRAPH_UP_TIMEOUT_S:g})")
     return ap
 
 
@@ -587,6 +588,10 @@ class Launch:
                 raise LaunchError(f"graph not up within {a.graph_timeout:g} s: no /diagnostics from "
                                   f"{', '.join(missing)}")
             return None
+        if a.record and st["gate"] is None and now - st["up_at"] > a.graph_timeout:    # the plant waits for it
+            gaps = recording_gaps(self.run_dir, self.diag, expected)
+            raise LaunchError(f"recording not connected within {a.graph_timeout:g} s of graph up (nothing was "
+                              f"run): {'; '.join(gaps[:4])}{'; ...' if len(gaps) > 4 else ''}")
         if "plant" in self.nodes:
             plant = self.diag.get("plant", {})
             if plant.get("state") == "finished":

@@ -47,19 +47,25 @@ def ready_when_matched(nodes: list[str], sensors: str = "ideal") -> list[str]:
     return [f"{t}={n}" for t, n in want.items()]
 
 
+def recording_gaps(run_dir: Path, diagnostics: dict[str, dict], node_names: set[str]) -> list[str]:
+    """What keeps the recording from being connected, one line each ([] once it is): the
+    recorder's side (its ``ready`` record) and, per node and topic, a latest /diagnostics
+    subscriber report without the recorder or with a subscriber not matched."""
+    gaps = [] if read_record(run_dir, READY) is not None else [f"{RECORDER_PROG} has not matched every publisher"]
+    for name in sorted(node_names):
+        report = parse_subscriber_report(diagnostics.get(name, {}))
+        if not report:
+            gaps.append(f"{name}: no subscriber report yet")
+        for topic, (matched, names) in sorted(report.items()):
+            if RECORDER_NODE not in names or matched < len(names):
+                gaps.append(f"{name} {topic}: {matched} matched of {len(names)}: {','.join(names) or '-'}")
+    return gaps
+
+
 def recording_connected(run_dir: Path, diagnostics: dict[str, dict], node_names: set[str]) -> bool:
     """Both sides matched: the recorder has every publisher (its ``ready`` record) and every
     node's latest /diagnostics says each of its publishers has matched the recorder."""
-    if read_record(run_dir, READY) is None:
-        return False
-    for name in node_names:
-        report = parse_subscriber_report(diagnostics.get(name, {}))
-        if not report:
-            return False
-        for matched, names in report.values():
-            if RECORDER_NODE not in names or matched < len(names):
-                return False
-    return True
+    return not recording_gaps(run_dir, diagnostics, node_names)
 
 
 def recording_summary(run_dir: Path, progs: dict[str, str]) -> dict:

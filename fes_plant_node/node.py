@@ -80,7 +80,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("recording_token", "", "wait_for_recorder: this run's handshake token (a lower-case letter, then "
           "[a-z0-9_]; fes-launch draws one per run); required with wait_for_recorder"),
     Param("recorder_node", "fes_recorder", "wait_for_recorder: the recorder's node name"),
-    Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning)", 0.0, 3600.0),
+    Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning); never with "
+          "wait_for_recorder (a recorded run does not start unrecorded: fes-launch stops it)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
     Param("stick_figure_period_s", 0.04, "plant/stick_figure at a viewer rate: on tick 0 and the first tick of "
           "every period of plant time (fes_msgs_py.timebase.starts_period) [s]; 0 = every tick", 0.0, 60.0),
@@ -217,7 +218,9 @@ class PlantNode(Node):
         """Start once the graph is connected; republish a tick nobody answered (lockstep/handshake)."""
         now = _mono_ns()
         if not self._plant_started:
-            if self._graph_connected() or (now - self._plant_wait_start_ns) / 1e9 > self.params["start_timeout_s"]:
+            timed_out = (not self.params["wait_for_recorder"]      # a recorded run never starts unrecorded
+                         and (now - self._plant_wait_start_ns) / 1e9 > self.params["start_timeout_s"])
+            if self._graph_connected() or timed_out:
                 if not self._graph_connected():
                     self.get_logger().warning("start timeout: starting without every subscriber")
                 self._plant_started = True

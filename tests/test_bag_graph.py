@@ -263,7 +263,8 @@ def test_recorder_ready_when_matched_arguments():
 
 def test_plant_recording_gate_opens_only_for_its_own_token(rclpy_context, tmp_path):
     """A stale launcher's handshake subscriber (the untokenised topic, or another run's token)
-    does not open the plant's recording gate; this run's token does. A bad token is refused."""
+    does not open the plant's recording gate, nor does its start timeout start it unrecorded;
+    this run's token does. A bad token is refused."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -279,7 +280,7 @@ def test_plant_recording_gate_opens_only_for_its_own_token(rclpy_context, tmp_pa
     def plant(token: str) -> PlantNode:
         return PlantNode(context=rclpy_context, parameter_overrides=[
             Parameter("wait_for_recorder", value=True), Parameter("recording_token", value=token),
-            Parameter("auth_key_file", value=key)])
+            Parameter("auth_key_file", value=key), Parameter("start_timeout_s", value=0.0)])
 
     for bad in ("", "R1", "1abc", "a/b", "a" * 64):
         with pytest.raises(ConfigError, match="recording token"):
@@ -290,6 +291,7 @@ def test_plant_recording_gate_opens_only_for_its_own_token(rclpy_context, tmp_pa
 
     ex = SingleThreadedExecutor(context=rclpy_context)
     ex.add_node(recorder)
+    ex.add_node(node)                 # its start poll runs: start_timeout_s 0 must not start it
 
     def ready_after(seconds: float) -> bool:
         end = time.monotonic() + seconds
@@ -303,9 +305,34 @@ def test_plant_recording_gate_opens_only_for_its_own_token(rclpy_context, tmp_pa
         stale = [recorder.create_subscription(Empty, t, lambda _m: None, 1)
                  for t in (T.RECORDING_READY, T.recording_ready_topic("rotherrun"))]
         assert not ready_after(1.5), "a stale launcher's gate opened this run's"
+        assert not node._plant_started, "a recorded run started on its start timeout, unrecorded"
         subs.append(recorder.create_subscription(Empty, T.recording_ready_topic("rthisrun"), lambda _m: None, 1))
         assert ready_after(5.0), f"the run's own gate did not open ({len(stale)} stale gates beside it)"
+        end = time.monotonic() + 2.0
+        while not node._plant_started and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+        assert node._plant_started
     finally:
         ex.shutdown()
         recorder.destroy_node()
         node.destroy_node()
+
+
+def test_recording_gaps_name_what_keeps_the_recording_from_connecting(tmp_path):
+    """The launcher's recording check, and the reason it gives when the recording never
+    connects (a node's report without the recorder by name, e.g. still _NODE_NAME_UNKNOWN_)."""
+    from fes_graph.run_records import write_record
+    from fes_launch.recording import READY, recording_connected, recording_gaps
+
+    ok = {"subscribers /clock": "1 matched of 1: fes_recorder"}
+    unnamed = {"subscribers /stimulation/command": "2 matched of 2: _NODE_NAME_UNKNOWN_,stimulator_driver"}
+    diag = {"plant": ok, "controller": unnamed}
+    assert recording_gaps(tmp_path, diag, {"plant", "controller"}) == [
+        "fes-record has not matched every publisher",
+        "controller /stimulation/command: 2 matched of 2: _NODE_NAME_UNKNOWN_,stimulator_driver"]
+    write_record(READY, {"ready": True}, tmp_path)
+    assert recording_gaps(tmp_path, diag, {"plant"}) == [] and recording_connected(tmp_path, diag, {"plant"})
+    assert recording_gaps(tmp_path, {"plant": {"subscribers /clock": "1 matched of 2: fes_recorder,x"}},
+                          {"plant", "arm_model"}) == ["arm_model: no subscriber report yet",
+                                                      "plant /clock: 1 matched of 2: fes_recorder,x"]
+    assert not recording_connected(tmp_path, diag, {"plant", "controller"})
