@@ -143,6 +143,7 @@ class VerifierCounts:
     accepted: int = 0
     rejected: dict[str, int] = field(default_factory=lambda: {r: 0 for r in REASONS})
     last_reason: str = ""
+    last_rejected_ns: int | None = None     # the receiver's clock at the last rejection [ns]
 
     def as_values(self, prefix: str) -> dict[str, str]:
         out = {f"{prefix}accepted": str(self.accepted),
@@ -178,6 +179,7 @@ class Verifier:
             key = reason.split(":", 1)[0]
             self.counts.rejected[key] += 1
             self.counts.last_reason = reason
+            self.counts.last_rejected_ns = int(now_ns)
         return reason
 
     def _judge(self, tag, stamp_ns, names, arrays, now_ns) -> str | None:

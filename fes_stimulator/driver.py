@@ -25,6 +25,8 @@ from .safety import GateOutput, SafetyGate
 
 #: Age window of control operations [s, wall clock] (a person or a script sends them).
 CONTROL_MAX_AGE_S = 5.0
+#: /diagnostics stays WARN this long after the last unauthorised command [s, driver's clock].
+UNAUTHORISED_WARN_S = 10.0
 
 # diagnostic levels (same numbers as diagnostic_msgs/DiagnosticStatus)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -155,7 +157,10 @@ class StimulatorDriver:
         if self._on_output is not None:
             self._on_output(out)
 
-    def health(self) -> Health:
+    def health(self, now_ns: int | None = None) -> Health:
+        """Level, message and values for /diagnostics at now_ns (the driver's clock; None: as of
+        the last event).  Unauthorised commands give WARN for ``UNAUTHORISED_WARN_S`` after the
+        last one, then the level returns to OK (their counts stay in the values)."""
         s = self.gate.status()
         values = {
             "backend": self.backend.name,
@@ -191,10 +196,14 @@ class StimulatorDriver:
             return Health(WARN, "inactive: no output", values)
         if s.watchdog_tripped:
             return Health(ERROR, f"watchdog: no valid command for {self.gate.watchdog_s:g} s, output zero", values)
-        unauthorised = self.authority.commands.counts.last_reason if self.authority is not None else ""
         if self.last_result is not None and not self.last_result.accepted:
             return Health(WARN, f"last command rejected ({s.rejected} in total): {s.last_rejection}", values)
-        if unauthorised:
-            return Health(WARN, f"{values['auth_rejected']} unauthorised command(s) ignored, last: {unauthorised}",
-                          values)
+        counts = self.authority.commands.counts if self.authority is not None else None
+        if counts is not None and counts.last_rejected_ns is not None:
+            ago_s = None if now_ns is None else (now_ns - counts.last_rejected_ns) / 1e9
+            if ago_s is None or ago_s < UNAUTHORISED_WARN_S:
+                when = "" if ago_s is None else f" {max(ago_s, 0.0):.1f} s ago"
+                # what changes goes after the first ':' (the node reports each new message prefix at once)
+                return Health(WARN, f"unauthorised commands ignored: {values['auth_rejected']}, "
+                                    f"last{when}: {counts.last_reason}", values)
         return Health(OK, "ok", values)

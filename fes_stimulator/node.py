@@ -133,14 +133,14 @@ class StimulatorDriverNode(LifecycleNode):
         self._diagnostics_on_change()
 
     def _diagnostics_on_change(self) -> None:
-        h = self.driver.health()
+        h = self.driver.health(self._now_ns())
         key = (h.level, h.message.split(":", 1)[0])
         if key != self._last_level:
             self._last_level = key
             self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
-        status = convert.health_status(f"{self.get_name()}: stimulation safety", self.driver.health(),
+        status = convert.health_status(f"{self.get_name()}: stimulation safety", self.driver.health(self._now_ns()),
                                        hardware_id=self.driver.backend.name)
         status.values.extend(convert.KeyValue(key=k, value=v) for k, v in self.publish_counts.subscriber_report(self).items())
         self._diag_pub.publish(convert.diagnostic_array(self._now_ns(), [status]))
@@ -191,7 +191,7 @@ class StimulatorDriverNode(LifecycleNode):
 
     def final_state(self) -> dict:
         """The exit record's final state: the driver's health values."""
-        return self.driver.health().values
+        return self.driver.health(self._now_ns()).values
 
     def stop_output(self) -> None:
         """Final zero (if active) and backend stop; safe to call more than once."""

@@ -295,3 +295,20 @@ def test_core_imports_no_ros():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        cwd=str(__import__("pathlib").Path(__file__).resolve().parent.parent))
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_driver_warns_of_unauthorised_commands_for_a_while_then_is_ok_again():
+    from fes_stimulator.driver import UNAUTHORISED_WARN_S, Authority
+
+    key = b"\x07" * 32
+    drv = StimulatorDriver(SafetyGate(), make_backend("sim", lambda _c: None), authority=Authority(key))
+    drv.activate(0)
+    assert drv.health(0).level == OK
+    assert drv.on_command(GOOD.with_stamp(1 * MS), 1 * MS, tag="") is None          # unsigned: ignored
+    t_warn = 1 * MS + round(UNAUTHORISED_WARN_S * 1e9)
+    h = drv.health(2 * MS)
+    assert h.level == WARN and h.message.startswith("unauthorised commands ignored: 1, last 0.0 s ago: unsigned")
+    assert drv.health(t_warn - 1).level == WARN
+    after = drv.health(t_warn)
+    assert after.level == OK and after.values["auth_rejected"] == "1"               # the count stays
+    assert drv.health().level == WARN                                                # no clock: as of the event
