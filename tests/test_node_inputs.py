@@ -6,7 +6,8 @@ and the next valid message gets the answer an undisturbed core gives; a far-futu
 not silence the controller; the sensor timeout is an ERROR.  A property test fuzzes
 joint_states.  ROS level: real ``fes-controller-node`` and ``fes-arm-model-node`` processes
 are fed the malformed messages and stay up, report the counts in /diagnostics and answer only
-the valid ones (processes stopped by pgid at teardown: conftest's ``ros_domain``).
+the valid ones (processes stopped by pgid at teardown: conftest's ``ros_domain``); a plant node
+(in the test process, over DDS) counts and ignores malformed handle_wrench.
 """
 from __future__ import annotations
 
@@ -405,3 +406,51 @@ def test_controller_and_arm_model_processes_survive_malformed_input(ros_domain, 
         for p in probes:
             p.node.destroy_node()
         ros_domain.stop_all()
+
+
+def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_context, tmp_path):
+    """A plant node (in this process, over DDS) fed NaN, -inf and out-of-range handle_wrench:
+    each is counted under handle_wrench and never becomes a load; a valid one is taken (the
+    plant's /diagnostics level is WARN with the count)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.auth import new_key_file
+    from fes_msgs_py.qos import qos_for
+    from fes_plant_node.node import PlantNode
+
+    plant = PlantNode(context=rclpy_context, parameter_overrides=[
+        Parameter("auth_key_file", value=str(new_key_file(tmp_path / "k"))),
+        Parameter("min_joint_states_subscribers", value=5)])          # never starts: inputs only
+    sender = Node("stranger", context=rclpy_context)
+    pub = sender.create_publisher(c.WrenchStamped, T.HANDLE_WRENCH, qos_for(T.HANDLE_WRENCH))
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    for n in (plant, sender):
+        ex.add_node(n)
+
+    def spin_until(cond, timeout_s):
+        end = time.monotonic() + timeout_s
+        while not cond() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+        return cond()
+
+    try:
+        assert spin_until(lambda: pub.get_subscription_count() >= 1, 10.0)
+        bad = [_wrench(0, fy=NAN), _wrench(0, fy=-INF), _wrench(0, fy=2e4), _wrench(0, tz=NAN)]
+        for msg in bad:
+            pub.publish(msg)
+        assert spin_until(lambda: plant.loop.inputs_rejected.get(T.HANDLE_WRENCH, 0) == len(bad), 5.0), \
+            plant.loop.inputs_rejected
+        assert plant.loop._load == {}                                  # none became a load
+        level, message, values = plant._status()
+        assert level == c.DIAG_WARN and values["inputs_rejected"] == len(bad), message
+        assert "handle_wrench" in values["last_input_rejection"]
+        pub.publish(_wrench(0))                                        # a valid one is decoded, not counted
+        spin_until(lambda: False, 0.3)
+        assert plant.loop.inputs_rejected[T.HANDLE_WRENCH] == len(bad)
+    finally:
+        ex.shutdown()
+        sender.destroy_node()
+        plant.destroy_node()
