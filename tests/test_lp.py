@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
@@ -110,16 +110,32 @@ def test_feasible_problems_meet_moments_and_match_linprog(prob):
     assert res.total_activation == pytest.approx(ref.fun, rel=1e-6, abs=1e-7)
 
 
+#: Found by hypothesis (2026-12-16): an exchange rate of 0.5 activation for 1.2e-7 N m of
+#: violation (column 2's 1.6e-2 beside column 1's 124).
+_TRADE = (np.array([[0.0, -124.0, -1.5625e-2, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0, 1.0],
+                    [0.0, -1.171875e-2, 0.0, 0.0, 6.0]]),
+          np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.5, 0.0, 1.0]), np.ones(5), np.ones(3))
+
+
 @SETTINGS
 @given(problems(feasible=False))
+@example(_TRADE)
 def test_general_problems_match_lexicographic_linprog(prob):
+    """Lexicographic optimum to within the violation tolerance: the violation matches HiGHS's
+    V*; the activation matches its C*, except that it may be lower when the violation paid
+    for it (still within the tolerance) - on an ill-conditioned A the exact second stage can
+    cost orders of magnitude more activation for a violation below any usable tolerance (see
+    _reference).  More activation than C* is never accepted."""
     A, b, u, c, w = prob
     res = distribute_moments(A, b, u, c, w)
     _check_contract(res, A, b, u, c, w)
     v_ref, c_ref = _reference(A, b, u, c, w)
     s = _scale(A, b, u)
     assert res.violation == pytest.approx(v_ref, rel=1e-7, abs=1e-7 * s * w.max())
-    assert res.total_activation == pytest.approx(c_ref, rel=1e-5, abs=1e-6)
+    if res.violation - v_ref > 1e-12 * s * w.max():            # traded within the tolerance
+        assert res.total_activation <= c_ref * (1 + 1e-5) + 1e-6
+    else:
+        assert res.total_activation == pytest.approx(c_ref, rel=1e-5, abs=1e-6)
     if v_ref > 1e-6 * s * w.max():
         assert not res.feasible
     if res.feasible:
