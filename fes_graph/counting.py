@@ -34,22 +34,23 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 class CountingPublisher:
     """A publisher that counts the messages it hands to the middleware, per resolved topic.
 
-    ``counts`` / ``early`` are its :class:`PublishCounts`' dicts (topic -> messages). A message is *early* while the publisher has not yet once had every
-    subscriber known in the graph matched (``get_subscription_count() >= count_subscribers()
-    >= 1``, and the ``$FES_RECORDER_NODE`` node among them if set); after that first moment
+    ``counts`` / ``early`` are its :class:`PublishCounts`' dicts (topic -> messages), ``recorder``
+    its ``$FES_RECORDER_NODE`` (or None). A message is *early* while the publisher has not yet once
+    had every subscriber known in the graph matched (``get_subscription_count() >=
+    count_subscribers() >= 1``, and the recorder among them if set); after that first moment
     nothing is early any more. A lifecycle publisher counts
     only while activated (an inactive one drops the message). Everything else is delegated to
     the wrapped publisher.
     """
 
-    def __init__(self, pub, node, counts: dict[str, int], early: dict[str, int]) -> None:
+    def __init__(self, pub, node, counts: dict[str, int], early: dict[str, int], recorder: str | None) -> None:
         self._pub = pub
         self._node = node
         self._counts = counts
         self._early = early
         self._topic = pub.topic_name
         self._connected = False
-        self._recorder = os.environ.get(RECORDER_ENV) or None
+        self._recorder = recorder
         counts.setdefault(self._topic, 0)
         early.setdefault(self._topic, 0)
 
@@ -109,7 +110,7 @@ class PublishCounts:
 
     def counted(self, node, pub) -> CountingPublisher:
         """Wrap ``pub`` (created on ``node``) so it counts here."""
-        wrapped = CountingPublisher(pub, node, self.published, self.early)
+        wrapped = CountingPublisher(pub, node, self.published, self.early, self._recorder)
         self.publishers.append(wrapped)
         return wrapped
 

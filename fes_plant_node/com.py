@@ -9,7 +9,7 @@ def body_com_m(theta_rad: np.ndarray, segments) -> np.ndarray:
     """Centre of mass of the half body (x, y) [m] from the ankle, per row of theta_rad (n, 3).
 
     COM of segment i at d_i u(theta_i) from its lower joint, u = (sin, cos) (Table IV, MODEL.md
-    "Segments"); `segments` is a params.SegmentParams.  Plain numpy (analysis, not a kernel).
+    "Segments"); `segments` is a params.SegmentParams.
     """
     th = np.atleast_2d(np.asarray(theta_rad, dtype=float))
     l1, l2 = segments.length_m[:2]

@@ -36,7 +36,6 @@ def _percentile_ms(values_ns: list[int], q: float) -> float | None:
     return float(np.percentile(np.asarray(values_ns, dtype=float), q) / 1e6) if values_ns else None
 
 
-
 class PlantLoop:
     """The plant node's tick logic (no ROS); times are int ns.
 

@@ -188,10 +188,15 @@ class SafetyGate:
         self._output = zero_command(int(now_ns))
         return self._output
 
-    def _expired(self, now_ns: int) -> bool:
+    def _note_clock(self, now_ns: int) -> None:
+        """Record the caller's time; the first time, or a clock run backwards, restarts the reference."""
         if self._ref_ns is None or (self._clock_ns is not None and now_ns < self._clock_ns):
-            self._ref_ns = now_ns           # first time, or the clock ran backwards: restart the reference
+            self._ref_ns = now_ns
         self._clock_ns = now_ns
+
+    def _expired(self, now_ns: int) -> bool:
+        self._note_clock(now_ns)
+        assert self._ref_ns is not None
         return now_ns - self._ref_ns >= self.watchdog_ns
 
     def _zero(self, stamp_ns: int) -> StimulationCommand:
@@ -264,7 +269,7 @@ class SafetyGate:
             return GateOutput(out, accepted=False, reasons=tuple(reasons))
         # valid command
         s.accepted += 1
-        self._expired(now_ns)               # notes the clock (a clock run backwards restarts the reference)
+        self._note_clock(now_ns)
         self._ref_ns = max(now_ns, min(stamp, now_ns + self.watchdog_ns))   # a lagging clock: the stamp
         s.watchdog_tripped = False
         if self._trip is not None:           # recovery during the ramp down: ramp up from here
