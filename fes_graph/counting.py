@@ -63,6 +63,12 @@ class CountingPublisher:
             if not self._connected:
                 self._early[self._topic] += 1
 
+    def wanted(self) -> bool:
+        """True while a subscriber is matched: a message of a topic nobody reads need not be
+        built (about 0.2 ms of CPU per message and tick on the 2-core VM, build, conversion and
+        write), and a VOLATILE subscriber that matches later would not get it anyway."""
+        return self._pub.get_subscription_count() > 0
+
     def _all_matched(self) -> bool:
         if self._pub.get_subscription_count() == 0:     # no graph query: nothing matched yet
             return False

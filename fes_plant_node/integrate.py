@@ -120,6 +120,13 @@ def tick(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, 
 
 
 @njit(cache=True, error_model="numpy")
+def rhs_repeat(n, x, drive, lam, load, anchor_x, pv, mus, ma, gch, a_co, b_co, xdot, aux) -> None:
+    """n evaluations of rhs at x (``Plant.rhs_seconds``: what one right-hand side costs)."""
+    for _ in range(n):
+        rhs(x, drive, lam, load, anchor_x, pv, mus, ma, gch, a_co, b_co, xdot, aux)
+
+
+@njit(cache=True, error_model="numpy")
 def delayed_input(buf_pw, buf_f, buf_pos, pw, fr):
     """The channel input the muscles see during the next step (for the output record)."""
     if buf_pw.shape[0] == 0:

@@ -165,13 +165,21 @@ class PlantNode(Node):
         pub[js].publish(convert.joint_state_msg(o.joint_angle_rad, o.joint_rate_rad_s, t))
         pub[sh].publish(convert.shoulder_state_msg(o.shoulder_state, t))
         self.loop.published(_mono_ns())
-        fx, fy = o.ground_reaction_n
-        cop = o.cop_m if math.isfinite(o.cop_m) else None     # no floor contact: no COP
-        pub[T.GROUND_REACTION].publish(convert.reaction_msg(fx, fy, t, cop_x_m=cop))
-        pub[T.SEAT_REACTION].publish(convert.reaction_msg(*o.seat_force_n, t))
-        pub[T.MUSCLES].publish(convert.muscles_msg(o.activation, o.fitness, o.muscle_force_n, t,
-                                                   names=MUSCLE_GROUPS))
-        if starts_period(self.loop.k, self.loop.rate_hz, self._figure_period_ns):
+        self._publish_observables(o, t)
+
+    def _publish_observables(self, o, t: int) -> None:
+        """plant/* for the recorder and viewers: built only while one is matched (``wanted``)."""
+        pub = self._pubs
+        if pub[T.GROUND_REACTION].wanted():
+            fx, fy = o.ground_reaction_n
+            cop = o.cop_m if math.isfinite(o.cop_m) else None     # no floor contact: no COP
+            pub[T.GROUND_REACTION].publish(convert.reaction_msg(fx, fy, t, cop_x_m=cop))
+        if pub[T.SEAT_REACTION].wanted():
+            pub[T.SEAT_REACTION].publish(convert.reaction_msg(*o.seat_force_n, t))
+        if pub[T.MUSCLES].wanted():
+            pub[T.MUSCLES].publish(convert.muscles_msg(o.activation, o.fitness, o.muscle_force_n, t,
+                                                       names=MUSCLE_GROUPS))
+        if pub[T.STICK_FIGURE].wanted() and starts_period(self.loop.k, self.loop.rate_hz, self._figure_period_ns):
             fig = stick_figure(o.joint_angle_rad, self._figure_dims)
             pub[T.STICK_FIGURE].publish(convert.stick_figure_update(self._figure_msg, fig, t))
 

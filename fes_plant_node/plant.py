@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import time
 
 import numpy as np
 
 from . import layout as L, solution_cache
-from .dynamics import rhs
-from .integrate import evaluate_output, tick
+from .dynamics import channel_drive, rhs
+from .integrate import evaluate_output, rhs_repeat, tick
 from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.joints import joint_from_segment, joint_row_from_segment
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
@@ -242,6 +243,20 @@ class Plant:
                         self._fr, self._load, self._pv, self._mus, self._ma, self._gch, self._a,
                         self._b, self._aux, self._xdot, self._dpw, self._dfr)
         return self._record()
+
+    def rhs_seconds(self, n: int = 20_000) -> float:
+        """Wall seconds per evaluation of the right-hand side at the current state and delayed
+        input, the mean of n in one compiled loop (benchmarks; the state is not changed)."""
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n!r}")
+        drive, lam = np.empty(N_CHANNELS), np.empty(N_CHANNELS)
+        channel_drive(self._dpw, self._dfr, self._pv, drive, lam)
+        args = (self._x.copy(), drive, lam, self._load, self._anchor[0], self._pv, self._mus, self._ma,
+                self._gch, self._a, self._b, np.empty(L.N_STATE), np.empty(L.N_AUX))
+        rhs_repeat(1, *args)                    # loaded or compiled outside the timing
+        start = time.perf_counter()
+        rhs_repeat(n, *args)
+        return (time.perf_counter() - start) / n
 
     def _record(self) -> PlantOutput:
         io = self._io.copy()

@@ -5,9 +5,14 @@
     fes-bench study --runs N [--workers W | --scheduler tcp://HOST:8786]
     fes-bench graph --mode lockstep|realtime [--rate-hz 100] [--strategy pdmr] [--duration 5]
                     [--executor events|single_threaded]
+    fes-bench ring [--processes 4] [--laps 2000] [--clock] [--executor events|single_threaded]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
-support, inputs held over each control tick); reports simulated seconds per wall second.
+support, inputs held over each control tick); reports simulated seconds per wall second, and
+what one right-hand side costs at the run's final state, the five channels stimulated
+(`rhs_us`, the mean of 20,000 in one compiled loop), with the real-time factor that alone
+allows (`rhs_only_realtime_factor`: RK4 at the plant's 1 ms step is 4,000 right-hand sides per
+simulated second, nothing else counted).
 
 `loop`: one in-process closed loop (`fes_sim.runner.run`, as `fes-sim`) after a short warm-up
 run (compiled kernels loaded or compiled outside the timing); reports simulated seconds per
@@ -17,6 +22,19 @@ and PDMR on their Python implementation (the oracle of the compiled tick) instea
 `study`: `fes-study robustness --runs N` (N runs per error level and strategy, 6 N runs) into a
 temporary folder; prints one JSON line: runs per second, wall seconds (the whole command,
 cluster start included), workers.
+
+`graph`: one `fes-launch` run of the node graph; prints one JSON line: real-time factor,
+deadline misses, state -> stimulation/applied latency percentiles [ms], graph-up time [s].
+
+`ring`: the transport alone, what a lockstep tick costs with no work in it: N processes
+(`fes_graph.ring`, the graph's QoS and executor, an isolated ROS domain) forward one message
+around a ring.  One lockstep tick of the graph is one lap of 4 processes (plant -> arm model ->
+controller -> stimulator driver -> plant), so laps per second / rate_hz bounds the lockstep
+real-time factor on this machine; `--clock` adds what the graph's sim time costs (every member
+on `use_sim_time`, member 0 publishing `/clock` every lap, as the plant does).  Prints laps per
+second, lap times [ms] (mean, p50, p99, p99.9, max), mean hop [µs] and member 0's CPU per lap
+[µs] (all its threads).  A realtime PDMR tick's deadline path is a lap of 3 (plant ->
+controller -> stimulator driver -> plant; the arm model answers beside it), without /clock.
 """
 from __future__ import annotations
 
@@ -54,9 +72,12 @@ def bench_plant(duration_s: float, rate_hz: float) -> dict:
     for _ in range(n_ticks):
         plant.step(pw, fr, load, tick_s)
     wall = time.perf_counter() - start
+    rhs_s = plant.rhs_seconds()
+    rhs_per_s = 4.0 / plant.dt_s                     # RK4: four right-hand sides per step
     return {"benchmark": "plant", "simulated_s": plant.t_s, "wall_s": wall,
             "realtime_factor": plant.t_s / wall, "ticks": n_ticks, "tick_s": tick_s,
-            "internal_step_s": plant.dt_s, "integrator": "RK4 fixed step"}
+            "internal_step_s": plant.dt_s, "integrator": "RK4 fixed step",
+            "rhs_us": rhs_s * 1e6, "rhs_only_realtime_factor": 1.0 / (rhs_per_s * rhs_s)}
 
 
 class _TimedStrategy:
@@ -140,6 +161,26 @@ def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, exe
             "graph_up_s": summary["graph_up_s"], "launch_wall_s": launch_wall}
 
 
+def _ring_processes(text: str) -> int:
+    n = positive_int(text)
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"a ring needs at least 2 processes, got {n}")
+    return n
+
+
+def bench_ring(processes: int, laps: int, executor: str | None, clock: bool = False) -> dict:
+    """`python -m fes_launch.ring` (executor None: $FES_EXECUTOR, else events); RuntimeError with
+    its last output lines if it failed."""
+    argv = [sys.executable, "-m", "fes_launch.ring", "--processes", str(processes), "--laps", str(laps),
+            *(["--executor", executor] if executor else []), *(["--clock"] if clock else [])]
+    proc = subprocess.run(argv, capture_output=True, text=True)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode != 0 or len(lines) != 1:
+        tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-8:])
+        raise RuntimeError(f"fes_launch.ring exited with code {proc.returncode}:\n{tail}")
+    return {"benchmark": "ring", **json.loads(lines[0])}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fes-bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -165,7 +206,21 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
     g.add_argument("--executor", metavar="{events,single_threaded}",
                    help="the nodes' rclpy executor, passed to fes-launch --executor (default: fes-launch's)")
+    r = sub.add_parser("ring", help="the transport alone: N processes forwarding one message in a ring")
+    r.add_argument("--processes", type=_ring_processes, default=4, help="processes in the ring (>= 2; default 4)")
+    r.add_argument("--laps", type=positive_int, default=2000, help="laps timed (default 2000)")
+    r.add_argument("--clock", action="store_true",
+                   help="members on sim time, /clock published every lap (as the graph in lockstep)")
+    r.add_argument("--executor", choices=("events", "single_threaded"), default=None,
+                   help="the members' rclpy executor (default: $FES_EXECUTOR, else events)")
     args = ap.parse_args(argv)
+    if args.which == "ring":
+        try:
+            print(json.dumps(bench_ring(args.processes, args.laps, args.executor, args.clock)))
+        except RuntimeError as exc:
+            print(f"fes-bench: error: {exc}", file=sys.stderr)
+            return 1
+        return 0
     if args.which == "study":
         if args.scheduler is not None and args.workers is not None:
             ap.error("--workers sizes the local cluster; an existing --scheduler brings its own workers")
@@ -185,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(result, indent=2))
         else:
             print(f"plant: {result['simulated_s']:.2f} s simulated in {result['wall_s']:.3f} s wall "
-                  f"-> real-time factor {result['realtime_factor']:.0f}")
+                  f"-> real-time factor {result['realtime_factor']:.0f}; one right-hand side "
+                  f"{result['rhs_us']:.2f} us (alone: {result['rhs_only_realtime_factor']:.0f}x)")
         return 0
     result = bench_loop(args.strategy, args.duration, args.rate_hz, args.python)
     if args.json:

@@ -94,3 +94,26 @@ def test_bench_loop_reports_rates_and_controller_times(capsys):
     assert result["realtime_factor"] > 0
     c = result["controller_us"]
     assert set(c) == {"mean", "p50", "p99"} and 0 < c["p50"] <= c["p99"]
+
+
+def test_bench_plant_reports_the_run_and_one_right_hand_side(capsys):
+    """`fes-bench plant`: the run's rate and what one right-hand side costs (no speed asserted:
+    the figures must belong together)."""
+    assert bench.main(["plant", "--duration", "0.1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["ticks"] == 10 and r["simulated_s"] == pytest.approx(0.1) and r["internal_step_s"] == 0.001
+    assert r["realtime_factor"] == pytest.approx(r["simulated_s"] / r["wall_s"])
+    assert r["rhs_us"] > 0
+    assert r["rhs_only_realtime_factor"] == pytest.approx(1.0 / (4000.0 * r["rhs_us"] * 1e-6))
+
+
+def test_rhs_seconds_leaves_the_plant_as_it_was():
+    from fes_plant_node.plant import Plant
+
+    plant = Plant()
+    plant.step(np.full(5, 200.0), np.full(5, 30.0), ShoulderLoad(0.0, 100.0, 0.0), 0.05)
+    before, out = plant.state, plant.output()
+    assert plant.rhs_seconds(100) > 0
+    assert np.array_equal(plant.state, before) and np.array_equal(plant.output().aux, out.aux)
+    with pytest.raises(ValueError, match="n must be >= 1"):
+        plant.rhs_seconds(0)
