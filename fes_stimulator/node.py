@@ -113,7 +113,7 @@ class StimulatorDriverNode(LifecycleNode):
         self.driver = build_driver(self.params, self._publish_applied, node_name)
         self._applied_pub = None
         self._drv_subs: list = []
-        self._drv_timers: list = []
+        self._watchdog_timer = None
         self._last_level: tuple[int, str] | None = None
         self.configure_error = ""
         self._diag_pub = self.publish_counts.counted(self, self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
@@ -159,7 +159,9 @@ class StimulatorDriverNode(LifecycleNode):
             self.create_subscription(convert.JointState, T.STIM_COMMAND, self._on_command, qos_for(T.STIM_COMMAND)),
             self.create_subscription(convert.Bool, T.ESTOP, self._on_estop, qos_for(T.ESTOP)),
         ]
-        self._drv_timers = [self.create_timer(self.driver.gate.watchdog_s / 5.0, self._on_tick)]
+        # the watchdog's checks (and a ramp's steps): restarted by every accepted command, so the
+        # fifth check after the last one falls on the watchdog's deadline (_on_command)
+        self._watchdog_timer = self.create_timer(self.driver.gate.watchdog_s / 5.0, self._on_tick)
         return super().on_configure(state)
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -183,11 +185,11 @@ class StimulatorDriverNode(LifecycleNode):
     def _release(self) -> None:
         for s in self._drv_subs:
             self.destroy_subscription(s)
-        for t in self._drv_timers:
-            self.destroy_timer(t)
+        if self._watchdog_timer is not None:
+            self.destroy_timer(self._watchdog_timer)
         if self._applied_pub is not None:
             self.destroy_lifecycle_publisher(self._applied_pub._pub)   # the CountingPublisher's
-        self._drv_subs, self._drv_timers, self._applied_pub = [], [], None
+        self._drv_subs, self._watchdog_timer, self._applied_pub = [], None, None
 
     def final_state(self) -> dict:
         """The exit record's final state: the driver's health values."""
@@ -201,7 +203,9 @@ class StimulatorDriverNode(LifecycleNode):
 
     # -- callbacks (one line each) ----------------------------------------------------------
     def _on_command(self, msg) -> None:
-        self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns(), convert.auth_tag(msg))
+        fed = self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns(), convert.auth_tag(msg))
+        if fed is not None and fed.accepted:
+            self._watchdog_timer.reset()
 
     def _on_estop(self, msg) -> None:
         self.driver.on_estop(convert.estop_from_msg(msg), self._now_ns())

@@ -248,6 +248,40 @@ def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
         probe.close()
 
 
+def test_watchdog_trips_on_its_deadline_not_a_timer_period_later(ros_domain, rclpy_context):
+    """The driver's 20-ms watchdog timer restarts with every accepted command, so it trips at
+    the command + watchdog_s of the driver's clock.  On sim time, stepped by 1 ms from a command
+    at 1.005 s (off the timer's 20-ms grid from its start): the trip's output (the ramp's start,
+    at the deadline) is stamped 1.105 s, not 1.120 s as when the timer kept its own phase, and
+    the (instant) ramp's zero follows one timer period later."""
+    proc = start_driver(ros_domain, "use_sim_time:=true", "watchdog_s:=0.1", *INSTANT)
+    probe = Probe(rclpy_context, ros_domain.key)
+    t_cmd = 1_005 * MS
+    try:
+        probe.wait_connected(proc)
+        assert probe.spin_until(lambda: probe.node.count_subscribers(T.CLOCK) > 0, 3.0, proc)
+        for t in (995 * MS, t_cmd):                   # the first command consumes the start ramp
+            probe.clock_pub.publish(c.clock_msg(t))
+            probe.sim_ns = t
+            probe.spin_until(lambda: False, 0.1)
+            probe.send(good(0).with_stamp(t))
+            assert probe.spin_until(lambda: probe.applied_with_stamp(t), 3.0, proc), proc.output()
+        assert not c.stim_command_from_msg(probe.applied_with_stamp(t_cmd)[-1]).is_zero()
+        late = lambda: [c.stim_command_from_msg(m) for m in probe.applied  # noqa: E731
+                        if c.time_to_ns(m.header.stamp) > t_cmd]
+        for ms in range(1, 150):
+            probe.clock_pub.publish(c.clock_msg(t_cmd + ms * MS))
+            probe.spin_until(lambda: any(o.is_zero() for o in late()), 0.02)
+            if any(o.is_zero() for o in late()):
+                break
+        out = late()
+        assert out and out[-1].is_zero(), proc.output()
+        assert t_cmd + 100 * MS <= out[0].stamp_ns <= t_cmd + 102 * MS, [o.stamp_ns for o in out]
+        assert out[-1].stamp_ns <= out[0].stamp_ns + 22 * MS
+    finally:
+        probe.close()
+
+
 @pytest.mark.parametrize("param, needle", [
     ("watchdog_s:=-1.0", "watchdog_s"),
     ("current_max_ma:=200.0", "current_max_ma"),
