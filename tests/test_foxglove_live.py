@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from rclpy.serialization import deserialize_message
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from fes_launch.processes import script_argv
@@ -69,6 +69,9 @@ def _receive(port: int, n_each: int, timeout_s: float) -> tuple[dict, dict[str, 
                 frame = ws.recv(timeout=left)
             except TimeoutError:
                 continue
+            except ConnectionClosed:
+                pytest.fail(f"the server closed first: advertised {sorted(channels)}, "
+                            f"got { {t: len(v) for t, v in got.items()} }")
             if isinstance(frame, str):
                 op = json.loads(frame)
                 if op["op"] == "serverInfo":
@@ -108,7 +111,9 @@ def _receive(port: int, n_each: int, timeout_s: float) -> tuple[dict, dict[str, 
 
 def test_launch_foxglove_serves_joint_states_and_markers(launch, tmp_path):
     run_dir = tmp_path / "run"
-    proc = launch("--mode", "lockstep", "--strategy", "none", "--duration", "2", "--foxglove", "0", "--hang-timeout", "10",
+    # 6 s of lockstep: /diagnostics (each node once per second of wall time) must reach 20 before
+    # the run ends and the server with it (2 s ran 1.1 s wall and sent fewer once)
+    proc = launch("--mode", "lockstep", "--strategy", "none", "--duration", "6", "--foxglove", "0", "--hang-timeout", "10",
                   "--log-dir", str(run_dir))
     assert re.search(r"started foxglove \(pid \d+\)", proc.output()) or proc.running()
     log = run_dir / "foxglove.log"
