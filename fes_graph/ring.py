@@ -70,6 +70,7 @@ class RingMember(Node):
         self.lap_ns: list[int] = []
         self.done = None                                 # member 0: a Future set after the last lap
         self._lap_start = 0
+        self._cpu_start = 0.0
         self.cpu_s = 0.0                                 # member 0: process CPU over the laps [s]
         self._clock_pub = self.create_publisher(convert.Clock, T.CLOCK, CLOCK_QOS) if clock and index == 0 else None
         self._pub = self.create_publisher(Header, RING_TOPIC.format((index + 1) % processes), TICK_QOS)
@@ -88,7 +89,7 @@ class RingMember(Node):
         elif self._probe is not None:                   # the first probe back: the ring is closed
             self.destroy_timer(self._probe)
             self._probe = None
-            self.cpu_s = -time.process_time()
+            self._cpu_start = time.process_time()
             self._send_lap()
 
     def _send_lap(self) -> None:
@@ -102,7 +103,7 @@ class RingMember(Node):
         if len(self.lap_ns) < self.laps:
             self._send_lap()
         else:
-            self.cpu_s += time.process_time()
+            self.cpu_s = time.process_time() - self._cpu_start
             if self.done is not None:
                 self.done.set_result(None)
 

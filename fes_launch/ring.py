@@ -1,9 +1,10 @@
 """``python -m fes_launch.ring``: start a ring of ``fes_graph.ring`` members, each its own process
-on one isolated ROS domain, and print member 0's JSON line (what ``fes-bench ring`` reports).
+on one isolated ROS domain, and print member 0's JSON line (``fes-bench ring`` runs this).
 
 The domain is leased (``DomainLease``) unless ``--domain-id`` gives one; discovery is localhost
 only; every member is stopped by its own process group at the end, also after a failure.  The
-JSON line adds ``executor`` and ``member_pids`` (all stopped when it is printed).  Exit 0, 1 when
+JSON line adds ``benchmark`` ("ring"), ``executor``, ``clock`` and ``member_pids`` (all stopped
+when it is printed).  Exit 0, 1 when
 the ring did not complete (member 0's error), 2 for bad options.
 """
 from __future__ import annotations
@@ -18,8 +19,8 @@ from fes_launch.processes import DomainLease, ProcessGroup, python_module_argv, 
 
 def run_ring(processes: int, laps: int, executor: str | None = None, domain_id: int | None = None,
              timeout_s: float = 60.0, clock: bool = False) -> dict:
-    """Run the ring (clock: on sim time, /clock every lap); member 0's report plus executor,
-    clock and member_pids.  RuntimeError with member 0's last output if it failed."""
+    """Run the ring (clock: on sim time, /clock every lap); member 0's report plus benchmark,
+    executor, clock and member_pids.  RuntimeError with member 0's last output if it failed."""
     chosen = executor_name(executor)
     lease = DomainLease() if domain_id is None else None
     domain = domain_id if lease is None else lease.domain_id
@@ -45,7 +46,7 @@ def run_ring(processes: int, laps: int, executor: str | None = None, domain_id: 
     if code != 0 or len(lines) != 1:
         tail = "\n".join(output.strip().splitlines()[-6:])
         raise RuntimeError(f"ring member 0 exited with code {code}:\n{tail}")
-    return {**json.loads(lines[0]), "executor": chosen, "clock": clock, "member_pids": pids}
+    return {"benchmark": "ring", **json.loads(lines[0]), "executor": chosen, "clock": clock, "member_pids": pids}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -168,17 +168,12 @@ def _ring_processes(text: str) -> int:
     return n
 
 
-def bench_ring(processes: int, laps: int, executor: str | None, clock: bool = False) -> dict:
-    """`python -m fes_launch.ring` (executor None: $FES_EXECUTOR, else events); RuntimeError with
-    its last output lines if it failed."""
+def bench_ring(processes: int, laps: int, executor: str | None, clock: bool = False) -> int:
+    """`python -m fes_launch.ring` (executor None: $FES_EXECUTOR, else events), its JSON line or
+    error on this process's stdout / stderr; returns its exit code."""
     argv = [sys.executable, "-m", "fes_launch.ring", "--processes", str(processes), "--laps", str(laps),
             *(["--executor", executor] if executor else []), *(["--clock"] if clock else [])]
-    proc = subprocess.run(argv, capture_output=True, text=True)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    if proc.returncode != 0 or len(lines) != 1:
-        tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-8:])
-        raise RuntimeError(f"fes_launch.ring exited with code {proc.returncode}:\n{tail}")
-    return {"benchmark": "ring", **json.loads(lines[0])}
+    return subprocess.run(argv).returncode
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,12 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="the members' rclpy executor (default: $FES_EXECUTOR, else events)")
     args = ap.parse_args(argv)
     if args.which == "ring":
-        try:
-            print(json.dumps(bench_ring(args.processes, args.laps, args.executor, args.clock)))
-        except RuntimeError as exc:
-            print(f"fes-bench: error: {exc}", file=sys.stderr)
-            return 1
-        return 0
+        return bench_ring(args.processes, args.laps, args.executor, args.clock)
     if args.which == "study":
         if args.scheduler is not None and args.workers is not None:
             ap.error("--workers sizes the local cluster; an existing --scheduler brings its own workers")

@@ -128,12 +128,13 @@ class StimulatorDriverNode(LifecycleNode):
         return self.get_clock().now().nanoseconds
 
     def _publish_applied(self, cmd: StimulationCommand) -> None:
+        now = self._now_ns()                # one clock read per output: the tag and the health
         if self._applied_pub is not None:
-            self._applied_pub.publish(convert.stim_command_msg(cmd, self.driver.applied_tag(cmd, self._now_ns())))
-        self._diagnostics_on_change()
+            self._applied_pub.publish(convert.stim_command_msg(cmd, self.driver.applied_tag(cmd, now)))
+        self._diagnostics_on_change(now)
 
-    def _diagnostics_on_change(self) -> None:
-        h = self.driver.health(self._now_ns())
+    def _diagnostics_on_change(self, now_ns: int) -> None:
+        h = self.driver.health(now_ns)
         key = (h.level, h.message.split(":", 1)[0])
         if key != self._last_level:
             self._last_level = key
