@@ -24,11 +24,15 @@ so a SIGKILL loses at most ~0.2 s of data (the open chunk), plus what was still 
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 import io
 import os
+from pathlib import Path
+import shutil
+import tempfile
 import time
 from importlib.metadata import PackageNotFoundError, version
-from typing import Iterable, Mapping
+from typing import Iterable, Iterator, Mapping
 
 from mcap.writer import CompressionType, Writer
 
@@ -125,6 +129,22 @@ def qos_profiles_yaml(profiles: Iterable[Mapping]) -> str:
             else:
                 lines.append(f"{prefix}{key}: {value}")
     return "\n".join(lines)
+
+
+@contextmanager
+def replacing(path: str | os.PathLike) -> Iterator[Path]:
+    """A path to write a bag to that ends as ``path`` only when the block completes.
+
+    The file is written under its final name in a fresh folder beside ``path`` and moved onto
+    ``path`` at the end, so its rosbag2 metadata (``relative_file_paths``) names the file it ends
+    as; on an error ``path`` is left untouched and the folder removed."""
+    final = Path(path)
+    folder = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        yield folder / final.name
+        os.replace(folder / final.name, final)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 class _UnbufferedSink:

@@ -29,6 +29,7 @@ from fes_controller_node.inverse import InverseModel, InverseParams
 from fes_controller_node.kernels import CompiledInverse
 from fes_controller_node.strategy import H_CHOICES, Measurement, Stimulation
 from fes_plant_node.params import PlantParams
+from fes_plant_node.segments import point
 
 
 class _InverseStrategy:
@@ -105,7 +106,7 @@ class Pdmr(_InverseStrategy):
             return stim
         seg = self.model.segments
         th = m.theta_rad
-        hip_y = float(np.dot(seg.lengths[:2], np.cos(th[:2])))
+        hip_y = point(th, seg.lengths, 2)[1]
         self.standing = self.standing or (self.hold_when_standing and hip_y >= self.standing_hip_y_m)
         om = np.zeros(3) if self.standing else m.theta_dot_rad_s
         phid = (0.0, 0.0, 0.0) if self.standing else m.joint_rate_rad_s

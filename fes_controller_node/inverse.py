@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from fes_controller_node.lp import distribute_moments
+from fes_controller_node.small_linalg import calcium_update, matvec, matvec_t
 from fes_plant_node import layout as L, solution_cache
 from fes_plant_node.dynamics import exp_sin_terms
 from fes_msgs_py.channels import N_CHANNELS
@@ -35,7 +36,7 @@ from fes_plant_node.muscle import frequency_activation, moment_arm, muscle_force
 from fes_plant_node.params import GROUP_CHANNEL, PlantParams
 from fes_plant_node.passive import elastic_moments, viscous_moments
 from fes_plant_node.seat import seat_force
-from fes_plant_node.segments import bias_and_gravity, inertia_coefficients, mass_matrix
+from fes_plant_node.segments import bias_and_gravity, inertia_coefficients, mass_matrix, point
 
 #: T^T of phi = T theta (fes_msgs_py/joints.py): generalised forces Q = T^T M.
 T_MATRIX = np.array([[-1.0, 0.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, -1.0]])
@@ -87,9 +88,8 @@ class SegmentModel:
     def seat(self, th: np.ndarray, om: np.ndarray) -> np.ndarray:
         """Seat force on the hip (x, y) [N] at the measured state, anchor under the hip."""
         jac = self.jacobian(th, 2)
-        xh = float(np.dot(self.lengths[:2], np.sin(th[:2])))
-        yh = float(np.dot(self.lengths[:2], np.cos(th[:2])))
-        vx, vy = jac @ om
+        xh, yh = point(th, self.lengths, 2)
+        vx, vy = matvec(jac, om)
         fx, fy = seat_force(xh, yh, vx, vy, xh, self.pv)[:2]
         return np.array([fx, fy])
 
@@ -97,10 +97,10 @@ class SegmentModel:
         """(joint moments [N m] that give thdd without arm loads, seat force [N])."""
         mm = np.zeros((3, 3))
         mass_matrix(th, self.a, mm)
-        bias = np.array(bias_and_gravity(tuple(np.sin(th)), tuple(np.cos(th)), tuple(om), self.a, self.b,
+        bias = np.array(bias_and_gravity(tuple(math.sin(t) for t in th), tuple(math.cos(t) for t in th), tuple(om), self.a, self.b,
                                          self.pv[L.P_G]))
         f_seat = self.seat(th, om)
-        q = mm @ thdd - bias - self.jacobian(th, 2).T @ f_seat
+        q = matvec(mm, thdd) - bias - matvec_t(self.jacobian(th, 2), f_seat)
         return joint_moments_from_generalised(q), f_seat
 
     def ground_reaction(self, th: np.ndarray, om: np.ndarray, thdd: np.ndarray, f_seat: np.ndarray) -> np.ndarray:
@@ -127,7 +127,7 @@ class SegmentModel:
 
     def shoulder_equivalent_moments(self, th: np.ndarray, fx: float, fy: float, m_sh: float) -> np.ndarray:
         """Joint moments [N m] equivalent to the shoulder load (balancing-moment calculator)."""
-        q = self.jacobian(th, 3).T @ np.array([fx, fy]) + np.array([0.0, 0.0, m_sh])
+        q = matvec_t(self.jacobian(th, 3), np.array([fx, fy])) + np.array([0.0, 0.0, m_sh])
         return joint_moments_from_generalised(q)
 
 
@@ -193,7 +193,7 @@ class CalciumInverse:
         y1d = (a_desired - y1) / self.tl
         y2dd = (y1d - y2d) / self.tl
         u = y2 + 2 * self.t_ca * y2d + self.t_ca ** 2 * y2dd
-        self.state = self.ad @ self.state + np.outer(self.bd, a_desired)
+        calcium_update(self.ad, self.bd, self.state, np.asarray(a_desired, dtype=float))
         return u
 
 

@@ -17,8 +17,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from fes_plant_node.jit import njit
 
+from fes_controller_node.small_linalg import calcium_update, matvec, matvec_t
 from fes_controller_node.lp import FEAS_RTOL, _check, _solve_core, distribute_moments
 from fes_controller_node.strategy import Stimulation
 from fes_plant_node import layout as L
@@ -78,7 +79,7 @@ def seat_reaction(th, om, lengths, pv, jac):
     jac: 2 x 3 workspace, left holding the hip Jacobian."""
     xh, yh = point(th, lengths, 2)
     jacobian(th, lengths, 2, jac)
-    v = jac @ om                     # BLAS, as the oracle's numpy (same rounding)
+    v = matvec(jac, om)
     fx, fy = seat_force(xh, yh, v[0], v[1], xh, pv)[:2]
     return fx, fy
 
@@ -93,7 +94,7 @@ def computed_torque(th, om, thdd, a_co, b_co, lengths, pv, mm, jac):
     cs = (math.cos(th[0]), math.cos(th[1]), math.cos(th[2]))
     bias = bias_and_gravity(sn, cs, om, a_co, b_co, pv[L.P_G])
     fx, fy = seat_reaction(th, om, lengths, pv, jac)
-    q = mm @ thdd - np.array(bias) - jac.T @ np.array([fx, fy])
+    q = matvec(mm, thdd) - np.array(bias) - matvec_t(jac, np.array([fx, fy]))
     return joint_from_generalised(q[0], q[1], q[2]), fx, fy
 
 
@@ -167,7 +168,7 @@ def calcium_step(a_desired, t_ca, ad, bd, tl: float, state, u) -> None:
         y2dd = (y1d - y2d) / tl
         tc = t_ca[c]
         u[c] = y2 + 2.0 * tc * y2d + tc * tc * y2dd
-    state[:, :] = ad @ state + np.outer(bd, a_desired)      # BLAS, as the oracle's numpy
+    calcium_update(ad, bd, state, a_desired)
 
 
 @njit(cache=True, error_model="numpy")
@@ -234,7 +235,7 @@ def chrelms_tick(phi, phid, load, integrate: bool, gain_dt: float, loop_gain: fl
     th = segment_angles(phi)
     om = segment_angles(phid)
     jacobian(th, lengths, 3, jac)
-    q = jac.T @ load[:2]
+    q = matvec_t(jac, load[:2])
     deficit = joint_from_generalised(q[0], q[1], q[2] + load[2])
     wanted = np.empty(3)
     for j in range(3):

@@ -54,7 +54,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba
+from fes_plant_node.jit import njit
 import numpy as np
 
 from fes_msgs_py.channels import CHANNELS
@@ -100,7 +100,7 @@ class LPResult(NamedTuple):
     iterations: int
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _refactor(Mat, basis, upper, nonbasic_at_upper, bs, m, ntot, T, xb_out):
     """T = B^-1 Mat, xb = B^-1 (bs - sum_{j at upper} Mat_j U_j).  Returns False if singular."""
     # augmented [B | I] Gauss-Jordan, partial pivoting (fixed, deterministic order)
@@ -150,7 +150,7 @@ def _refactor(Mat, basis, upper, nonbasic_at_upper, bs, m, ntot, T, xb_out):
     return True
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _solve_core(A, b, u, c, w, feas_rtol):
     """Lexicographic bounded simplex; see module docstring.
 
@@ -399,7 +399,7 @@ def _solve_core(A, b, u, c, w, feas_rtol):
     return a_out, resid, feasible, violation, total, status, iters
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _check(A, b, u, c, w):
     """First offending entry: (code, flat index) with code 0 ok, 1 A, 2 b, 3 u, 4 c, 5 w."""
     for j in range(A.shape[0]):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from fes_plant_node.jit import njit
 
 from .layout import (AUX_A, AUX_AFAT, AUX_ANCHOR, AUX_CONTACT, AUX_COP, AUX_F, AUX_GRF,
                      AUX_LEN, AUX_MACT, AUX_MELA, AUX_MVIS, AUX_PEN, AUX_ROLL_OK, AUX_SEAT,

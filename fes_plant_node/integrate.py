@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from fes_plant_node.jit import njit
 
 from .dynamics import channel_drive, ground_reaction, rhs
 from .layout import N_STATE, OM

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from fes_plant_node.jit import njit
 
 from .layout import (M_C, M_EPS, M_FITMIN, M_FMAX, M_LOPT, M_TFAT, M_VM, MA_HOLD, MA_SPANS, P_ALPHA, P_BETA,
                      P_DSAT, P_DTHR, P_KSAT, P_KTHR, P_RC1, P_RC2, P_SF, P_TREC)

@@ -22,6 +22,7 @@ def load_cpu_target_without_blas_probe() -> bool:
     already loaded, or scipy's BLAS already imported, so the probe costs nothing)."""
     if "numba.np.arraymath" in sys.modules or _BLAS_MODULE in sys.modules:
         return False
+    import fes_plant_node.jit  # noqa: F401  (the fixed CPU target first: jit.py)
     from numba.core.registry import cpu_target
 
     sys.modules[_BLAS_MODULE] = None        # type: ignore[assignment]  # `import` raises ImportError

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from fes_plant_node.jit import njit
 
 from .layout import P_ELA, P_KA, P_KH, P_KK
 

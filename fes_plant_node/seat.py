@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from fes_plant_node.jit import njit
 import numpy as np
 
 from .layout import (P_SEAT_C, P_SEAT_CG, P_SEAT_EXP, P_SEAT_KX, P_SEAT_KY, P_SEAT_MU,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from fes_plant_node.jit import njit
 
 from .layout import (P_D1, P_D2, P_D3, P_I1, P_I2, P_I3, P_L1, P_L2, P_LSH, P_M1, P_M2,
                      P_M3)

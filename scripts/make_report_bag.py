@@ -153,7 +153,7 @@ def write_bag(path: Path, strategy: str = STRATEGY, duration_s: float = DURATION
               rate_hz: float = RATE_HZ) -> dict:
     """Simulate, capture, write the bag at path; returns the in-process metrics."""
     from bags.recorder import qos_to_dict, stamp_ns_from_cdr
-    from bags.writer import BagWriter
+    from bags.writer import BagWriter, replacing
     from fes_msgs_py.qos import qos_for
     from fes_msgs_py.topics import GRAPH_TOPICS
     from fes_sim.cli import json_safe
@@ -171,26 +171,25 @@ def write_bag(path: Path, strategy: str = STRATEGY, duration_s: float = DURATION
                   "as the node graph publishes it", "seed": "0",
                   "generator": "scripts/make_report_bag.py",
                   "patient": json.dumps(resolve_patient("paper").as_dict(), sort_keys=True)}
-    tmp = path.with_suffix(".tmp")
-    w = BagWriter(tmp, library=LIBRARY, max_chunk_interval_s=None, compression="lz4",
-                  chunk_size=64 * 1024)
-    for t in TOPICS:
-        w.add_topic(t, GRAPH_TOPICS[t.lstrip("/") if t != "/clock" else t],
-                    [qos_to_dict(qos_for(t.lstrip("/") if t != "/clock" else t))])
-    w.add_metadata("run_config", run_config)
-    w.add_attachment("inprocess_metrics.json",
-                     json.dumps(json_safe(metrics), indent=1, sort_keys=True).encode(),
-                     "application/json", log_time_ns=0, create_time_ns=0)
-    for k, msgs in enumerate(cdr):
-        t_ns = tick_ns(k, rate_hz)
+    with replacing(path) as tmp:
+        w = BagWriter(tmp, library=LIBRARY, max_chunk_interval_s=None, compression="lz4",
+                      chunk_size=64 * 1024)
         for t in TOPICS:
-            data = msgs[t]
-            stamp = stamp_ns_from_cdr(data)
-            if stamp != t_ns:
-                raise RuntimeError(f"{t} tick {k}: stamp {stamp} != {t_ns} (order changed?)")
-            w.write(t, data, log_time_ns=t_ns, publish_time_ns=t_ns)
-    w.close()
-    os.replace(tmp, path)
+            w.add_topic(t, GRAPH_TOPICS[t.lstrip("/") if t != "/clock" else t],
+                        [qos_to_dict(qos_for(t.lstrip("/") if t != "/clock" else t))])
+        w.add_metadata("run_config", run_config)
+        w.add_attachment("inprocess_metrics.json",
+                         json.dumps(json_safe(metrics), indent=1, sort_keys=True).encode(),
+                         "application/json", log_time_ns=0, create_time_ns=0)
+        for k, msgs in enumerate(cdr):
+            t_ns = tick_ns(k, rate_hz)
+            for t in TOPICS:
+                data = msgs[t]
+                stamp = stamp_ns_from_cdr(data)
+                if stamp != t_ns:
+                    raise RuntimeError(f"{t} tick {k}: stamp {stamp} != {t_ns} (order changed?)")
+                w.write(t, data, log_time_ns=t_ns, publish_time_ns=t_ns)
+        w.close()
     return metrics
 
 

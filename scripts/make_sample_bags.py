@@ -126,29 +126,28 @@ def capture_cdr(timeout_s: float = 20.0) -> dict[str, list[bytes]]:
 
 def write_sample(out_dir: Path) -> Path:
     from bags.recorder import stamp_ns_from_cdr
-    from bags.writer import BagWriter, default_qos_dict
+    from bags.writer import BagWriter, replacing, default_qos_dict
 
     cdr = capture_cdr()
     path = out_dir / SAMPLE_NAME
-    tmp = path.with_suffix(".tmp")
     qos = default_qos_dict()
     qos.update(liveliness="automatic")
-    w = BagWriter(tmp, library=LIBRARY, max_chunk_interval_s=None, chunk_size=16 * 1024)
-    for t, type_name in TOPICS.items():
-        w.add_topic(t, type_name, [dict(qos, depth=1) if t == "/clock" else qos])
-    w.add_metadata("run_config", RUN_CONFIG)
-    w.add_attachment("run_config.json", json.dumps(RUN_CONFIG, sort_keys=True).encode(),
-                     "application/json", log_time_ns=T0_NS, create_time_ns=T0_NS)
-    for k in range(TICKS):
-        t_ns = T0_NS + k * PERIOD_NS
-        for t in TOPICS:
-            data = cdr[t][k]
-            stamp = stamp_ns_from_cdr(data)
-            if stamp != t_ns:
-                raise RuntimeError(f"{t} tick {k}: stamp {stamp} != {t_ns} (order changed?)")
-            w.write(t, data, log_time_ns=t_ns, publish_time_ns=stamp)
-    w.close()
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        w = BagWriter(tmp, library=LIBRARY, max_chunk_interval_s=None, chunk_size=16 * 1024)
+        for t, type_name in TOPICS.items():
+            w.add_topic(t, type_name, [dict(qos, depth=1) if t == "/clock" else qos])
+        w.add_metadata("run_config", RUN_CONFIG)
+        w.add_attachment("run_config.json", json.dumps(RUN_CONFIG, sort_keys=True).encode(),
+                         "application/json", log_time_ns=T0_NS, create_time_ns=T0_NS)
+        for k in range(TICKS):
+            t_ns = T0_NS + k * PERIOD_NS
+            for t in TOPICS:
+                data = cdr[t][k]
+                stamp = stamp_ns_from_cdr(data)
+                if stamp != t_ns:
+                    raise RuntimeError(f"{t} tick {k}: stamp {stamp} != {t_ns} (order changed?)")
+                w.write(t, data, log_time_ns=t_ns, publish_time_ns=stamp)
+        w.close()
     return path
 
 

@@ -249,7 +249,8 @@ def test_bag_info_shows_the_run_configuration():
     assert s["complete"] and s["metadata"]["run_config"]["strategy"] == "pdmr"
     counts = {t["topic"]: t["count"] for t in s["topics"]}
     assert all(counts[t] == 150 for t in TICK_TOPICS + ("/clock",)), counts
-    assert counts["/plant/stick_figure"] == 150     # recorded before stick_figure_period_s: every tick
+    # tick 0 and the first tick of every stick_figure_period_s (40 ms): ticks 0, 4, ..., 148
+    assert counts["/plant/stick_figure"] == len(range(0, 150, STICK_FIGURE_PERIOD_NS // 10_000_000))
 
 
 def test_recorder_ready_when_matched_arguments():

@@ -20,14 +20,20 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 from bags import report  # noqa: E402
 from bags.reader import open_bag  # noqa: E402
 from bags.writer import BagWriter  # noqa: E402
+from reproducible_run import NON_FMA_TOLERANCE_RAD, host_has_fma  # noqa: E402
 
 GOLDEN = ROOT / "tests" / "data" / "report_open_loop_50hz_3s.mcap"
 REGENERATE = "regenerate the bag with `python scripts/make_report_bag.py` if the models changed"
+#: The bag's arrays are the same bytes as a fresh run on every x86-64 CPU with FMA (the project's
+#: machines, docs/REPRODUCIBILITY.md); without FMA glibc's libm rounds some last bits otherwise, so
+#: the comparison there is relative, within what tests/test_reproducible.py measures and bounds.
+RTOL_ELSEWHERE = 0.0 if host_has_fma() else NON_FMA_TOLERANCE_RAD
 
 
 def _generator():
@@ -128,7 +134,7 @@ def test_bag_arrays_equal_a_fresh_inprocess_run_of_the_same_config(golden_run):
                       ("shoulder_moment_nm", 0.0), ("applied_pulse_width_us", 0.0),
                       ("commanded_pulse_width_us", 0.0)):
         g, w = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
-        assert np.allclose(g, w, rtol=0, atol=tol), f"{name} differs by {np.max(np.abs(g - w))}. {REGENERATE}"
+        assert np.allclose(g, w, rtol=RTOL_ELSEWHERE, atol=tol), f"{name} differs by {np.max(np.abs(g - w))}. {REGENERATE}"
     assert np.array_equal(got.cop_ok, want.cop_ok)
     assert np.allclose(got.cop_x_m, want.cop_x_m, rtol=1e-12, atol=1e-12, equal_nan=True)
     m_bag = compute_metrics(got, "open_loop")
