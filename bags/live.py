@@ -26,11 +26,11 @@ import signal
 import sys
 
 from fes_graph.cli import split_ros_args
-from fes_sim.argtypes import FOXGLOVE_PORT, port_number
+from fes_sim.argtypes import FOXGLOVE_HOST, FOXGLOVE_PORT, port_number
 
 from . import msgdefs
 
-DEFAULT_HOST = "127.0.0.1"
+DEFAULT_HOST = FOXGLOVE_HOST
 PROG = "fes-foxglove"
 
 

@@ -65,7 +65,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable
 
-from fes_sim.argtypes import FOXGLOVE_PORT, port_number, positive_float
+from fes_sim.argtypes import FOXGLOVE_HOST, FOXGLOVE_PORT, port_free, port_number, positive_float
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
 from fes_graph.run_records import RUN_DIR_ENV, exit_record_name, read_record
@@ -248,6 +248,10 @@ class Launch:
                               f"periods), got {args.hang_timeout:g}", 2)
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
+        if args.foxglove:
+            why = port_free(FOXGLOVE_HOST, args.foxglove)
+            if why:
+                raise LaunchError(f"--foxglove {args.foxglove}: cannot listen on {FOXGLOVE_HOST}:{args.foxglove} ({why})", 2)
         from fes_plant_node.patients import resolve_patient
         try:
             self.patient = resolve_patient(args.patient)
@@ -408,12 +412,15 @@ class Launch:
         if a.record and "recorder" in self.procs:
             last = [ln for ln in self.procs["recorder"].output().splitlines() if ln.strip()][-1:]
             print(f"{PROG}: bag {a.record}" + (f" ({last[0].strip()})" if last else ""))
-            rec = recording_summary(self.run_dir, {k: _EXEC[k][0] for k in self.procs if k in NODES})
+            rec = recording_summary(self.run_dir, {k: _EXEC[k][0] for k in self.procs if _EXEC[k][2] is not None})
             if rec:
                 n_early = sum(rec["early"].values())
                 total = sum(rec["published"].values()) - n_early
-                early = (f" (and {sum(rec['recorded'].values()) - total} of the {n_early} they published "
+                early = (f" (and {sum(rec['early_recorded'].values())} of the {n_early} they published "
                          f"before discovery had matched them with the recorder)" if n_early else "")
+                if rec["outside_graph"]:
+                    print(f"{PROG}: the bag also holds, from publishers outside the graph: " + ", ".join(
+                        f"{t} {n}" for t, n in sorted(rec["outside_graph"].items())))
                 if not rec["lost"] and not rec["more_than_published"]:
                     print(f"{PROG}: the bag holds every one of the {total} messages the nodes "
                           f"published after discovery{early}")

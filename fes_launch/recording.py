@@ -87,7 +87,11 @@ def recording_summary(run_dir: Path, progs: dict[str, str]) -> dict:
     # a node's first messages go out before its writer had matched the recorder ("early"):
     # they may or may not be in the bag; every other message must be
     lost = {t: n - early.get(t, 0) - recorded.get(t, 0) for t, n in published.items()}
+    # of the early ones, those in the bag: what the topic's recording holds beyond the rest
+    early_recorded = {t: max(0, min(e, recorded.get(t, 0) - (published[t] - e))) for t, e in early.items() if e}
     return {"published": published, "early": early, "recorded": recorded, "published_by_node": by_node,
+            "early_recorded": early_recorded,
+            "outside_graph": {t: n for t, n in recorded.items() if n and t not in published},
             "lost": {t: n for t, n in lost.items() if n > 0},
             "more_than_published": {t: recorded.get(t, 0) - n for t, n in published.items()
                                     if recorded.get(t, 0) > n},

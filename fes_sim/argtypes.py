@@ -49,6 +49,8 @@ def positive_int(text: str) -> int:
 
 #: The Foxglove app's default WebSocket port (fes-foxglove, fes-launch / fes-replay --foxglove).
 FOXGLOVE_PORT = 8765
+#: Where the live view listens by default (loopback: other machines only when asked, --host).
+FOXGLOVE_HOST = "127.0.0.1"
 
 
 def port_number(text: str) -> int:
@@ -57,3 +59,18 @@ def port_number(text: str) -> int:
     if value > 65535:
         raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}")
     return value
+
+
+def port_free(host: str, port: int) -> str | None:
+    """None when a server can listen on host:port now, else why not (the OS's reason).
+
+    Checked before a run starts, so a taken port fails the run at once, not after the graph is
+    up; the port is released again at once (a server started later can still lose a race)."""
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            return exc.strerror or str(exc)
+    return None
+

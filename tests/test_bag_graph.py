@@ -337,3 +337,19 @@ def test_recording_gaps_name_what_keeps_the_recording_from_connecting(tmp_path):
                           {"plant", "arm_model"}) == ["arm_model: no subscriber report yet",
                                                       "plant /clock: 1 matched of 2: fes_recorder,x"]
     assert not recording_connected(tmp_path, diag, {"plant", "controller"})
+
+
+def test_recording_summary_counts_early_messages_per_topic_and_names_outside_publishers(tmp_path):
+    """The hardware recipe's summary said "(and 2631 of the 8 they published before discovery)":
+    the early messages in the bag are counted per topic, and a topic no graph node published (a
+    sensor driver's) is listed apart, never as recorded-more-than-published."""
+    from fes_graph.run_records import exit_record_name, write_record
+    from fes_launch.recording import RECORDER_PROG, recording_summary
+    write_record(exit_record_name("fes-controller-node"),
+                 {"published": {"/stimulation/command": 100}, "early": {"/stimulation/command": 8}}, tmp_path)
+    write_record(exit_record_name(RECORDER_PROG),
+                 {"recorded": {"/stimulation/command": 95, "/joint_states": 2631}}, tmp_path)
+    rec = recording_summary(tmp_path, {"controller": "fes-controller-node"})
+    assert rec["early_recorded"] == {"/stimulation/command": 3}     # 95 - (100 - 8)
+    assert rec["outside_graph"] == {"/joint_states": 2631}
+    assert rec["lost"] == {} and rec["more_than_published"] == {}

@@ -88,7 +88,9 @@ def test_record_sigint_no_loss_rosbags_decodes(ros_domain, rclpy_context, tmp_pa
         pj.publish(js)
         pw.publish(w)
         time.sleep(0.002)
-    _spin_until(ex, lambda: False, 0.5)        # let reliable delivery finish
+    from rclpy.duration import Duration
+    assert pj.wait_for_all_acked(Duration(seconds=30)) and pw.wait_for_all_acked(Duration(seconds=30)), \
+        "the recorder did not acknowledge every message"
     rc = proc.stop()
     assert rc == 0, proc.output()
     assert f"/joint_states: {n}" in proc.output() and f"/handle_wrench: {n}" in proc.output()
@@ -249,10 +251,8 @@ def test_record_replayed_bag_with_sim_time(ros_domain, rclpy_context, tmp_path):
     play = _replay(ros_domain, "--clock", "0", "--rate", "2",
                    "--topics", "joint_states", "handle_wrench")
     assert wait_for_output(play, "fes-replay: published", 15), play.output()
-    time.sleep(0.3)
-    assert play.stop() == 0
+    assert play.wait(30) == 0, play.output()     # it exits once the recorder acknowledged every message
     assert rec.stop() == 0, rec.output()
-    src = {m.topic: m for m in open_bag(SAMPLE).messages(["/joint_states"])}
     got = list(open_bag(out, strict=True).messages())
     js = [m for m in got if m.topic == "/joint_states"]
     assert len(js) == 100 and len([m for m in got if m.topic == "/handle_wrench"]) == 100
@@ -260,4 +260,3 @@ def test_record_replayed_bag_with_sim_time(ros_domain, rclpy_context, tmp_path):
                                                for k in range(100)]
     in_bag_time = [m for m in js if 99.9e9 <= m.log_time_ns <= 102e9]
     assert len(in_bag_time) >= 95, [m.log_time_ns for m in js][:10]
-    assert src  # sample read

@@ -34,8 +34,6 @@ def test_lockstep_graph_reproduces_in_process_runner(launch, tmp_path, strategy,
     from fes_plant_node.tick_log import read_plant_log
     from fes_sim.runner import RunConfig, run
 
-    if strategy == "pdmr":
-        pytest.importorskip("fes_controller_node.closed_loop")
     ticks, summary = tmp_path / "ticks.npz", tmp_path / "summary.json"
     proc = launch("--mode", "lockstep", "--strategy", strategy, "--duration", str(duration_s),
                   "--tick-log", str(ticks), "--summary-json", str(summary))

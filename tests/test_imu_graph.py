@@ -58,7 +58,10 @@ def test_lockstep_pdmr_on_estimated_states(launch, tmp_path):
     s = json.loads(summary.read_text())
     g = s["graph"]
     assert g["finished"] and g["ticks"] == 200 and g["deadline_misses"] == 0
-    assert s["recording"]["lost"] == {}, s["recording"]
+    rec = s["recording"]
+    assert rec["lost"] == {} and rec["more_than_published"] == {} and rec["outside_graph"] == {}, rec
+    assert "estimator" in rec["published_by_node"] and rec["published"]["/joint_states"] >= 200, rec
+    assert "recorded != published" not in out
     reader = open_bag(bag)
     topics = reader.topics
     ticks = {round(k * 1e9 / 100.0) for k in range(200)}

@@ -89,6 +89,21 @@ def test_bad_params_files_are_refused_before_anything_starts(launch, tmp_path):
         assert "Traceback" not in out
 
 
+def test_a_taken_foxglove_port_is_refused_before_anything_starts(launch):
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = launch(*QUICK, "--duration", "1", "--foxglove", str(port))
+        code = _wait(proc, 60.0)
+    out = proc.output()
+    assert code == 2, out
+    assert launched_children(out) == {} and "started" not in out
+    assert _errors(out) == [f"fes-launch: error: --foxglove {port}: cannot listen on 127.0.0.1:{port} "
+                            "(Address already in use)"], out
+
+
 def test_node_alone_refuses_an_undeclared_parameter(ros_domain, tmp_path):
     typo = _yaml(tmp_path, "typo.yaml", "stimulator_driver:\n  ros__parameters:\n    current_max_mA: 50\n")
     cases = [

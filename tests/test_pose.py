@@ -106,7 +106,6 @@ def test_hip_hold_is_continuous_in_moment_arm_and_length_at_the_edge():
         assert l_left == pytest.approx(l_right, abs=1e-10)
         # length derivative is minus the held moment arm below the edge (A8/A9)
         phi = np.array([0.0, 1.9, EDGE - 0.3])
-        es_int = tuple(exp_sin_integral(p) for p in phi)
         d = 1e-6
         up, dn = phi.copy(), phi.copy()
         up[2] += d
@@ -115,7 +114,6 @@ def test_hip_hold_is_continuous_in_moment_arm_and_length_at_the_edge():
         l_up = muscle_state(i, up, (0, 0, 0), es, tuple(exp_sin_integral(p) for p in up), MUS, MA)[0]
         l_dn = muscle_state(i, dn, (0, 0, 0), es, tuple(exp_sin_integral(p) for p in dn), MUS, MA)[0]
         assert (l_up - l_dn) / (2 * d) == pytest.approx(-moment_arm(MA, i, 2, EDGE, 0.0), abs=1e-8)
-        assert es_int  # (the knee's exp-sin integral is unaffected by the hip hold)
 
 
 def test_hip_extensors_keep_their_sign_where_the_polynomials_flip():

@@ -1,6 +1,8 @@
 """The study's variations and its claim logic (fes_sim/study.py)."""
 from __future__ import annotations
 
+import math
+
 import copy
 
 import numpy as np
@@ -39,7 +41,12 @@ def test_noisy_sensor_is_seeded_and_differentiates_noisy_angles():
     first = a(m)
     assert first == b(m) and first.joint_angle_rad != m.joint_angle_rad
     assert first.joint_rate_rad_s == (0.0, 0.0, 0.0)          # the true rates are never used
-    assert first.handle != m.handle and first.handle.force_y_n == pytest.approx(200.0, rel=0.6)
+    rng = np.random.default_rng(3)                              # the sensor's draws, in its order
+    angle_noise, load_noise = rng.normal(0.0, math.radians(NOISE_LEVELS[-1][0]), 3), rng.normal(0.0, NOISE_LEVELS[-1][1], 3)
+    np.testing.assert_array_equal(first.joint_angle_rad, np.add(m.joint_angle_rad, angle_noise))
+    assert (first.handle.force_x_n, first.handle.force_y_n, first.handle.moment_nm) == \
+        (10.0 * (1 + load_noise[0]), 200.0 * (1 + load_noise[1]), 5.0 * (1 + load_noise[2]))
+    assert first.handle.force_y_n != 200.0
     second = a(Measurement(0.01, m.joint_angle_rad, m.joint_rate_rad_s, m.handle))
     raw = (np.array(second.joint_angle_rad) - np.array(first.joint_angle_rad)) / 0.01
     alpha = np.exp(-2 * np.pi * RATE_FILTER_HZ * 0.01)
