@@ -144,7 +144,8 @@ class PlantNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._plant_poll = self.create_timer(0.02, self._on_poll, clock=steady)
         self._plant_tick_timer = None
-        self.diagnostics = DiagnosticsReporter(self, "plant", self._status, p["diagnostics_period_s"])
+        self.diagnostics = DiagnosticsReporter(self, "plant", self._status, p["diagnostics_period_s"],
+                                               stamp_ns=self._signing_clock_ns)
         self.get_logger().info(f"ready: mode={p['mode']} rate_hz={p['rate_hz']:g} "
                                f"duration_s={p['duration_s']:g}")
 
@@ -211,7 +212,8 @@ class PlantNode(Node):
                                                convert.auth_tag(msg), self._signing_clock_ns()))
 
     def _signing_clock_ns(self) -> int:
-        """The driver's clock as the plant sees it: plant time (lockstep), wall time (realtime)."""
+        """The graph's clock as the plant sees it: plant time (lockstep), wall time (realtime); the
+        driver's signing clock and the stamp of the plant's /diagnostics."""
         return self.loop.t_ns if self.loop.mode == "lockstep" else time.time_ns()
 
     def _after_input(self, ready: bool) -> None:

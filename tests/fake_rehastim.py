@@ -240,3 +240,26 @@ class FakeRehaStim2:
         self._stimulating = True
         self._record(channels, "update")
         return 0
+
+
+def main() -> int:
+    """Run the emulated device until Ctrl-C, for a driver started by hand (docs/HARDWARE.md):
+    prints its port, then at the end what reached the electrodes."""
+    import signal
+    device = FakeRehaStim2()
+    print(f"fake RehaStim 2 on {device.port} (Ctrl-C to stop)", flush=True)
+    try:
+        signal.sigwait({signal.SIGINT, signal.SIGTERM})
+    finally:
+        device.close()
+    last = device.updates[-1].channels if device.updates else {}
+    print(f"fake RehaStim 2: {len(device.updates)} outputs, {device.keepalives} keep-alives, "
+          f"{device.bad_frames} bad frames, {len(device.out_of_limits)} outside the device limits; last output "
+          + (", ".join(f"electrode {e}: {pw} us {i} mA" for e, (pw, i) in sorted(last.items())) or "none"))
+    return 0
+
+
+if __name__ == "__main__":
+    import signal as _signal
+    _signal.pthread_sigmask(_signal.SIG_BLOCK, {_signal.SIGINT, _signal.SIGTERM})   # for sigwait
+    raise SystemExit(main())

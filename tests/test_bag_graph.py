@@ -73,8 +73,6 @@ def _check_bag_times(bag: Path, mode: str, wall0_ns: int, wall1_ns: int, duratio
     lo, hi = (wall0_ns - margin, wall1_ns + margin) if mode == "realtime" else (0, round(duration_s * 1e9))
     stamps = {}
     for topic, msgs in _read_with_rosbags(bag).items():
-        if mode == "lockstep" and topic == "/diagnostics":    # the plant's are on its wall clock
-            continue
         for log_ns, m in msgs:
             stamps[f"{topic} log_time"] = stamps.get(f"{topic} log_time", []) + [log_ns]
             if hasattr(m, "header") or hasattr(m, "clock"):

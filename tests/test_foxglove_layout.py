@@ -57,6 +57,10 @@ def test_layout_loads_and_names_only_graph_topics_and_fields():
         assert cfg["paths"], pid
         for s in cfg["paths"]:
             topic, _, path = s["value"].partition(".")
+            path, _, unit = path.partition(".@")           # a Foxglove function on the field
+            assert unit in ("", "degrees"), s["value"]
+            assert (unit == "degrees") == (topic == "/joint_states"), s["value"]   # angles in degrees, as every output
+            assert cfg["yAxisLabel"] == ("deg" if unit == "degrees" else cfg["yAxisLabel"])
             assert topic in GRAPH, f"{pid}: {topic!r} is not a graph topic"
             value, index = _field(topic, path)
             if index is None:

@@ -105,3 +105,34 @@ def test_driver_process_without_device_exits_2_clearly(ros_domain, tmp_path):
         print(f"\nno device: exit 2 after {time.monotonic() - t0:.1f} s (both processes)")
     finally:
         silent.close()
+
+
+
+def test_the_documented_fake_device_command_serves_a_driver(ros_domain, rclpy_context, tmp_path):
+    """docs/HARDWARE.md: `python tests/fake_rehastim.py` prints its port; a driver started on it
+    connects and takes signed commands, and Ctrl-C prints what reached the electrodes."""
+    import re
+    import sys
+    from pathlib import Path
+    from fes_launch.processes import wait_for_output
+    fake = ros_domain.start([sys.executable, str(Path(__file__).with_name("fake_rehastim.py"))], name="fake")
+    assert wait_for_output(fake, "fake RehaStim 2 on ", 30), fake.output()
+    port = re.search(r"fake RehaStim 2 on (\S+)", fake.output()).group(1)
+    proc = start_driver(ros_domain, *rehastim2_params(port, write_calibration(tmp_path / "cal.yaml")))
+    probe = Probe(rclpy_context, ros_domain.key)
+    try:
+        probe.wait_connected(proc, timeout_s=15.0)
+        for k in range(1, 11):                               # 10 signed commands, 40 ms apart
+            probe.send(cmd([200.0, 0.0, 0.0, 0.0, 0.0]).with_stamp(k * 10_000_000))
+            probe.spin_until(lambda: False, 0.04)
+        probe.spin_until(lambda: any(c.stim_command_from_msg(m).pulse_width_us[0] > 0 for m in probe.applied), 5.0, proc)
+    finally:
+        probe.close()
+    assert proc.stop() == 0, proc.output()
+    fake.send_signal(signal.SIGINT)
+    assert fake.wait(15) == 0, fake.output()
+    summary = re.search(r"fake RehaStim 2: (\d+) outputs, \d+ keep-alives, (\d+) bad frames, (\d+) outside",
+                        fake.output())
+    assert summary, fake.output()
+    outputs, bad, outside = map(int, summary.groups())
+    assert outputs >= 2 and bad == 0 and outside == 0, fake.output()
