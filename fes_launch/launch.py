@@ -44,10 +44,12 @@ Parameters: ``--params-file`` goes to every node (``/**:`` or per node name: ``p
 ``arm_model``, ``controller``, ``stimulator_driver``); ``--mode``, ``--rate-hz``,
 ``--duration``, ``--strategy``, ``--patient`` and the run directory's files override it.
 
-Exit codes: 0 done; 1 a fault (a node died, was killed, hung or stopped before the plant
-finished, the graph did not come up; named on stderr) or another error; 2 bad options or
-configuration (nothing started); 130/143 interrupted by SIGINT/SIGTERM (the graph is still
-stopped cleanly, a partial summary printed).
+Exit codes: 0 done (whatever the patient did: a run in which the patient did not stand up is a
+result, printed in the summary as "did NOT stand up", not a fault of the graph); 1 a fault (a
+node died, was killed, hung or stopped before the plant finished, the graph did not come up;
+named on stderr) or another error; 2 bad options or configuration (nothing started); 3 with
+``--expect-standing``: the run ended and the patient did not stand up; 130/143 interrupted by
+SIGINT/SIGTERM (the graph is still stopped cleanly, a partial summary printed).
 """
 from __future__ import annotations
 
@@ -161,6 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulated seconds (default 5); --without plant: wall seconds from graph up (required)")
     ap.add_argument("--params-file", help="ROS 2 parameter YAML passed to every node")
     ap.add_argument("--summary-json", metavar="PATH", help="write the summary as JSON")
+    ap.add_argument("--expect-standing", action="store_true",
+                    help="exit 3 when the run ended and the patient did not stand up (stood_up of the summary; "
+                         "default: exit 0, the summary says so)")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101; "
                     "required with --without plant)")
     ap.add_argument("--discovery", choices=tuple(DISCOVERY_RANGES), default="localhost",
@@ -409,6 +414,9 @@ class Launch:
             print(f"{PROG}: interrupted by {signal.Signals(stop.signum).name}: graph stopped", file=sys.stderr)
             code = 128 + stop.signum
         summary = self._summary()
+        if a.expect_standing and code == 0 and summary is not None and not summary.get("metrics", {}).get("stood_up"):
+            print(f"{PROG}: error: --expect-standing: the patient did not stand up", file=sys.stderr)
+            code = 3
         if a.record and "recorder" in self.procs:
             last = [ln for ln in self.procs["recorder"].output().splitlines() if ln.strip()][-1:]
             print(f"{PROG}: bag {a.record}" + (f" ({last[0].strip()})" if last else ""))

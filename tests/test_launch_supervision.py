@@ -281,3 +281,13 @@ def test_keygen_writes_0600_and_never_overwrites(tmp_path, capsys):
     assert path.read_text() == text
     err = capsys.readouterr().err.splitlines()
     assert err == [f"fes-keygen: error: {path}: exists (a key file is never overwritten)"]
+
+
+def test_expect_standing_turns_a_run_without_standing_into_exit_3(launch):
+    """A 1-s run cannot stand up: exit 0 by default (a result, in the summary), 3 when asked."""
+    plain = launch(*QUICK, "--duration", "1", "--strategy", "open_loop")
+    assert _wait(plain, 90.0) == 0, plain.output()[-3000:]
+    assert "did NOT stand up" in plain.output()
+    asked = launch(*QUICK, "--duration", "1", "--strategy", "open_loop", "--expect-standing", name="expect")
+    assert _wait(asked, 90.0) == 3, asked.output()[-3000:]
+    assert _errors(asked.output()) == ["fes-launch: error: --expect-standing: the patient did not stand up"]
