@@ -30,6 +30,13 @@ from fes_launch.processes import (DOMAIN_ID_MAX, DOMAIN_ID_MIN, DomainLease,  # 
 
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
+# Property tests: no per-example wall-clock deadline (a busy machine is not a failure; speed lives
+# in the benchmarks), and the same examples on every run (derandomized, no example database), so
+# the suite is deterministic; a test's own @settings still adds its max_examples.
+from hypothesis import settings  # noqa: E402
+settings.register_profile("fes", deadline=None, derandomize=True, database=None)
+settings.load_profile("fes")
+
 _counter = itertools.count()
 _all_started: list[ManagedProcess] = []
 
