@@ -396,7 +396,9 @@ def test_controller_and_arm_model_processes_survive_malformed_input(ros_domain, 
               _Probe(rclpy_context, arm, T.SHOULDER_STATE, c.Odometry, T.HANDLE_WRENCH, c.WrenchStamped, "arm_model")]
     try:
         for p in probes:
-            assert p.spin_until(p.up, 15.0), f"{p.prefix} not up:\n{p.proc.output()[-3000:]}"
+            # start-up: waited while the process lives (spin_until fails at once if it dies); a
+            # loaded 2-core machine took up to 34 s, and 15 s failed there (issue 24)
+            assert p.spin_until(p.up, 180.0), f"{p.prefix} not up:\n{p.proc.output()[-3000:]}"
         _run_inputs(probes[0], lambda s: joints_msg(s), [(_bad_joints({"stamp_ns": BAD, **k}, r), r)
                                                         for _, k, r in MALFORMED_JOINTS], "joint_states", t0)
         _run_inputs(probes[1], lambda s: _shoulder(s), [(_bad_shoulder(f), r) for _, f, r in MALFORMED_SHOULDER],
