@@ -62,6 +62,21 @@ class Update:
     t: float                                   # time.monotonic() of arrival [s]
     channels: dict[int, tuple[int, int]]       # electrode -> (pulse width [us], current [mA])
     why: str = "update"                        # update | stop | host silent
+    sent_after: float = 0.0                    # the host wrote it after this [s, monotonic]: the port was empty then
+
+
+#: The device's shortest update spacing [s] (20 ms), less 1 ms for the serial line.
+MIN_SPACING_S = 0.020 - 0.001
+
+
+def spacing_breach(previous: Update | None, arrival: float) -> str | None:
+    """The breach of the update spacing by an update arriving at `arrival` after `previous`, or
+    None: the host wrote the two at most (arrival - previous.sent_after) apart, so only that bound
+    under MIN_SPACING_S proves a breach; a reader that took them late and bunched proves none."""
+    if previous is None:
+        return None
+    gap_max = arrival - previous.sent_after
+    return f"update at most {1000 * gap_max:.1f} ms after the last" if gap_max < MIN_SPACING_S else None
 
 
 @dataclass
@@ -88,6 +103,7 @@ class FakeRehaStim2:
         self._lock = threading.Lock()
         self._stimulating = False
         self._last_rx = time.monotonic()
+        self._frame_sent_after = self._last_rx     # see _run: when the port was last known empty
         self._thread = threading.Thread(target=self._run, name="fake-rehastim2", daemon=True)
         self._thread.start()
 
@@ -132,13 +148,20 @@ class FakeRehaStim2:
         os.write(self._master, data)
 
     def _record(self, channels: dict[int, tuple[int, int]], why: str) -> None:
+        now = time.monotonic()
         with self._lock:
-            self.updates.append(Update(time.monotonic(), channels, why))
+            self.updates.append(Update(now, channels, why, self._frame_sent_after if why == "update" else now))
 
     def _run(self) -> None:
+        """The device's loop.  Arrival times are the reader's, so a reader the machine starves sees
+        updates bunched; for the 20-ms spacing each frame also keeps when the port was last known
+        empty (``sent_after``: the end of a read that drained it, before the frame's first byte),
+        so the host's write time lies in [sent_after, arrival] whatever the reader's delays."""
         buf = bytearray()
         last_init = 0.0
         n_init = 0
+        drained_at = time.monotonic()      # the end of the last read that left the port empty
+        buf_sent_after = drained_at        # the same, before the first byte now in buf
         while not self._stop.is_set():
             now = time.monotonic()
             if self.answer and not self.connected and now - last_init > 0.05:
@@ -150,18 +173,24 @@ class FakeRehaStim2:
                 self._record({e: (0, 0) for e in self.active}, "host silent")
             ready, _, _ = select.select([self._master], [], [], 0.005)
             if not ready:
+                drained_at = time.monotonic()          # nothing there: the port was empty until now
                 continue
             try:
                 chunk = os.read(self._master, 4096)
             except OSError:
                 return
+            if not buf:
+                buf_sent_after = drained_at
             buf += chunk
+            if len(chunk) < 4096:
+                drained_at = time.monotonic()
             while True:     # start byte, 0x81 checksum 0x81 length (always escaped), data, stop byte
                 start = buf.find(bytes([F_START]))
                 end = buf.find(bytes([F_STOP]), start + 5) if start >= 0 else -1
                 if end < 0:
                     break
                 raw, buf = bytes(buf[start:end + 1]), buf[end + 1:]
+                self._frame_sent_after = buf_sent_after
                 if self.answer:
                     self._on_frame(raw)
 
@@ -235,8 +264,9 @@ class FakeRehaStim2:
             channels[e] = (pw, current)
         with self._lock:
             prev = [u for u in self.updates if u.why == "update"]
-        if prev and time.monotonic() - prev[-1].t < 0.020 - 0.001:
-            self.out_of_limits.append(f"update {1000 * (time.monotonic() - prev[-1].t):.1f} ms after the last")
+        breach = spacing_breach(prev[-1] if prev else None, time.monotonic())
+        if breach:
+            self.out_of_limits.append(breach)
         self._stimulating = True
         self._record(channels, "update")
         return 0

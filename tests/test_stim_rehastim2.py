@@ -338,3 +338,45 @@ def test_refused_update_latches_and_the_output_goes_to_zero(fake, backend_for):
         time.sleep(0.02)
     assert fake.output_at(-1) == {e: (0, 0) for e in fake.active}      # the watchdog zero went out
     assert all(u.channels[1][0] in (0, 120) for u in fake.updates)      # 240 never reached an electrode
+
+
+def _host_writes(fake: FakeRehaStim2, *frames: bytes) -> None:
+    """The host side of the emulated device's port: raw frames written at once."""
+    import os
+    fd = os.open(fake.port, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(fd, b"".join(frames))
+    finally:
+        os.close(fd)
+
+
+def test_the_emulated_device_judges_update_spacing_by_when_the_host_wrote():
+    """Two updates written 40 ms apart are no spacing breach, however late the device's reader
+    takes them: each keeps when the port was last known empty before it, a bound of the host's
+    write time that a starved reader only widens."""
+    from fake_rehastim import frame
+    init = frame(0, 30, bytes([0, 0b1, 0, 0, 0, 65, 0]))         # electrode 1, main interval 33.5 ms
+    update = [frame(k, 32, bytes([0, 0, 100, 20])) for k in (1, 2)]    # 100 us, 20 mA
+    fake = FakeRehaStim2()
+    try:
+        _host_writes(fake, frame(0, 2))                          # InitAck: connected
+        _host_writes(fake, init)
+        _host_writes(fake, update[0])
+        time.sleep(0.04)                                         # the host's own 40-ms spacing
+        _host_writes(fake, update[1])
+        deadline = time.monotonic() + 10.0
+        while len([u for u in fake.updates if u.why == "update"]) < 2 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert fake.main_interval_ms == 33.5 and fake.out_of_limits == [], fake.out_of_limits
+        first, second = [u for u in fake.updates if u.why == "update"]
+        assert first.sent_after <= first.t and second.t - first.sent_after >= 0.04     # the host's 40 ms, bounded
+    finally:
+        fake.close()
+
+
+def test_a_spacing_breach_is_judged_on_the_bound_of_the_host_write_times():
+    from fake_rehastim import Update, spacing_breach
+    prev = Update(t=10.030, channels={}, sent_after=10.000)      # read 30 ms after the port was empty
+    assert spacing_breach(prev, 10.031) is None     # arrived 1 ms after it, but may have been written 31 ms apart
+    assert spacing_breach(prev, 10.0185) == "update at most 18.5 ms after the last"
+    assert spacing_breach(None, 10.0) is None
