@@ -65,6 +65,22 @@ class Update:
     sent_after: float = 0.0                    # the host wrote it after this [s, monotonic]: the port was empty then
 
 
+#: SCHED_FIFO priority of the device's reader thread: above every node of the graph
+#: (fes_graph's per-node priorities), as a device's firmware is not starved by its host's load.
+READER_PRIORITY = 90
+
+
+def _realtime_reader() -> bool:
+    """Run the calling thread (the device's loop) SCHED_FIFO, so the arrival times the safety
+    tests bound (watchdog, e-stop, self-stop) are the device's, not a busy machine's; False where
+    the privilege is missing (then a loaded machine may delay the readings)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(READER_PRIORITY))
+    except (PermissionError, OSError):
+        return False
+    return True
+
+
 #: The device's shortest update spacing [s] (20 ms), less 1 ms for the serial line.
 MIN_SPACING_S = 0.020 - 0.001
 
@@ -94,6 +110,7 @@ class FakeRehaStim2:
     bad_frames: int = 0
     out_of_limits: list[str] = field(default_factory=list)
     keepalives: int = 0
+    realtime: bool = False                     # its reader runs SCHED_FIFO (see _realtime_reader)
 
     def __post_init__(self) -> None:
         self._master, self._slave = os.openpty()
@@ -157,6 +174,7 @@ class FakeRehaStim2:
         updates bunched; for the 20-ms spacing each frame also keeps when the port was last known
         empty (``sent_after``: the end of a read that drained it, before the frame's first byte),
         so the host's write time lies in [sent_after, arrival] whatever the reader's delays."""
+        self.realtime = _realtime_reader()
         buf = bytearray()
         last_init = 0.0
         n_init = 0
