@@ -101,8 +101,7 @@ class PlantLoop:
         Plant(plant_params, dt_s=dt_s).step(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS), ShoulderLoad(),
                                             1.0 / rate_hz)
         self.k = 0
-        self.stamp_epoch_ns = 0              # tick k is stamped stamp_epoch_ns + t_k [ns] (start_stamps)
-        self.tick0_stamp_ns = 0              # the stamp of tick 0 (the start handshake) [ns]
+        self.stamp_epoch_ns = 0              # the stamp of tick 0 [ns] (start_stamps)
         self.out: PlantOutput = self.plant.output()
         self.finished = False
         self._published_ns: dict[int, int] = {}      # t_k -> wall ns of the state publish
@@ -122,7 +121,6 @@ class PlantLoop:
         self.started_wall_ns: int | None = None
         self.finished_wall_ns: int | None = None
         self._rows: list[tuple] = []
-        self.handshake_restamp_ns = 0          # realtime: how far the stamps moved after tick 0 [ns]
 
     # ------------------------------------------------------------------------ tick state
     @property
@@ -140,17 +138,7 @@ class PlantLoop:
         first published); before anything is published only."""
         if self.mode != "realtime" or self._published_ns:
             raise RuntimeError("start_stamps: realtime only, before tick 0 is published")
-        self.stamp_epoch_ns = self.tick0_stamp_ns = int(wall_ns)
-
-    def _restamp_after_handshake(self, now_ns: int) -> None:
-        """realtime: a tick-0 handshake that took a tick or more (tick 0 republished until the graph
-        answered) moves the stamps of ticks 1, 2, ... by its length, so they stay on the wall
-        clock (within a tick) instead of trailing it by the handshake for the whole run."""
-        first_publish_ns = self._published_ns.get(self.stamp_epoch_ns)
-        lag_ns = 0 if first_publish_ns is None else now_ns - first_publish_ns
-        if lag_ns >= round(self.tick_s * 1e9):
-            self.stamp_epoch_ns += lag_ns
-            self.handshake_restamp_ns = lag_ns
+        self.stamp_epoch_ns = int(wall_ns)
 
     def published(self, now_ns: int) -> None:
         self._last_publish_ns = now_ns
@@ -180,7 +168,7 @@ class PlantLoop:
         self._last_valid_applied_ns = now_ns
         stamp = cmd.stamp_ns
         sent = self._published_ns.get(stamp)
-        if sent is not None and stamp not in self._latency_by_stamp and stamp != self.tick0_stamp_ns:
+        if sent is not None and stamp not in self._latency_by_stamp and stamp != self.stamp_epoch_ns:
             self._latency_by_stamp[stamp] = now_ns - sent
             self.latencies_ns.append(now_ns - sent)
         if self._accept(stamp):
@@ -275,8 +263,6 @@ class PlantLoop:
         self._load = {s: v for s, v in self._load.items() if s > t}
         self._applied = {s: v for s, v in self._applied.items() if s > t}
         self.out = self.plant.step(applied.pulse_width_us, applied.frequency_hz, load, self.tick_s)
-        if self.k == 0 and self.mode == "realtime":
-            self._restamp_after_handshake(now_ns)
         self.k += 1
         if self.total_ticks and self.k >= self.total_ticks:
             self.finished = True
@@ -315,7 +301,7 @@ class PlantLoop:
                 "last_input_rejection": self.last_input_rejection,
                 "device_timeouts": self.device_timeouts, "device_timeout_ticks": self.device_timeout_ticks,
                 "device_stopped": self._device_stopped, "started_monotonic_ns": self.started_wall_ns,
-                "stamp_epoch_ns": self.stamp_epoch_ns, "handshake_restamp_ns": self.handshake_restamp_ns}
+                "stamp_epoch_ns": self.stamp_epoch_ns}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         rows = self._rows

@@ -174,37 +174,3 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
     assert not pw[run_s < 1.0].any()                              # open_loop: off for its first second ...
     assert pw[run_s > 1.3, 0].max() > 100.0                       # ... then ramping up
 
-
-def test_a_long_start_handshake_moves_the_realtime_stamps_onto_the_wall_clock():
-    """Tick 0 republished for 517 ms before the graph answered: ticks 1, 2, ... are stamped on
-    the wall clock (within a tick), not 517 ms behind it for the whole run."""
-    loop = PlantLoop("realtime", 100.0, duration_s=0.05)
-    loop.start_stamps(WALL)
-    loop.published(0)                                       # tick 0, first publish (monotonic 0)
-    loop.published(500 * MS)                                # republished: nobody answered yet
-    handshake_ns = 517 * MS
-    loop.on_load(ShoulderLoad(), WALL, handshake_ns)
-    loop.on_applied(stimulation_command([0.0] * 5, [0.0] * 5, WALL), handshake_ns)
-    loop.advance(handshake_ns)
-    assert loop.stamp_ns == WALL + handshake_ns + tick_ns(1, 100.0)     # wall at tick 1's start
-    assert loop.stats()["handshake_restamp_ns"] == handshake_ns
-    for k in range(1, 5):                   # the graph then answers the new stamps as before
-        now = handshake_ns + k * 10 * MS
-        loop.published(now)
-        loop.on_load(ShoulderLoad(), loop.stamp_ns, now + 1)
-        loop.on_applied(stimulation_command([0.0] * 5, [0.0] * 5, loop.stamp_ns), now + 2)
-        loop.advance(now + 3)
-    cols = loop.log_arrays()
-    assert loop.deadline_misses == 0 and loop.stale == 0
-    assert cols["input_stamp_ns"].tolist()[1:] == cols["t_ns"].tolist()[1:]
-    assert cols["latency_ns"].tolist() == [-1, 2, 2, 2, 2]
-
-
-def test_a_short_handshake_keeps_the_stamps():
-    loop = PlantLoop("realtime", 100.0, duration_s=0.05)
-    loop.start_stamps(WALL)
-    loop.published(0)
-    loop.on_load(ShoulderLoad(), WALL, 9 * MS)
-    loop.on_applied(stimulation_command([0.0] * 5, [0.0] * 5, WALL), 9 * MS)
-    loop.advance(9 * MS)                                    # under a tick: no restamp
-    assert loop.stamp_ns == WALL + tick_ns(1, 100.0) and loop.stats()["handshake_restamp_ns"] == 0
