@@ -173,4 +173,3 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
     assert stamps[0] <= sent[20]                                  # answered from (nearly) the first sample
     assert not pw[run_s < 1.0].any()                              # open_loop: off for its first second ...
     assert pw[run_s > 1.3, 0].max() > 100.0                       # ... then ramping up
-
