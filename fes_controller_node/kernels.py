@@ -37,7 +37,8 @@ O_RES = 15        # LP residual A a - b per joint [N m]
 O_FEAS = 18       # 1 when the LP met the moments
 O_REQ = 19        # moments handed to the LP (ankle truncated, (A14)) [N m]
 O_DEF = 22        # CHRELMS: moment deficit M_hat per joint [N m]
-N_OUT = 25
+O_EST = 25        # CHRELMS deficit structure: M_est = A a_est per joint [N m]
+N_OUT = 28
 
 # --- constants of the inverse model (vector `ctl`) ---------------------------------------------
 C_AF, C_DTHR, C_DSAT, C_PWMAX, C_FHZ, C_TLP, C_TWO = range(7)
@@ -224,13 +225,18 @@ def pdmr_tick(phi, phid_meas, standing: bool, hold: bool, standing_hip_y_m: floa
     return stimulate(phi, phid_meas, active, pv, mus, ma, gch, upper, ctl, t_ca, ad, bd, cal, A, out), standing
 
 
+H_ONE, H_INTEGRATOR, H_LOWPASS = 0, 1, 2      # strategy.H_CHOICES' order
+
+
 @njit(cache=True, error_model="numpy")
-def chrelms_tick(phi, phid, load, integrate: bool, gain_dt: float, loop_gain: float, integral, pv, mus, ma,
-                 gch, lengths, upper, ctl, t_ca, ad, bd, cal, A, jac, out) -> int:
-    """CHRELMS (Fig. 6a): moment deficit M_hat = T^-T (J_S^T F_sh + [0, 0, M_sh]), H(z) (K, or
-    K times the integrator M_d[k] = M_d[k-1] + K_I dt M_hat[k] in `integral`; K = loop_gain,
-    1 in the paper), ankle truncated (A14)
-    with the legs-alone ground reaction, then `stimulate`.  load: (F_x, F_y, M) [N, N, N m]."""
+def chrelms_tick(phi, phid, load, h_mode: int, h_coef: float, loop_gain: float, h_state, deficit_structure: bool,
+                 est_coef: float, a_est, pv, mus, ma, gch, lengths, upper, ctl, t_ca, ad, bd, cal, A, jac, out) -> int:
+    """CHRELMS (Fig. 6a): moment deficit M_hat = T^-T (J_S^T F_sh + [0, 0, M_sh]), K H(z) (h_mode:
+    H_ONE; H_INTEGRATOR h[k] = h[k-1] + h_coef M_hat[k]; H_LOWPASS h[k] = h[k-1] + h_coef (M_hat[k]
+    - h[k-1]); state in `h_state`; K = loop_gain), in the deficit structure plus M_est = A a_est
+    (the low-passed last commanded activations `a_est`, updated in place with est_coef after the
+    LP), ankle truncated (A14) with the legs-alone ground reaction, then `stimulate`.
+    load: (F_x, F_y, M) [N, N, N m]."""
     th = segment_angles(phi)
     om = segment_angles(phid)
     jacobian(th, lengths, 3, jac)
@@ -239,17 +245,33 @@ def chrelms_tick(phi, phid, load, integrate: bool, gain_dt: float, loop_gain: fl
     wanted = np.empty(3)
     for j in range(3):
         out[O_DEF + j] = deficit[j]
-        if integrate:
-            integral[j] = integral[j] + gain_dt * deficit[j]
-            wanted[j] = loop_gain * integral[j]
+        if h_mode == H_INTEGRATOR:
+            h_state[j] = h_state[j] + h_coef * deficit[j]
+            wanted[j] = loop_gain * h_state[j]
+        elif h_mode == H_LOWPASS:
+            h_state[j] = h_state[j] + h_coef * (deficit[j] - h_state[j])
+            wanted[j] = loop_gain * h_state[j]
         else:
             wanted[j] = loop_gain * deficit[j]
+    if deficit_structure:
+        moment_matrix(phi, phid, pv, mus, ma, gch, A)
+        for j in range(3):
+            acc = 0.0
+            for c in range(A.shape[1]):
+                acc += A[j, c] * a_est[c]
+            out[O_EST + j] = acc
+            wanted[j] = acc + wanted[j]
     fx, fy = seat_reaction(th, om, lengths, pv, jac)
     zero = np.zeros(3)
     fgx, fgy = ground_reaction(th, om, zero, fx, fy, lengths, pv, ctl[C_TWO])
     passive = passive_moments(phi, phid, pv)
     wanted[0] = truncate_ankle(wanted[0], passive[0], fgx, fgy, pv)
-    return stimulate(phi, phid, wanted, pv, mus, ma, gch, upper, ctl, t_ca, ad, bd, cal, A, out)
+    code = stimulate(phi, phid, wanted, pv, mus, ma, gch, upper, ctl, t_ca, ad, bd, cal, A, out)
+    if code == 0 and deficit_structure:
+        for c in range(a_est.shape[0]):
+            a = out[O_ACT + c]
+            a_est[c] = a if est_coef == 1.0 else a_est[c] + est_coef * (a - a_est[c])
+    return code
 
 
 class CompiledInverse:
@@ -304,16 +326,20 @@ class CompiledInverse:
         debug = {"required_moment_nm": o[O_REQ:O_REQ + 3], "standing": standing, **lp}
         return Stimulation(o[O_PW:O_PW + N_CHANNELS], o[O_F:O_F + N_CHANNELS], debug), standing
 
-    def chrelms(self, m, integrate: bool, gain_dt: float, loop_gain: float, integral: np.ndarray) -> Stimulation:
-        """CHRELMS' answer to Measurement m; integral [N m] is H(z)'s state, updated in place;
-        loop_gain K [-] multiplies H(z)."""
+    def chrelms(self, m, h_mode: int, h_coef: float, loop_gain: float, h_state: np.ndarray,
+                deficit_structure: bool, est_coef: float, a_est: np.ndarray) -> Stimulation:
+        """CHRELMS' answer to Measurement m (chrelms_tick); h_state [N m] (H(z)'s state) and
+        a_est [-] (the activation estimate of the deficit structure) are updated in place."""
         self._measure(m)
         h = m.handle
         self.load[:] = (h.force_x_n, h.force_y_n, h.moment_nm)
         c = self.cal
-        code = chrelms_tick(self.phi, self.phid, self.load, integrate, gain_dt, loop_gain, integral, self.pv, self.mus,
-                            self.ma, self.gch, self.lengths, self.upper, self.ctl, c.t_ca, self.ad, c.bd, c.state,
-                            self.A, self.jac, self.out)
+        code = chrelms_tick(self.phi, self.phid, self.load, h_mode, h_coef, loop_gain, h_state, deficit_structure,
+                            est_coef, a_est, self.pv, self.mus, self.ma, self.gch, self.lengths, self.upper, self.ctl,
+                            c.t_ca, self.ad, c.bd, c.state, self.A, self.jac, self.out)
         o, lp = self._answer(code)
-        debug = {"moment_deficit_nm": o[O_DEF:O_DEF + 3], "requested_moment_nm": o[O_REQ:O_REQ + 3], **lp}
+        debug = {"moment_deficit_nm": o[O_DEF:O_DEF + 3]}
+        if deficit_structure:
+            debug["estimated_moment_nm"] = o[O_EST:O_EST + 3]
+        debug.update(requested_moment_nm=o[O_REQ:O_REQ + 3], **lp)
         return Stimulation(o[O_PW:O_PW + N_CHANNELS], o[O_F:O_F + N_CHANNELS], debug)

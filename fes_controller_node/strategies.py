@@ -14,7 +14,7 @@ from importlib.metadata import entry_points
 import math
 from typing import Any, Callable
 
-from fes_controller_node.strategy import H_CHOICES, Measurement, NoStimulation, OpenLoop, Strategy
+from fes_controller_node.strategy import H_CHOICES, STRUCTURES, Measurement, NoStimulation, OpenLoop, Strategy
 from fes_msgs_py.fieldspec import described, range_problems
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node.params import PlantParams
@@ -49,9 +49,16 @@ class StrategySpec:
 
 @dataclass(frozen=True)
 class ChrelmsOptions:
-    h: str = described("one", "chrelms: H(z), 'one' or 'integrator'", choices=H_CHOICES)
+    structure: str = described("deficit", "chrelms: reading of Fig. 6(a), 'deficit' (M_d = M_est + K H M_hat, M_est "
+                               "the moments of the controller's own last activations) or 'proportional' "
+                               "(M_d = K H M_hat, load sharing)", choices=STRUCTURES)
+    estimate_lowpass_s: float = described(0.1, "chrelms deficit structure: time constant of the low-pass on the "
+                                          "activations fed back into M_est (0: none) [s]", lo=0.0, hi=10.0)
+    h: str = described("one", "chrelms: H(z), 'one', 'integrator' or 'lowpass'", choices=H_CHOICES)
     integrator_gain_per_s: float = described(2.0, "chrelms with h = integrator: K_I [1/s]", lo=0.0, hi=1000.0,
                                              lo_open=True)
+    h_lowpass_s: float = described(0.1, "chrelms with h = lowpass: time constant tau_H [s]", lo=0.0, hi=10.0,
+                                   lo_open=True)
     loop_gain: float = described(1.0, "chrelms: loop gain K, H(z) = K (1: the paper's structure; a variation "
                                  "against the unity-gain load sharing) [-]", lo=0.0, hi=10.0, lo_open=True)
     compiled: bool = described(True, "chrelms: the compiled tick (kernels.py); false: the Python oracle")
@@ -69,7 +76,8 @@ class PdmrOptions:
 def _chrelms(ctx: StrategyContext, o: ChrelmsOptions) -> Strategy:
     from fes_controller_node.closed_loop import Chrelms
     return Chrelms(ctx.plant_params, ctx.rate_hz, h=o.h, integrator_gain_per_s=o.integrator_gain_per_s,
-                   loop_gain=o.loop_gain, compiled=o.compiled)
+                   loop_gain=o.loop_gain, structure=o.structure, estimate_lowpass_s=o.estimate_lowpass_s,
+                   h_lowpass_s=o.h_lowpass_s, compiled=o.compiled)
 
 
 def _pdmr(ctx: StrategyContext, o: PdmrOptions) -> Strategy:

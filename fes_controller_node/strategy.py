@@ -18,9 +18,15 @@ from fes_msgs_py.joints import segment_from_joint
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_stimulator.limits import PULSE_WIDTH_CEILING_US
 
-#: CHRELMS's H(z) (closed_loop.Chrelms): 1, or an integrator K_I T / (1 - z^-1); here, below the
-#: compiled strategies, so that the registry (strategies.py) names it without loading them.
-H_CHOICES = ("one", "integrator")
+#: CHRELMS's H(z) (closed_loop.Chrelms), each times the loop gain K: "one" (H = 1), "integrator"
+#: (K_I T / (1 - z^-1)), "lowpass" (first order, time constant tau_H: (1 - a) / (1 - a z^-1),
+#: a = exp(-T / tau_H)); here, below the compiled strategies, so that the registry
+#: (strategies.py) names them without loading them.
+H_CHOICES = ("one", "integrator", "lowpass")
+#: CHRELMS's two readings of Fig. 6(a) (MODEL.md "Strategies"): "deficit" M_d = M_est + H M_hat
+#: (M_est: the moments of the controller's own last commanded activations), "proportional"
+#: M_d = H M_hat.
+STRUCTURES = ("deficit", "proportional")
 
 
 @dataclass(frozen=True)

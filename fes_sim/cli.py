@@ -37,6 +37,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from fes_controller_node.strategies import registry
+    from fes_controller_node.strategy import STRUCTURES
     from fes_plant_node.patients import PATIENTS
     strategies = "; ".join(f"{n}: {s.help}" for n, s in registry().items())
     p = _Parser(
@@ -69,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the patient: " + "; ".join(f"{n}: {d}" for n, (d, _) in PATIENTS.items()).replace("%", "%%")
                         + "; or a patient file (.toml, every field optional, see fes_plant_node/patients.py); "
                         "the plant, the inverse model and the arm reference use it (default paper)")
+    p.add_argument("--chrelms-structure", choices=STRUCTURES, default=None,
+                   help="with --strategy chrelms: the reading of Fig. 6(a), 'deficit' (default: M_d = M_est + "
+                        "H M_hat, M_est the moments of the controller's own last activations) or 'proportional' "
+                        "(M_d = H M_hat, arms and legs share the load); refused with another strategy")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N",
                    help="integer recorded in the JSON configuration (default 0); the run is "
                         "deterministic (no component draws random numbers), so it does not "
@@ -177,8 +182,13 @@ def _prepare(args):
             raise UsageError(str(exc)) from None
     from fes_controller_node.strategies import make_strategy
     # the inverse model knows the plant's parameters and the tick (its low-pass, Sec. II-D)
+    options = {}
+    if args.chrelms_structure is not None:
+        if args.strategy != "chrelms":
+            raise UsageError(f"--chrelms-structure needs --strategy chrelms, got --strategy {args.strategy}")
+        options["structure"] = args.chrelms_structure
     try:
-        strategy = make_strategy(args.strategy, plant_params=params, rate_hz=config.rate_hz)
+        strategy = make_strategy(args.strategy, plant_params=params, rate_hz=config.rate_hz, **options)
     except ImportError as exc:
         raise UsageError(f"strategy {args.strategy!r} is not available in this installation "
                          f"({exc})") from None
@@ -210,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     metrics = compute_metrics(arrays, args.strategy)
     print(summary_text(metrics))
     cfg = {
-        "strategy": args.strategy, "duration_s": config.duration_s, "rate_hz": config.rate_hz,
+        "strategy": args.strategy, "chrelms_structure": getattr(strategy, "structure", None),
+        "duration_s": config.duration_s, "rate_hz": config.rate_hz,
         "ticks": config.ticks, "force_scale": params.force_scale, "seed": args.seed,
         "reference": ({"kind": "csv", "path": str(args.reference_csv.resolve())}
                       if args.reference_csv is not None else

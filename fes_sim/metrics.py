@@ -33,7 +33,19 @@ Definitions (t: tick times [s]; "last X s": ticks with t > t_end - X):
 * `ankle_range_deg`: {min, max} of phi_A over the run [deg] (+ plantarflexion).
 * `hip_flexion_max_deg`: largest hip flexion, max_t -phi_H(t) [deg] (MODEL.md: <= 125 deg).
 * `shoulder_tracking_rms_m`: RMS of the distance between shoulder and its reference [m].
-* `cop_violation_s`: time during which the COP lies outside the foot, (A14) [s].
+* `cop_violation_s`: time during which the COP lies outside the foot, (A14) [s];
+  `cop_outside_after_seat_off_s`: the same from seat-off on (None without seat-off): a foot
+  could not hold a stance whose COP lies outside it.
+* `legs_grf_fraction_standing` / `..._rising`: as `legs_body_weight_fraction_*` with the
+  magnitude of the ground-reaction vector |(F_x, F_y)| (Fig. 8's measure) instead of its
+  vertical component (None without F_x).
+* `pw_step_max_standing_us`: over the last 1 s, the largest change of a channel's commanded
+  pulse width from one tick to the next [µs] (None without the commands): smooth standing
+  stimulation.
+* `cocontraction_standing`: co-contraction index over the last 1 s: the mean over ticks of
+  sum over the antagonist pairs (triceps surae, tibialis) at the ankle and (quadriceps,
+  hamstrings) at the knee of min(pw_a, pw_b) / PULSE_WIDTH_CEILING_US [-] (commanded pulse
+  widths; 0: no antagonists stimulated together; None without the commands).
 * `joint_accel_rms_deg_s2`: RMS over ticks and joints of the joint angular acceleration
   (second difference of the tick angles) [deg/s^2]: how smooth the movement is.
 * `realtime_factor`: simulated seconds per wall second of the run.
@@ -45,7 +57,9 @@ import math
 
 import numpy as np
 
+from fes_msgs_py.channels import CHANNELS
 from fes_msgs_py.figure import sagittal_points_m
+from fes_stimulator.limits import PULSE_WIDTH_CEILING_US
 
 #: Standing: hip above this fraction of its upright height (MODEL.md "Strategies": 93 %).
 STAND_HIP_FRACTION = 0.93
@@ -53,6 +67,9 @@ KNEE_NEAR_EXTENSION_DEG = 10.0
 #: Standing (for the rising window): the shoulder within this distance [m] of its upright
 #: position (MODEL.md "Findings": "the shoulder within a few cm of upright").
 STAND_SHOULDER_TOL_M = 0.05
+#: Antagonist channel pairs of the co-contraction index (ankle, knee).
+ANTAGONISTS = ((CHANNELS.index("triceps_surae"), CHANNELS.index("tibialis")),
+               (CHANNELS.index("quadriceps"), CHANNELS.index("hamstrings")))
 
 
 @dataclass(frozen=True)
@@ -221,6 +238,29 @@ def rising_figures(r: RunArrays, seat_off: float | None) -> dict:
             "hip_flexion_max_deg": float(np.max(-phi[:, 2]))}
 
 
+def stimulation_figures(r: RunArrays, last1: np.ndarray) -> dict:
+    """`pw_step_max_standing_us` and `cocontraction_standing` of the module docstring."""
+    pw = r.commanded_pulse_width_us
+    if pw is None or pw.shape[0] != r.t_s.size:
+        return {"pw_step_max_standing_us": None, "cocontraction_standing": None}
+    window = pw[last1]
+    step = float(np.max(np.abs(np.diff(window, axis=0)))) if window.shape[0] > 1 else 0.0
+    cci = sum(np.minimum(window[:, a], window[:, b]) for a, b in ANTAGONISTS) / PULSE_WIDTH_CEILING_US
+    return {"pw_step_max_standing_us": step, "cocontraction_standing": float(np.mean(cci))}
+
+
+def ground_figures(r: RunArrays, seat_off: float | None, rising: np.ndarray | None, last1: np.ndarray) -> dict:
+    """COP outside the foot after seat-off and the |GRF| leg loads of the module docstring."""
+    dt = float(r.t_s[1] - r.t_s[0]) if r.t_s.size > 1 else 0.0
+    outside = None if seat_off is None else float(np.sum(~r.cop_ok[r.t_s >= seat_off]) * dt)
+    if r.ground_force_x_n is None:
+        return {"cop_outside_after_seat_off_s": outside, "legs_grf_fraction_standing": None,
+                "legs_grf_fraction_rising": None}
+    grf = np.hypot(r.ground_force_x_n, r.ground_force_y_n) / r.half_body_weight_n
+    return {"cop_outside_after_seat_off_s": outside, "legs_grf_fraction_standing": float(np.mean(grf[last1])),
+            "legs_grf_fraction_rising": None if rising is None else float(np.mean(grf[rising]))}
+
+
 def compute_metrics(r: RunArrays, strategy: str) -> dict:
     t = r.t_s
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
@@ -233,7 +273,7 @@ def compute_metrics(r: RunArrays, strategy: str) -> dict:
     to_stand = _stays_from(high, t)
     stood = bool(seat_off is not None and np.mean(r.hip_y_m[last05]) >= STAND_HIP_FRACTION * r.upright_hip_y_m
                  and np.all(off[last05]))
-    rising = None
+    rising, sel = None, None
     if seat_off is not None and to_stand is not None and to_stand > seat_off:
         sel = (t >= seat_off) & (t < to_stand)
         rising = float(np.mean(r.ground_force_y_n[sel]) / r.half_body_weight_n)
@@ -257,6 +297,8 @@ def compute_metrics(r: RunArrays, strategy: str) -> dict:
         "joint_accel_rms_deg_s2": float(np.sqrt(np.mean((np.diff(np.degrees(r.joint_angle_rad), 2, axis=0)
                                                         / dt ** 2) ** 2))) if t.size > 2 else 0.0,
         **rising_figures(r, seat_off),
+        **ground_figures(r, seat_off, sel, last1),
+        **stimulation_figures(r, last1),
         "realtime_factor": duration / r.wall_s if r.wall_s > 0 else None,
     }
 

@@ -120,6 +120,9 @@ BAD_ARGS = {
     "plot_suffix": (["--plot", "out.xyz"], "unsupported file type"),
     "json_dir_missing": (["--json", "/nonexistent/dir/out.json"], "does not exist"),
     "unknown_option": (["--durration", "3"], "unrecognized"),
+    "structure_without_chrelms": (["--strategy", "pdmr", "--chrelms-structure", "deficit"],
+                                  "--chrelms-structure needs --strategy chrelms"),
+    "unknown_structure": (["--strategy", "chrelms", "--chrelms-structure", "both"], "invalid choice"),
 }
 
 
@@ -157,7 +160,7 @@ def test_help_names_every_option_strategy_and_exit_status(capsys):
     assert code == 0
     text = " ".join(out.split())
     for opt in ("--strategy", "--duration", "--rate-hz", "--json", "--plot", "--reference-csv",
-                "--force-scale", "--patient", "--seed", "--quiet"):
+                "--force-scale", "--patient", "--chrelms-structure", "--seed", "--quiet"):
         assert opt in text
     from fes_controller_node.strategies import strategy_names
     for name in strategy_names():
@@ -191,6 +194,22 @@ def test_force_scale_reaches_the_plant(tmp_path, capsys):
     knee_0 = out["0"]["metrics"]["final_angles_deg"]["knee"]
     knee_1 = out["1.0"]["metrics"]["final_angles_deg"]["knee"]
     assert knee_1 < knee_0 - 5.0
+
+
+def test_chrelms_structure_reaches_the_strategy(tmp_path, capsys):
+    """The deficit reading (default) stands with the legs carrying the body, the proportional
+    one shares the load with the arms (MODEL.md "Strategies": legs 58 %, knee 23.5 deg)."""
+    out = {}
+    for structure in ("deficit", "proportional"):
+        js = tmp_path / f"{structure}.json"
+        code, _, err = _main(capsys, "--strategy", "chrelms", "--chrelms-structure", structure, "--json", js,
+                             "--quiet")
+        assert code == 0, err
+        out[structure] = json.loads(js.read_text())
+        assert out[structure]["config"]["chrelms_structure"] == structure
+    deficit, proportional = out["deficit"]["metrics"], out["proportional"]["metrics"]
+    assert deficit["legs_body_weight_fraction_standing"] >= 0.9 > 0.7 > proportional["legs_body_weight_fraction_standing"]
+    assert deficit["final_angles_deg"]["knee"] <= 5.0 < 15.0 < proportional["final_angles_deg"]["knee"]
 
 
 def test_reference_csv_is_used(tmp_path, capsys):

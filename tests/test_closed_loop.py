@@ -34,11 +34,29 @@ def test_pdmr_stands_aligned_with_little_arm_force(arm_only):
     assert m["arm_force_mean_standing_n"] < 0.3 * arm_only["arm_force_mean_standing_n"]
 
 
-def test_chrelms_stands_and_reduces_arm_force(arm_only):
-    m = metrics_of("chrelms")
+def test_chrelms_deficit_stands_extended_on_its_legs_with_smooth_stimulation(arm_only):
+    """Issue 21's "what it must show" for the default (deficit) CHRELMS: knee <= 5 deg, legs
+    >= 90 %, standing arm force <= 30 % of arm-only's, no channel stepping more than 100 us
+    per tick over the last second, co-contraction not above PDMR's."""
+    m, pdmr = metrics_of("chrelms"), metrics_of("pdmr")
+    assert m["stood_up"] and m["final_angles_deg"]["knee"] <= 5.0
+    assert m["legs_body_weight_fraction_standing"] >= 0.9
+    assert m["arm_force_mean_standing_n"] <= 0.3 * arm_only["arm_force_mean_standing_n"]
+    assert m["pw_step_max_standing_us"] <= 100.0
+    assert m["cocontraction_standing"] <= pdmr["cocontraction_standing"]
+
+
+def test_chrelms_smoothing_is_what_keeps_standing_stimulation_smooth():
+    """Without the low-pass on the fed-back activations the LP jumps between vertices."""
+    assert metrics_of("chrelms", estimate_lowpass_s=0.0)["pw_step_max_standing_us"] > 100.0
+
+
+def test_chrelms_proportional_shares_the_load_with_the_arms(arm_only):
+    m = metrics_of("chrelms", structure="proportional")
     assert m["stood_up"]
     assert m["arm_force_mean_standing_n"] < arm_only["arm_force_mean_standing_n"]
     assert m["final_angles_deg"]["knee"] < arm_only["final_angles_deg"]["knee"]
+    assert 0.4 < m["legs_body_weight_fraction_standing"] < 0.8         # shared, not carried
 
 
 def test_run_is_deterministic():

@@ -61,6 +61,28 @@ def test_lockstep_graph_reproduces_in_process_runner(launch, tmp_path, strategy,
     assert s["graph"]["ticks"] == n and "stood_up" in s["metrics"]
 
 
+@pytest.mark.parametrize("structure", ["deficit", "proportional"])
+def test_chrelms_structure_reaches_the_controller_node_through_a_params_file(launch, tmp_path, structure):
+    """`chrelms_structure` in the controller's parameters: the lockstep graph applies, tick for
+    tick, what the in-process runner's CHRELMS of that structure applies (and the two readings
+    differ, so the parameter was not ignored)."""
+    from fes_controller_node.strategies import make_strategy
+    from fes_plant_node.tick_log import read_plant_log
+    from fes_sim.runner import RunConfig, run
+
+    params, ticks = tmp_path / "params.yaml", tmp_path / "ticks.npz"
+    params.write_text(f"controller:\n  ros__parameters:\n    chrelms_structure: {structure}\n")
+    proc = launch("--mode", "lockstep", "--strategy", "chrelms", "--duration", "1.5", "--params-file", str(params),
+                  "--tick-log", str(ticks))
+    assert _wait(proc, 60.0) == 0, proc.output()[-3000:]
+    cols, _ = read_plant_log(str(ticks))
+    runs = {s: np.array(run(make_strategy("chrelms", structure=s), RunConfig(1.5, 100.0)).applied_pw_us)
+            for s in ("deficit", "proportional")}
+    assert np.array_equal(cols["applied_pw_us"], runs[structure])
+    other = runs["proportional" if structure == "deficit" else "deficit"]
+    assert np.max(np.abs(cols["applied_pw_us"] - other)) > 10.0      # [us]: the readings differ
+
+
 def test_realtime_run_reports_deadline_misses_and_latency(launch, tmp_path):
     summary = tmp_path / "summary.json"
     # arm support only and 1 s, so that a slow VM's late arm loads cannot make the body collapse;
@@ -109,6 +131,8 @@ _BAD_PARAMETERS = [
      "parameter strategy"),
     (("fes-arm-model-node", "arm_model_node.node", "--ros-args", "-p", "force_y_limit_n:=-1.0"),
      "force_y_limit_n"),
+    (("fes-controller-node", "fes_controller_node.node", "--ros-args", "-p", "strategy:=chrelms",
+      "-p", "chrelms_structure:=both"), "chrelms_structure"),
 ]
 
 

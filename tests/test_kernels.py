@@ -28,6 +28,9 @@ STRATEGIES = {
     "pdmr_hold": lambda compiled: Pdmr(compiled=compiled, hold_when_standing=True, standing_hip_fraction=0.5),
     "chrelms": lambda compiled: Chrelms(compiled=compiled),
     "chrelms_integrator": lambda compiled: Chrelms(compiled=compiled, h="integrator"),
+    "chrelms_lowpass": lambda compiled: Chrelms(compiled=compiled, h="lowpass", loop_gain=1.5),
+    "chrelms_estimate_unfiltered": lambda compiled: Chrelms(compiled=compiled, estimate_lowpass_s=0.0),
+    "chrelms_proportional": lambda compiled: Chrelms(compiled=compiled, structure="proportional"),
 }
 
 
@@ -57,6 +60,7 @@ def test_compiled_tick_is_bit_identical_to_the_python_oracle(name, ticks):
         assert fast.standing == slow.standing
     else:
         assert as_bytes(fast.integral_nm) == as_bytes(slow.integral_nm)
+        assert as_bytes(fast.activation_estimate) == as_bytes(slow.activation_estimate)
 
 
 def test_the_compiled_tick_is_the_default_and_the_oracle_a_flag():
@@ -74,9 +78,9 @@ def test_lp_input_error_is_the_python_lps(compiled):
         Pdmr(compiled=compiled).command(m)
 
 
-@pytest.mark.parametrize("name", ["pdmr", "chrelms"])
-def test_closed_loop_with_the_compiled_tick_equals_the_python_one(name):
-    traces = [run(make_strategy(name, compiled=c), RunConfig(5.0, 100.0)) for c in (True, False)]
+@pytest.mark.parametrize("name, options", [("pdmr", {}), ("chrelms", {}), ("chrelms", {"structure": "proportional"})])
+def test_closed_loop_with_the_compiled_tick_equals_the_python_one(name, options):
+    traces = [run(make_strategy(name, compiled=c, **options), RunConfig(5.0, 100.0)) for c in (True, False)]
     fast, slow = (b"".join(o.state.tobytes() for o in t.outputs) + np.array(t.applied_pw_us).tobytes()
                   for t in traces)
     assert fast == slow
