@@ -40,8 +40,9 @@ class ArmParams:
     y_deviation_norm_m: float = 0.05
     #: Trunk inclination deviation that saturates the plane [rad] (MODEL.md [assumed]).
     trunk_deviation_norm_rad: float = 0.5
-    #: Shoulder x velocity normaliser [m/s] (MODEL.md [assumed], to be tuned).
-    x_velocity_norm_m_s: float = 0.3
+    #: Shoulder x velocity normaliser [m/s] (MODEL.md [assumed]; range 0.10-0.30, 0.15 chosen by
+    #: `fes-study pose`, docs/POSE.md: PDMR's COM stays within 10 cm of the heel).
+    x_velocity_norm_m_s: float = 0.15
     #: Shoulder y velocity normaliser [m/s] (MODEL.md [assumed], to be tuned).
     y_velocity_norm_m_s: float = 0.5
     #: Trunk inclination rate normaliser [rad/s] (MODEL.md [assumed], to be tuned).

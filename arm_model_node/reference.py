@@ -94,13 +94,14 @@ class ReferenceParams:
     #: (MODEL.md [assumed]; docs/POSE.md).
     trunk_return_end_s: float = 2.7
     #: Forward trunk lean theta3 at the end of the lean phase [rad]: MODEL.md [assumed, revised]
-    #: about 35 deg, range 30-40 deg with hip flexion <= 125 deg (thigh horizontal: lean <= 35
-    #: deg); default chosen by `fes-study pose` (docs/POSE.md).
-    lean_angle_rad: float = math.radians(35.0)
-    #: Seated hip position x [m] (thigh 0.50 m horizontal, shank 15 deg forward).
-    seated_hip_x_m: float = 0.45 * math.sin(math.radians(15.0)) - 0.50
-    #: Seated hip position y [m] (shank 0.45 m inclined 15 deg, Table IV).
-    seated_hip_y_m: float = 0.45 * math.cos(math.radians(15.0))
+    #: about 35 deg (30-40) with hip flexion <= 125 deg; the trunk overshoots the reference by
+    #: 6-7 deg, so the reference's 25 deg is an achieved lean of 31-32 deg and an achieved hip
+    #: flexion of 120-124 deg; chosen by `fes-study pose` on the achieved flexion (docs/POSE.md).
+    lean_angle_rad: float = math.radians(25.0)
+    #: Seated hip position x [m] (thigh 0.50 m horizontal, shank 20 deg forward).
+    seated_hip_x_m: float = 0.45 * math.sin(math.radians(20.0)) - 0.50
+    #: Seated hip position y [m] (shank 0.45 m inclined 20 deg, Table IV).
+    seated_hip_y_m: float = 0.45 * math.cos(math.radians(20.0))
     #: Seated trunk inclination theta3 [rad] (upright).
     seated_trunk_rad: float = 0.0
     #: Shoulder distance from the hip along the HAT [m] (MODEL.md [assumed]).

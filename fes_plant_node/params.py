@@ -153,9 +153,9 @@ class SeatParams:
 
     enabled: bool = True
     #: Seated shank inclination theta1 [deg], + knee forward of the ankle (feet placed back):
-    #: MODEL.md [assumed, revised] "seated pose", physiological range 10-20 deg, default 15 deg
+    #: MODEL.md [assumed, revised] "seated pose", physiological range 10-20 deg, default 20 deg
     #: (chosen by `fes-study pose`, docs/POSE.md).  The thigh is horizontal when seated.
-    seated_shank_deg: float = 15.0
+    seated_shank_deg: float = 20.0
     #: Seat surface height above the ankle [m]; None (default): the hip height of the seated
     #: pose, l_shank cos(seated_shank) (MODEL.md "Seat": seat surface at the hip).
     height_m: float | None = None

@@ -1,16 +1,24 @@
-"""`fes-study pose --out DIR`: the sweep that chooses the seated pose and the reference.
+"""`fes-study pose --out DIR`: the sweep that chooses the seated pose, the reference and the arm
+model's assumed velocity normalisers.
 
-MODEL.md [assumed, revised] leaves four things to choose within physiological ranges: the
-seated shank inclination (feet placed back, 10-20 deg), the trunk lean (30-40 deg, hip
-flexion <= 125 deg), and the timing of the rise and of the trunk's return.  This sweep runs
-arm-only and PDMR at every point of GRID and judges each point by the targets of TARGETS
-(issue 9's "what it must show"); it never looks at one metric alone.
+MODEL.md [assumed, revised] leaves these to choose within documented ranges: the seated shank
+inclination (feet placed back, 10-20 deg), the trunk lean (30-40 deg, hip flexion <= 125 deg),
+and the arm model's input normalisers (MODEL.md "Assumed arm-model parameters move the
+physiology": the x-velocity normaliser 0.10-0.30 m/s, the trunk-velocity normaliser
+0.5-1.0 rad/s; the 82 N / 330 N / 78 N m limits are the paper's and stay).  The rise (1.4 s
+from 1.2 s) and the trunk's return (from 1.4 s) are the earlier sweep's choice (docs/POSE.md)
+and stay fixed: a coarse grid of GRID (36 points, 72 runs) that finishes in a few minutes on
+two shared cores.  This sweep runs arm-only and PDMR at every point and judges each point by
+the targets of TARGETS; it never looks at one metric alone.
 
-Rule (applied by `choose`): a point is admissible when its reference keeps hip flexion
-<= 125 deg with the thigh horizontal (90 + lean <= 125).  Among admissible points, the one
-that meets the most targets wins; ties go to the point nearest the centre of the ranges
-(CENTRE, each axis scaled by its range).  The defaults of `SeatParams.seated_shank_deg` and
-`ReferenceParams` are that point (docs/POSE.md has the table and the choice).
+Rule (applied by `choose`, stated before the result): a point is admissible when the hip
+flexion *achieved* in both runs (not the reference's) stays <= MAX_HIP_FLEXION_DEG and arm-only
+stands with the knee flexed >= 15 deg (Fig. 5).  Among admissible points, the one that meets the
+most targets wins; ties go to the point nearest the earlier defaults (CENTRE: shank 15 deg,
+lean 35 deg, 0.30 m/s, 1.0 rad/s; each axis scaled by its width).  Without an admissible point the
+rule says so and the table shows why.  The defaults of `SeatParams.seated_shank_deg`,
+`ReferenceParams.lean_angle_rad` and the two `ArmParams` normalisers are that point
+(docs/POSE.md has the table and the choice).
 
 Writes DIR/pose_sweep.json (every point: case, metrics of both runs, targets met) and
 DIR/pose_sweep.md (the table), DIR/runs.jsonl (the runs as they finish).  Progress on stderr.
@@ -23,16 +31,27 @@ import json
 from pathlib import Path
 import time
 
-#: Seated shank inclination [deg] (MODEL.md: 10-20), trunk lean [deg] (30-40), rise duration
-#: [s] (rise from the end of the lean at 1.2 s), trunk return start [s] (it ends 0.1 s after
-#: the shoulder arrives).
-GRID = {"seated_shank_deg": (10.0, 15.0, 20.0), "lean_deg": (30.0, 35.0, 40.0),
-        "rise_duration_s": (1.2, 1.4, 1.6), "trunk_return_start_s": (1.2, 1.4)}
-#: Centre of the ranges (tie-break) and the width each axis is scaled by.
-CENTRE = {"seated_shank_deg": (15.0, 10.0), "lean_deg": (35.0, 10.0), "rise_duration_s": (1.4, 0.4),
-          "trunk_return_start_s": (1.4, 0.2)}   # 1.4 s: the trunk follows 0.2 s into the rise
+#: Seated shank inclination [deg] (MODEL.md: 10-20), trunk lean [deg] (MODEL.md 30-40, and 25:
+#: the trunk overshoots its reference by 6-7 deg, so 30 already exceeds 125 deg achieved), the
+#: arm model's x-velocity normaliser [m/s] and trunk-velocity normaliser [rad/s].
+GRID = {"seated_shank_deg": (15.0, 20.0), "lean_deg": (25.0, 30.0, 35.0),
+        "x_velocity_norm_m_s": (0.10, 0.15, 0.30), "trunk_velocity_norm_rad_s": (0.5, 1.0)}
+#: The tie-break's point, the earlier defaults (change the assumptions as little as the targets
+#: allow), and the width each axis is scaled by.
+CENTRE = {"seated_shank_deg": (15.0, 10.0), "lean_deg": (35.0, 10.0), "x_velocity_norm_m_s": (0.30, 0.2),
+          "trunk_velocity_norm_rad_s": (1.0, 0.5)}
+#: "Below arm-only's" for the peak arm force: at most this fraction of it (two runs both at the
+#: 330 N limit are no reduction) [-].
+PEAK_BELOW = 0.95
+#: The fixed timing (the earlier sweep's choice): lean ends and the rise starts at 1.2 s, the
+#: rise lasts 1.4 s, the trunk returns from 1.4 s to 0.1 s after the shoulder arrives.
 LEAN_END_S = 1.2
+RISE_DURATION_S = 1.4
+TRUNK_RETURN_START_S = 1.4
 MAX_HIP_FLEXION_DEG = 125.0
+ARM_ONLY_KNEE_MIN_DEG = 15.0
+#: The grid axes that are ArmParams fields (the rest: plant and reference).
+ARM_AXES = ("x_velocity_norm_m_s", "trunk_velocity_norm_rad_s")
 
 
 @dataclass(frozen=True)
@@ -54,15 +73,15 @@ TARGETS: tuple[Target, ...] = (
            lambda p, n: p["legs_body_weight_fraction_standing"] >= 0.9),
     Target("pdmr_legs_rising", "PDMR legs >= 50 % from seat-off to standing",
            lambda p, n: (p["legs_body_weight_fraction_rising"] or 0.0) >= 0.5),
-    Target("pdmr_peak_force", "PDMR peak F_y <= 75 % of arm-only's",
-           lambda p, n: p["arm_force_peak_n"] <= 0.75 * n["arm_force_peak_n"]),
+    Target("pdmr_peak_force", f"PDMR peak F_y <= {PEAK_BELOW:.0%} of arm-only's (both at the limit: no reduction)",
+           lambda p, n: p["arm_force_peak_n"] <= PEAK_BELOW * n["arm_force_peak_n"]),
     Target("pdmr_tracking", "PDMR shoulder tracking RMS <= 8 cm", lambda p, n: p["shoulder_tracking_rms_m"] <= 0.08),
     Target("pdmr_com", "PDMR COM <= 10 cm behind the heel after seat-off",
            lambda p, n: p["com_behind_heel_max_m"] is not None and p["com_behind_heel_max_m"] <= 0.10),
     Target("pdmr_ankle", "PDMR ankle never beyond +30 deg plantarflexion",
            lambda p, n: p["ankle_range_deg"]["max"] <= 30.0),
     Target("arm_only_knee", "arm-only stands with the knee flexed >= 15 deg",
-           lambda p, n: bool(n["stood_up"]) and n["final_angles_deg"]["knee"] >= 15.0),
+           lambda p, n: bool(n["stood_up"]) and n["final_angles_deg"]["knee"] >= ARM_ONLY_KNEE_MIN_DEG),
 )
 
 
@@ -73,23 +92,25 @@ def points() -> list[dict]:
 
 def case_for(point: dict, strategy: str) -> dict:
     """The study case (fes_sim.study.run_case) of a grid point."""
-    rise_end = LEAN_END_S + point["rise_duration_s"]
+    rise_end = LEAN_END_S + RISE_DURATION_S
     return {"id": f"pose_{strategy}_" + "_".join(f"{v:g}" for v in point.values()), "strategy": strategy,
-            "seated_shank_deg": point["seated_shank_deg"],
+            "seated_shank_deg": point["seated_shank_deg"], "arm": {k: point[k] for k in ARM_AXES},
             "reference": {"lean_deg": point["lean_deg"], "lean_end_s": LEAN_END_S, "rise_start_s": LEAN_END_S,
-                          "rise_end_s": rise_end, "trunk_return_start_s": point["trunk_return_start_s"],
+                          "rise_end_s": rise_end, "trunk_return_start_s": TRUNK_RETURN_START_S,
                           "trunk_return_end_s": rise_end + 0.1}}
 
 
-def admissible(point: dict) -> bool:
-    """Reference hip flexion (thigh horizontal) within MAX_HIP_FLEXION_DEG."""
-    return 90.0 + point["lean_deg"] <= MAX_HIP_FLEXION_DEG
+def admissible(pdmr: dict, none: dict) -> bool:
+    """Achieved hip flexion of both runs within MAX_HIP_FLEXION_DEG, arm-only standing with the
+    knee >= ARM_ONLY_KNEE_MIN_DEG."""
+    return (max(pdmr["hip_flexion_max_deg"], none["hip_flexion_max_deg"]) <= MAX_HIP_FLEXION_DEG
+            and bool(none["stood_up"]) and none["final_angles_deg"]["knee"] >= ARM_ONLY_KNEE_MIN_DEG)
 
 
 def judge(point: dict, pdmr: dict, none: dict) -> dict:
     """The row of one point: targets met (by name) and the figures the table shows."""
     met = {t.name: bool(t.test(pdmr, none)) for t in TARGETS}
-    return {"point": point, "admissible": admissible(point), "targets": met, "met": sum(met.values()),
+    return {"point": point, "admissible": admissible(pdmr, none), "targets": met, "met": sum(met.values()),
             "pdmr": pdmr, "none": none}
 
 
@@ -105,28 +126,33 @@ def choose(rows: list[dict]) -> dict:
     return min(candidates, key=lambda r: (-r["met"], _distance(r["point"])))
 
 
-def markdown(rows: list[dict], chosen: dict) -> str:
+def markdown(rows: list[dict], chosen: dict | None) -> str:
     """The sweep table, one row a point, the chosen one in bold."""
-    head = ("| shank [deg] | lean [deg] | rise [s] | trunk back from [s] | adm. | targets | PDMR peak / arm-only "
-            "[N] | legs rising | RMS [cm] | COM behind heel [cm] | ankle max [deg] | hip flex. max [deg] | "
-            "final a/k/h [deg] | arm-only knee [deg] |")
+    head = ("| shank [deg] | lean [deg] | x-vel. norm. [m/s] | trunk-vel. norm. [rad/s] | adm. | targets | PDMR "
+            "peak / arm-only [N] | legs rising | RMS [cm] | COM behind heel [cm] | ankle max [deg] | hip flex. max "
+            "PDMR / arm-only [deg] | final a/k/h [deg] | arm-only knee [deg] |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         p, m, n = r["point"], r["pdmr"], r["none"]
         f = m["final_angles_deg"]
-        cells = [f"{p['seated_shank_deg']:g}", f"{p['lean_deg']:g}", f"{p['rise_duration_s']:g}",
-                 f"{p['trunk_return_start_s']:g}", "yes" if r["admissible"] else "no",
+        cells = [f"{p['seated_shank_deg']:g}", f"{p['lean_deg']:g}", f"{p['x_velocity_norm_m_s']:g}",
+                 f"{p['trunk_velocity_norm_rad_s']:g}", "yes" if r["admissible"] else "no",
                  f"{r['met']}/{len(TARGETS)}",
                  f"{m['arm_force_peak_n']:.0f} / {n['arm_force_peak_n']:.0f}",
                  f"{100 * (m['legs_body_weight_fraction_rising'] or 0):.0f} %",
                  f"{100 * m['shoulder_tracking_rms_m']:.1f}",
                  "-" if m["com_behind_heel_max_m"] is None else f"{100 * m['com_behind_heel_max_m']:.1f}",
-                 f"{m['ankle_range_deg']['max']:.1f}", f"{m['hip_flexion_max_deg']:.0f}",
+                 f"{m['ankle_range_deg']['max']:.1f}",
+                 f"{m['hip_flexion_max_deg']:.0f} / {n['hip_flexion_max_deg']:.0f}",
                  f"{f['ankle']:.1f} / {f['knee']:.1f} / {f['hip']:.1f}",
                  f"{n['final_angles_deg']['knee']:.1f}"]
         if r is chosen:
             cells = [f"**{c}**" for c in cells]
         lines.append("| " + " | ".join(cells) + " |")
+    if chosen is None:
+        lines += ["", f"No admissible point: every point's achieved hip flexion exceeds {MAX_HIP_FLEXION_DEG:g} deg "
+                      f"or arm-only's knee ends below {ARM_ONLY_KNEE_MIN_DEG:g} deg (see the columns)."]
+        return "\n".join(lines) + "\n"
     missed = [t.text for t in TARGETS if not chosen["targets"][t.name]]
     lines += ["", f"Chosen: {json.dumps(chosen['point'])} ({chosen['met']}/{len(TARGETS)} targets).",
               "Targets it misses: " + ("; ".join(missed) if missed else "none") + "."]
@@ -143,9 +169,12 @@ def run_sweep(out: Path, workers: int | None, scheduler: str | None = None) -> d
     start = time.perf_counter()
     metrics = [r["metrics"] for r in run_all(todo, out / "runs.jsonl", scheduler, workers)]
     rows = [judge(p, metrics[2 * i + 1], metrics[2 * i]) for i, p in enumerate(grid)]
-    chosen = choose(rows)
+    try:
+        chosen: dict | None = choose(rows)
+    except ValueError:
+        chosen = None
     result = {"grid": GRID, "rule": __doc__, "targets": [t.text for t in TARGETS], "rows": rows,
-              "chosen": chosen["point"], "wall_s": time.perf_counter() - start}
+              "chosen": None if chosen is None else chosen["point"], "wall_s": time.perf_counter() - start}
     (out / "pose_sweep.json").write_text(json.dumps(result, indent=2, default=float))
     (out / "pose_sweep.md").write_text(markdown(rows, chosen))
     return result

@@ -10,7 +10,9 @@ Variations (all seeded, documented in `study.json["protocol"]`):
   the plant keeps the nominal values (the patient is what he is; the model is off);
 * sensor noise (NoisySensor): noisy joint angles, rates differentiated from them, noisy handle
   loads (three levels), the plant and the arm unaffected;
-* CHRELMS variations: an integrating H(z) (wind-up), a loop gain K = 2, 100 % F_max.
+* CHRELMS variations: the proportional reading of Fig. 6(a) (M_d = H M_hat, load sharing), the
+  deficit reading without the low-pass on the fed-back activations (estimate_lowpass_s = 0),
+  an integrating H(z) inside the default (wind-up), 100 % F_max.
 
 The claims (fes_sim/claims.py) quote the paper and say how each is measured.
 * another individual: `other_individual()` — both plant and inverse model use it.
@@ -27,6 +29,7 @@ import time
 
 import numpy as np
 
+from arm_model_node.arm import ArmParams
 from arm_model_node.reference import ReferenceParams
 from fes_controller_node.strategies import make_strategy
 from fes_controller_node.strategy import Measurement
@@ -34,9 +37,9 @@ from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node.params import PlantParams
 from fes_plant_node.patients import other_individual
 from fes_sim.argtypes import positive_int
-from fes_sim.claims import claims
+from fes_sim.claims import claims, count
 from fes_sim.engine import failed, run_cases, table_csv
-from fes_sim.metrics import RunArrays, compute_metrics
+from fes_sim.metrics import RunArrays, compute_metrics, reflexion
 from fes_sim.runner import RunConfig, run
 
 ENGINE_HELP = """
@@ -126,6 +129,11 @@ def case_reference(case: dict) -> ReferenceParams:
     return replace(ReferenceParams(), **changes)
 
 
+def case_arm(case: dict) -> ArmParams:
+    """ArmParams with a case's `arm` overrides (field names of ArmParams, their units)."""
+    return replace(ArmParams(), **case.get("arm", {}))
+
+
 def run_case(case: dict) -> dict:
     """One run described by a JSON-able dict; returns its metrics (+ the case)."""
     plant = case_plant(case)
@@ -136,7 +144,7 @@ def run_case(case: dict) -> dict:
     sensor = (NoisySensor(*case["noise"], case["seed"], rate_hz=RATE_HZ, rate_filter_hz=case.get("rate_filter_hz"))
               if "noise" in case else None)
     trace = run(make_strategy(case["strategy"], **options), RunConfig(DURATION_S, RATE_HZ), plant_params=plant,
-                reference_params=case_reference(case), sensor=sensor)
+                reference_params=case_reference(case), sensor=sensor, arm_params=case_arm(case))
     arrays = RunArrays.from_trace(trace, plant)
     metrics = compute_metrics(arrays, case["strategy"])
     result = {"case": case, "metrics": metrics, "extra": _extra(arrays, metrics)}
@@ -163,7 +171,9 @@ def _extra(r: RunArrays, m: dict) -> dict:
       above SATURATED_US (wind-up);
     * hyperextension_deg: over the last second, the largest hyperextension of knee (phi_K < 0)
       or hip (phi_H > 0) [deg];
-    * trunk_error_rms_deg: RMS of trunk inclination minus its reference [deg].
+    * trunk_error_rms_deg: RMS of trunk inclination minus its reference [deg];
+    * the early-rising figures of `early_rising` and the knee-deficit and ankle figures of
+      `knee_deficit_figures` and `ankle_after_buckle`.
     """
     lo, hi = PAPER_RISING_WINDOW_S
     t = r.t_s
@@ -180,7 +190,81 @@ def _extra(r: RunArrays, m: dict) -> dict:
             "peak_force_s": float(t[int(np.argmax(fy))]), "arm_force_dip_n": dip,
             "saturated_fraction": float(np.mean(pw >= SATURATED_US)) if pw is not None else 0.0,
             "hyperextension_deg": float(max(0.0, np.max(-phi[:, 1]), np.max(phi[:, 2]))),
-            "trunk_error_rms_deg": float(np.degrees(np.sqrt(np.mean((r.trunk_rad - r.desired_trunk_rad) ** 2))))}
+            "trunk_error_rms_deg": float(np.degrees(np.sqrt(np.mean((r.trunk_rad - r.desired_trunk_rad) ** 2)))),
+            **early_rising(r, m), **knee_deficit_figures(r, m), **ankle_after_buckle(r, m)}
+
+
+def _rising_end(r: RunArrays, m: dict) -> float:
+    return m["upright_reached_s"] if m["upright_reached_s"] is not None else float(r.t_s[-1])
+
+
+def early_rising(r: RunArrays, m: dict) -> dict:
+    """The first half of rising, seat-off to halfway to `upright_reached_s` (the run's end if
+    never upright): early_window_s [s, s]; early_ankle_range_deg (peak to peak of phi_A) [deg];
+    early_knee_extension_deg (phi_K at its start minus at its end) and early_hip_extension_deg
+    (phi_H at its end minus at its start) [deg]; early_sync, the correlation of the knee's and
+    the hip's extension rates (-dphi_K, dphi_H) [-]; legs_fraction_early and
+    legs_grf_fraction_early, the mean vertical and |GRF| ground reaction / half body weight [-].
+    All None without seat-off or with fewer than 3 ticks in the window."""
+    keys = ("early_window_s", "early_ankle_range_deg", "early_knee_extension_deg", "early_hip_extension_deg",
+            "early_sync", "legs_fraction_early", "legs_grf_fraction_early")
+    if m["seat_off_s"] is None:
+        return dict.fromkeys(keys)
+    start = m["seat_off_s"]
+    mid = start + 0.5 * (_rising_end(r, m) - start)
+    w = (r.t_s >= start) & (r.t_s <= mid)
+    if np.count_nonzero(w) < 3:
+        return dict.fromkeys(keys)
+    phi = np.degrees(r.joint_angle_rad[w])
+    knee_rate, hip_rate = -np.diff(phi[:, 1]), np.diff(phi[:, 2])
+    sync = (float(np.corrcoef(knee_rate, hip_rate)[0, 1])
+            if np.std(knee_rate) > 0 and np.std(hip_rate) > 0 else None)
+    grf = (None if r.ground_force_x_n is None
+           else float(np.mean(np.hypot(r.ground_force_x_n[w], r.ground_force_y_n[w])) / r.half_body_weight_n))
+    return dict(zip(keys, ([start, mid], float(np.ptp(phi[:, 0])), float(phi[0, 1] - phi[-1, 1]),
+                           float(phi[-1, 2] - phi[0, 2]), sync,
+                           float(np.mean(r.ground_force_y_n[w]) / r.half_body_weight_n), grf)))
+
+
+#: After the knee deficit turns positive, the window [s] in which the knee's re-flexion is measured.
+KNEE_FLEXION_WINDOW_S = 0.5
+
+
+def knee_deficit_figures(r: RunArrays, m: dict) -> dict:
+    """knee_deficit_positive_s: the first time from seat-off to the end of rising at which
+    CHRELMS's knee moment deficit (+ flexion) is positive after having been <= 0 [s];
+    knee_flexion_after_deficit_deg: the knee's largest re-flexion within KNEE_FLEXION_WINDOW_S
+    after it [deg].  None without a deficit trace, seat-off or a sign change."""
+    none = {"knee_deficit_positive_s": None, "knee_flexion_after_deficit_deg": None}
+    if r.moment_deficit_nm is None or m["seat_off_s"] is None:
+        return none
+    t = r.t_s
+    idx = np.flatnonzero((t >= m["seat_off_s"]) & (t <= _rising_end(r, m)))
+    knee = r.moment_deficit_nm[idx, 1]
+    up = np.flatnonzero((knee[1:] > 0) & (knee[:-1] <= 0))
+    if not up.size:
+        return none
+    k = idx[up[0] + 1]
+    w = (t >= t[k]) & (t <= t[k] + KNEE_FLEXION_WINDOW_S)
+    return {"knee_deficit_positive_s": float(t[k]),
+            "knee_flexion_after_deficit_deg": reflexion(np.degrees(r.joint_angle_rad[w, 1]))[0]}
+
+
+#: After the peak of PDMR's rising re-flexion, how long [s] the ankle's way back is followed.
+ANKLE_AFTER_BUCKLE_S = 0.3
+
+
+def ankle_after_buckle(r: RunArrays, m: dict) -> dict:
+    """ankle_dorsiflexion_after_buckle_deg: from the onset of the largest rising re-flexion (the
+    knee's minimum before it) to ANKLE_AFTER_BUCKLE_S after its peak, phi_A at the onset minus
+    its minimum [deg] (+: towards dorsiflexion); None without a rising re-flexion."""
+    if m["seat_off_s"] is None or m["knee_buckle_rising_s"] is None:
+        return {"ankle_dorsiflexion_after_buckle_deg": None}
+    t, phi = r.t_s, np.degrees(r.joint_angle_rad)
+    rising = np.flatnonzero((t >= m["seat_off_s"]) & (t <= m["knee_buckle_rising_s"]))
+    onset = rising[int(np.argmin(phi[rising, 1]))]
+    after = (t >= t[onset]) & (t <= m["knee_buckle_rising_s"] + ANKLE_AFTER_BUCKLE_S)
+    return {"ankle_dorsiflexion_after_buckle_deg": float(phi[onset, 0] - np.min(phi[after, 0]))}
 
 
 def _arrays_for_plots(trace, plant) -> dict:
@@ -208,10 +292,12 @@ def robustness_cases(runs: int, width: int = 0) -> list[dict]:
 def cases() -> list[dict]:
     main = [{"id": s, "strategy": s, "keep_trace": True} for s in ("none", "open_loop", "chrelms", "pdmr")]
     extra = [
+        {"id": "chrelms_proportional", "strategy": "chrelms", "options": {"structure": "proportional"},
+         "keep_trace": True},
+        {"id": "chrelms_unfiltered", "strategy": "chrelms", "options": {"estimate_lowpass_s": 0.0}},
         {"id": "pdmr_fmax100", "strategy": "pdmr", "force_scale": 1.0},
         {"id": "chrelms_fmax100", "strategy": "chrelms", "force_scale": 1.0},
         {"id": "chrelms_integrator", "strategy": "chrelms", "options": {"h": "integrator"}},
-        {"id": "chrelms_k2", "strategy": "chrelms", "options": {"loop_gain": 2.0}},
         {"id": "pdmr_hold", "strategy": "pdmr", "options": {"hold_when_standing": True}},
         {"id": "other_chrelms", "strategy": "chrelms", "individual": "other"},
         {"id": "other_pdmr", "strategy": "pdmr", "individual": "other"},
@@ -241,7 +327,8 @@ def _noise_summary(ms: list[dict], **label) -> dict:
 def _robust_summary(ms: list[dict]) -> dict:
     return {"runs": len(ms), "success_rate": sum(m["stood_up"] for m in ms) / len(ms),
             "aligned_rate": sum(_standing_ok(m) for m in ms) / len(ms),
-            "arm_force_mean_standing_n": float(np.mean([m["arm_force_mean_standing_n"] for m in ms]))}
+            "arm_force_mean_standing_n": float(np.mean([m["arm_force_mean_standing_n"] for m in ms])),
+            "arm_impulse_ns": float(np.mean([m["arm_impulse_ns"] for m in ms]))}
 
 
 def summarise_groups(results: list[dict]) -> dict:
@@ -267,11 +354,15 @@ TABLE_KEYS = (("stood_up", "stood up"), ("seat_off_s", "seat-off [s]"), ("time_t
               ("arm_force_peak_n", "peak F_y [N]"), ("arm_force_mean_standing_n", "standing F_y [N]"),
               ("arm_impulse_ns", "arm impulse [N s]"), ("legs_body_weight_fraction_standing", "legs standing"),
               ("legs_body_weight_fraction_rising", "legs rising"),
+              ("legs_grf_fraction_standing", "legs standing, abs(GRF)"), ("legs_grf_fraction_rising", "legs rising, abs(GRF)"),
               ("knee_buckle_rising_deg", "knee buckle rising [deg]"), ("knee_buckle_rising_s", "buckle at [s]"),
               ("standing_sway_deg", "standing sway [deg]"), ("upright_reached_s", "upright from [s]"),
               ("com_behind_heel_max_m", "COM behind heel [m]"), ("ankle_max", "ankle max [deg]"),
               ("hip_flexion_max_deg", "hip flexion max [deg]"),
               ("shoulder_tracking_rms_m", "tracking RMS [m]"), ("cop_violation_s", "COP outside [s]"),
+              ("cop_outside_after_seat_off_s", "COP outside after seat-off [s]"),
+              ("pw_step_max_standing_us", "largest PW step, last 1 s [us]"),
+              ("cocontraction_standing", "co-contraction, last 1 s"),
               ("joint_accel_rms_deg_s2", "joint accel RMS [deg/s^2]"),
               ("realtime_factor", "real-time factor"))
 
@@ -287,19 +378,22 @@ def _cell(m: dict, key: str) -> str:
 
 
 def markdown(by_id: dict, claim_list: list[dict], groups: dict) -> str:
-    cols = ["none", "open_loop", "chrelms", "pdmr", "pdmr_fmax100", "chrelms_integrator", "chrelms_k2",
-            "pdmr_hold", "other_chrelms", "other_pdmr"]
-    passed = sum(c["pass"] for c in claim_list)
+    cols = ["none", "open_loop", "chrelms", "pdmr", "chrelms_proportional", "chrelms_unfiltered", "pdmr_fmax100",
+            "chrelms_integrator", "pdmr_hold", "other_chrelms", "other_pdmr"]
     lines = ["# Study: the paper's strategies side by side", "",
              "| metric | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for key, label in TABLE_KEYS:
         lines.append(f"| {label} | " + " | ".join(_cell(by_id[c], key) for c in cols) + " |")
-    lines += ["", f"## Claims: {passed} of {len(claim_list)} reproduced", "",
-              "| claim | paper (section) | kind | measured here | verdict | reason |", "|---|---|---|---|---|---|"]
-    for c in claim_list:
-        lines.append(f"| `{c['id']}` | \"{c['paper']}\" ({c['section']}) | {c['kind']} | {c['criterion']}: "
-                     f"`{json.dumps(c['measured'], default=_short)}` | {'PASS' if c['pass'] else 'FAIL'} | "
-                     f"{c.get('reason', '')} |")
+    counts = count(claim_list)
+    for kind, title in (("paper", "The paper's claims"), ("interpretation", "This project's interpretations")):
+        passed, total = counts.get(kind, (0, 0))
+        lines += ["", f"## {title}: {passed} of {total} reproduced", "",
+                  "| claim | paper (section) | measured here | verdict | reason |", "|---|---|---|---|---|"]
+        for c in claim_list:
+            if c["kind"] == kind:
+                lines.append(f"| `{c['id']}` | \"{c['paper']}\" ({c['section']}) | {c['criterion']}: "
+                             f"`{json.dumps(c['measured'], default=_short)}` | {'PASS' if c['pass'] else 'FAIL'} | "
+                             f"{c.get('reason', '')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -466,8 +560,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"fes-study: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return 1
-    passed = sum(c["pass"] for c in study["claims"])
-    print(f"{passed}/{len(study['claims'])} claims reproduced; see {args.out / 'study.md'}")
+    counts = count(study["claims"])
+    print("; ".join(f"{kind}: {p}/{n} claims reproduced" for kind, (p, n) in counts.items())
+          + f"; see {args.out / 'study.md'}")
     for c in study["claims"]:
         print(f"  {'PASS' if c['pass'] else 'FAIL'} {c['id']} ({c['kind']}, Sec. {c['section']})"
               + (f": {c['reason']}" if not c["pass"] else ""))

@@ -8,8 +8,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-STYLE = {"none": ("arm only", "-."), "open_loop": ("open loop", ":"), "chrelms": ("CHRELMS", "--"),
-         "pdmr": ("PDMR", "-")}
+STYLE = {"none": ("arm only", "-."), "open_loop": ("open loop", ":"), "chrelms": ("CHRELMS (deficit)", "--"),
+         "chrelms_proportional": ("CHRELMS (proportional)", (0, (5, 1, 1, 1))), "pdmr": ("PDMR", "-")}
+#: CHRELMS's two readings of Fig. 6(a) (closed_loop.Chrelms `structure`).
+CHRELMS_RUNS = ("chrelms", "chrelms_proportional")
 JOINTS = ("ankle", "knee", "hip")
 
 
@@ -26,7 +28,7 @@ def _sticks(ax, arrays: dict, every_s: float = 0.4) -> None:
 
 
 def fig7(traces: dict, path: Path) -> None:
-    names = [n for n in ("chrelms", "pdmr") if n in traces]
+    names = [n for n in (*CHRELMS_RUNS, "pdmr") if n in traces]
     fig, axes = plt.subplots(2, len(names), figsize=(6 * len(names), 7), squeeze=False)
     for col, name in enumerate(names):
         a = traces[name]
@@ -46,12 +48,12 @@ def fig7(traces: dict, path: Path) -> None:
 def fig8(traces: dict, path: Path) -> None:
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     hbw = next(iter(traces.values()))["half_body_weight_n"]
-    for name in ("none", "chrelms", "pdmr"):
+    for name in ("none", *CHRELMS_RUNS, "pdmr"):
         if name in traces:
             a = traces[name]
             label, ls = STYLE[name]
-            ax1.plot(a["t_s"], np.linalg.norm(a["ground_force_n"], axis=1), ls, label=label)
-            ax2.plot(a["t_s"], np.linalg.norm(a["shoulder_force_n"], axis=1), ls, label=label)
+            ax1.plot(a["t_s"], np.linalg.norm(a["ground_force_n"], axis=1), linestyle=ls, label=label)
+            ax2.plot(a["t_s"], np.linalg.norm(a["shoulder_force_n"], axis=1), linestyle=ls, label=label)
     for ax, what in ((ax1, "(a) ground reaction |F| [N]"), (ax2, "(b) shoulder force |F| [N]")):
         ax.axhline(hbw, color="0.5", lw=0.8, label="half body weight")
         ax.set_ylabel(what)
@@ -65,18 +67,20 @@ def fig8(traces: dict, path: Path) -> None:
 
 
 def fig9(traces: dict, path: Path) -> None:
-    if "chrelms" not in traces:
+    names = [n for n in CHRELMS_RUNS if n in traces]
+    if not names:
         return
-    a = traces["chrelms"]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for j, joint in enumerate(JOINTS):
-        ax.plot(a["t_s"], a["deficit_nm"][:, j], label=joint)
-    ax.axhline(0, color="0.5", lw=0.8)
-    ax.set_title("Fig. 9: CHRELMS moment deficits (from shoulder loads)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("moment deficit [N m] (+ plantarflexion / flexion / extension)")
-    ax.legend()
-    ax.grid(alpha=0.3)
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, 4 * len(names)), sharex=True, squeeze=False)
+    for ax, name in zip(axes[:, 0], names):
+        a = traces[name]
+        for j, joint in enumerate(JOINTS):
+            ax.plot(a["t_s"], a["deficit_nm"][:, j], label=joint)
+        ax.axhline(0, color="0.5", lw=0.8)
+        ax.set_title(f"Fig. 9: {STYLE[name][0]} moment deficits (from shoulder loads)")
+        ax.set_ylabel("moment deficit [N m] (+ plantarflexion / flexion / extension)")
+        ax.legend()
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -52,9 +52,10 @@ def test_default_starts_seated_at_rest_and_ends_standing():
 
 
 def test_seated_hip_is_the_feet_back_pose_and_lean_within_hip_flexion_limit():
-    # MODEL.md (revised): shank 15 deg forward, thigh horizontal; 90 deg + lean <= 125 deg
+    # MODEL.md (revised): shank 20 deg forward (docs/POSE.md), thigh horizontal; the reference's
+    # 90 deg + lean stays below the 125 deg the achieved flexion (6-7 deg more) is judged on
     assert (P.seated_hip_x_m, P.seated_hip_y_m) == pytest.approx(
-        (0.45 * math.sin(math.radians(15)) - 0.50, 0.45 * math.cos(math.radians(15))))
+        (0.45 * math.sin(math.radians(20)) - 0.50, 0.45 * math.cos(math.radians(20))))
     assert 90.0 + math.degrees(P.lean_angle_rad) <= 125.0 + 1e-9
 
 

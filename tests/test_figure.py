@@ -17,7 +17,7 @@ P = PlantParams()
 SEATED_PHI = Plant(P).output().joint_angle_rad           # the seated equilibrium at t = 0
 DIMS = P.figure_dims(SEATED_PHI)
 H = P.foot.ankle_height_m                                # 0.08 m
-SEAT_TOP = P.seat_height_m + H                           # 0.45 cos 15 deg + 0.08 = 0.515 m
+SEAT_TOP = P.seat_height_m + H                           # 0.45 cos 20 deg + 0.08 = 0.503 m
 
 
 def _markers(phi):
@@ -53,8 +53,8 @@ def test_seated_hip_on_the_seat_thigh_horizontal():
     body, _ = c.stick_figure_from_msg(msg)
     ankle, knee, hip, shoulder = body
     assert np.all(body[:, 1] == 0.0)                              # the sagittal plane is y = 0
-    assert knee[2] == pytest.approx(H + 0.45 * math.cos(math.radians(15.0)), abs=1e-6)
-    assert knee[0] == pytest.approx(0.45 * math.sin(math.radians(15.0)), abs=1e-6)   # knee forward
+    assert knee[2] == pytest.approx(H + 0.45 * math.cos(math.radians(20.0)), abs=1e-6)
+    assert knee[0] == pytest.approx(0.45 * math.sin(math.radians(20.0)), abs=1e-6)   # knee forward
     assert SEAT_TOP - 0.02 < hip[2] < SEAT_TOP                    # sunk 1.4 cm into the seat
     assert hip[2] == pytest.approx(knee[2], abs=0.02)             # thigh horizontal
     assert hip[0] == pytest.approx(knee[0] - 0.50, abs=0.01)      # hip 0.5 m behind the knee

@@ -67,10 +67,20 @@ def test_body_points_reproduce_the_plant_points(open_loop_trace):
     assert np.allclose(pts[:, 2, 1], r.hip_y_m, atol=1e-12)
 
 
+#: Metrics documented as None without an optional field (F_x of the ground reaction, commands).
+OPTIONAL_METRICS = ("legs_grf_fraction_standing", "legs_grf_fraction_rising", "pw_step_max_standing_us",
+                    "cocontraction_standing")
+
+
 def test_extra_fields_do_not_change_the_metrics(open_loop_trace):
     full = RunArrays.from_trace(open_loop_trace)
     base = RunArrays(**{name: getattr(full, name) for name in METRIC_FIELDS})
-    assert compute_metrics(full, "open_loop") == compute_metrics(base, "open_loop")
+    with_all, without = compute_metrics(full, "open_loop"), compute_metrics(base, "open_loop")
+    assert all(without.pop(k) is None for k in OPTIONAL_METRICS)
+    assert with_all.pop("pw_step_max_standing_us") is not None and with_all.pop("legs_grf_fraction_standing") > 0
+    for k in OPTIONAL_METRICS:
+        with_all.pop(k, None)
+    assert with_all == without
 
 
 def test_without_geometry_the_geometric_metrics_are_none(open_loop_trace):

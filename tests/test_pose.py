@@ -52,8 +52,8 @@ def test_seated_equilibrium_with_inclined_shank_is_static(shank_deg):
 def test_default_patient_sits_with_feet_back():
     out = Plant().output()
     phi = np.degrees(out.joint_angle_rad)
-    assert phi[0] == pytest.approx(-15.0)                 # ankle dorsiflexed: knee ahead of ankle
-    assert 100.0 < phi[1] < 110.0 and -95.0 < phi[2] < -85.0
+    assert phi[0] == pytest.approx(-20.0)                 # ankle dorsiflexed: knee ahead of ankle
+    assert 105.0 < phi[1] < 115.0 and -95.0 < phi[2] < -85.0
     assert out.knee_m[0] > 0.1 and out.hip_m[0] > -0.40
 
 
@@ -216,27 +216,41 @@ def test_body_com_of_known_poses():
 
 # ---- the pose sweep's rule ----------------------------------------------------------------
 
-def _row(shank, lean, rise, trunk, met):
-    point = {"seated_shank_deg": shank, "lean_deg": lean, "rise_duration_s": rise, "trunk_return_start_s": trunk}
-    return {"point": point, "admissible": pose_sweep.admissible(point), "met": met}
+def _row(shank, lean, x_vel, trunk_vel, met, hip_flexion=(120.0, 124.0), arm_only_knee=35.0):
+    point = {"seated_shank_deg": shank, "lean_deg": lean, "x_velocity_norm_m_s": x_vel,
+             "trunk_velocity_norm_rad_s": trunk_vel}
+    pdmr = {"hip_flexion_max_deg": hip_flexion[0]}
+    none = {"hip_flexion_max_deg": hip_flexion[1], "stood_up": True, "final_angles_deg": {"knee": arm_only_knee}}
+    return {"point": point, "admissible": pose_sweep.admissible(pdmr, none), "met": met}
 
 
-def test_sweep_rule_takes_most_targets_among_admissible_then_the_centre():
-    rows = [_row(20.0, 40.0, 1.4, 1.4, 8),        # most targets, but hip flexion 130 deg: out
-            _row(10.0, 30.0, 1.2, 1.2, 7), _row(15.0, 35.0, 1.4, 1.4, 7), _row(20.0, 30.0, 1.6, 1.4, 6)]
-    assert pose_sweep.choose(rows) is rows[2]
+def test_sweep_rule_judges_the_achieved_hip_flexion_then_most_targets_then_the_earlier_defaults():
+    rows = [_row(20.0, 35.0, 0.3, 1.0, 8, hip_flexion=(132.0, 136.0)),   # most targets, flexion achieved 136: out
+            _row(15.0, 25.0, 0.1, 1.0, 7, arm_only_knee=12.0),            # arm-only stands too straight: out
+            _row(15.0, 25.0, 0.1, 0.5, 7), _row(20.0, 25.0, 0.15, 1.0, 7), _row(20.0, 25.0, 0.3, 1.0, 6)]
+    assert [r["admissible"] for r in rows] == [False, False, True, True, True]
+    assert pose_sweep.choose(rows) is rows[3]            # 7 targets, nearest (15, 35, 0.30, 1.0)
     with pytest.raises(ValueError):
-        pose_sweep.choose([rows[0]])
+        pose_sweep.choose(rows[:2])
 
 
-def test_sweep_grid_stays_within_the_physiological_ranges():
+def test_sweep_grid_stays_within_the_documented_ranges_and_the_defaults_are_its_choice():
     grid = pose_sweep.points()
     assert len(grid) == np.prod([len(v) for v in pose_sweep.GRID.values()])
-    assert all(10.0 <= p["seated_shank_deg"] <= 20.0 and 30.0 <= p["lean_deg"] <= 40.0 for p in grid)
-    defaults = pose_sweep.case_for(dict(zip(pose_sweep.GRID, (15.0, 35.0, 1.4, 1.4))), "pdmr")
+    assert all(10.0 <= p["seated_shank_deg"] <= 20.0 and 25.0 <= p["lean_deg"] <= 40.0
+               and 0.10 <= p["x_velocity_norm_m_s"] <= 0.30 and 0.5 <= p["trunk_velocity_norm_rad_s"] <= 1.0
+               for p in grid)
+    from arm_model_node.arm import ArmParams
     from arm_model_node.reference import ReferenceParams
-    ref = ReferenceParams()
+    chosen = {"seated_shank_deg": 20.0, "lean_deg": 25.0, "x_velocity_norm_m_s": 0.15,
+              "trunk_velocity_norm_rad_s": 1.0}                                   # docs/POSE.md
+    assert chosen in grid
+    defaults = pose_sweep.case_for(chosen, "pdmr")
+    ref, arm = ReferenceParams(), ArmParams()
     assert defaults["reference"]["rise_end_s"] == pytest.approx(ref.rise_end_s)
+    assert defaults["reference"]["trunk_return_start_s"] == pytest.approx(ref.trunk_return_start_s)
     assert defaults["reference"]["trunk_return_end_s"] == pytest.approx(ref.trunk_return_end_s)
     assert math.radians(defaults["reference"]["lean_deg"]) == pytest.approx(ref.lean_angle_rad)
     assert defaults["seated_shank_deg"] == SeatParams().seated_shank_deg
+    assert defaults["arm"] == {"x_velocity_norm_m_s": arm.x_velocity_norm_m_s,
+                               "trunk_velocity_norm_rad_s": arm.trunk_velocity_norm_rad_s}
