@@ -245,7 +245,7 @@ def knee_deficit_figures(r: RunArrays, m: dict) -> dict:
     if not up.size:
         return none
     k = idx[up[0] + 1]
-    w = (t >= t[k]) & (t <= t[k] + KNEE_FLEXION_WINDOW_S)
+    w = (t >= t[k]) & (t <= t[k] + KNEE_FLEXION_WINDOW_S + 1e-9)
     return {"knee_deficit_positive_s": float(t[k]),
             "knee_flexion_after_deficit_deg": reflexion(np.degrees(r.joint_angle_rad[w, 1]))[0]}
 
@@ -263,7 +263,7 @@ def ankle_after_buckle(r: RunArrays, m: dict) -> dict:
     t, phi = r.t_s, np.degrees(r.joint_angle_rad)
     rising = np.flatnonzero((t >= m["seat_off_s"]) & (t <= m["knee_buckle_rising_s"]))
     onset = rising[int(np.argmin(phi[rising, 1]))]
-    after = (t >= t[onset]) & (t <= m["knee_buckle_rising_s"] + ANKLE_AFTER_BUCKLE_S)
+    after = (t >= t[onset]) & (t <= m["knee_buckle_rising_s"] + ANKLE_AFTER_BUCKLE_S + 1e-9)
     return {"ankle_dorsiflexion_after_buckle_deg": float(phi[onset, 0] - np.min(phi[after, 0]))}
 
 
@@ -391,14 +391,21 @@ def markdown(by_id: dict, claim_list: list[dict], groups: dict) -> str:
                   "| claim | paper (section) | measured here | verdict | reason |", "|---|---|---|---|---|"]
         for c in claim_list:
             if c["kind"] == kind:
-                lines.append(f"| `{c['id']}` | \"{c['paper']}\" ({c['section']}) | {c['criterion']}: "
-                             f"`{json.dumps(c['measured'], default=_short)}` | {'PASS' if c['pass'] else 'FAIL'} | "
-                             f"{c.get('reason', '')} |")
+                cells = (f"`{c['id']}`", f"\"{c['paper']}\" ({c['section']})",
+                         f"{c['criterion']}: `{json.dumps(_rounded(c['measured']))}`", "PASS" if c["pass"] else "FAIL",
+                         c.get("reason", ""))
+                lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def _short(v):
-    """JSON of numpy scalars, floats to 3 significant digits (the table stays readable)."""
+def _rounded(v):
+    """v with every float (numpy scalars too) to 3 significant digits (the table stays readable)."""
+    if isinstance(v, dict):
+        return {k: _rounded(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_rounded(x) for x in v]
+    if isinstance(v, (bool, np.bool_)) or v is None or isinstance(v, str):
+        return bool(v) if isinstance(v, np.bool_) else v
     return float(f"{float(v):.3g}")
 
 
@@ -517,6 +524,8 @@ def main(argv: list[str] | None = None) -> int:
     _engine_options(sub.add_parser("paper", help="the comparison of the paper's Sec. IV and its claims"))
     _engine_options(sub.add_parser("pose", help="the sweep that chooses the seated pose and the reference "
                                                 "(docs/POSE.md)"))
+    _engine_options(sub.add_parser("buckle", help="PDMR's knee buckle and its delay against CHRELMS over the "
+                                                  "assumed arm and reference parameters (docs/STRATEGIES.md)"))
     from fes_sim import sweep
     s = sub.add_parser("sweep", help="patients x strategies x parameters x seeds from a YAML spec",
                        description=sweep.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -546,6 +555,11 @@ def main(argv: list[str] | None = None) -> int:
             rob = run_robustness(args.out, args.runs, *engine)
             print(f"summary in {args.out / 'robustness.md'}")
             return 1 if rob["failed"] else 0
+        if args.which == "buckle":
+            from fes_sim.buckle_scan import run_scan
+            scan = run_scan(args.out, args.workers, args.scheduler)
+            print(f"ranges: {json.dumps(scan['ranges'])}; table in {args.out / 'buckle_scan.md'}")
+            return 0
         if args.which == "pose":
             from fes_sim.pose_sweep import run_sweep
             result = run_sweep(args.out, args.workers, args.scheduler)

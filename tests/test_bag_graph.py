@@ -249,7 +249,7 @@ def test_bag_info_shows_the_run_configuration():
     assert s["complete"] and s["metadata"]["run_config"]["strategy"] == "pdmr"
     counts = {t["topic"]: t["count"] for t in s["topics"]}
     assert all(counts[t] == 150 for t in TICK_TOPICS + ("/clock",)), counts
-    assert counts["/plant/stick_figure"] == 150     # recorded before stick_figure_period_s: every tick
+    assert counts["/plant/stick_figure"] == 38      # at stick_figure_period_s = 0.04 s: tick 0, 4, ..., 148
 
 
 def test_recorder_ready_when_matched_arguments():
