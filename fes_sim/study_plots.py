@@ -76,8 +76,8 @@ def fig9(traces: dict, path: Path) -> None:
         for j, joint in enumerate(JOINTS):
             ax.plot(a["t_s"], a["deficit_nm"][:, j], label=joint)
         ax.axhline(0, color="0.5", lw=0.8)
-        ax.set_title(f"Fig. 9: {STYLE[name][0]} moment deficits (from shoulder loads)")
-        ax.set_ylabel("moment deficit [N m] (+ plantarflexion / flexion / extension)")
+        ax.set_title(f"Fig. 9: {STYLE[name][0]} moment deficits (+ plantarflexion / flexion / extension)")
+        ax.set_ylabel("moment deficit [N m]")
         ax.legend()
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t [s]")
