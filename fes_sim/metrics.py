@@ -40,12 +40,13 @@ Definitions (t: tick times [s]; "last X s": ticks with t > t_end - X):
   magnitude of the ground-reaction vector |(F_x, F_y)| (Fig. 8's measure) instead of its
   vertical component (None without F_x).
 * `pw_step_max_standing_us`: over the last 1 s, the largest change of a channel's commanded
-  pulse width from one tick to the next [µs] (None without the commands): smooth standing
-  stimulation.
+  pulse width (the controller's answer; where a source has no commands, e.g. the plant's tick
+  log, the applied ones: the same unless the safety gate limits them) from one tick to the next
+  [µs] (None without either): smooth standing stimulation.
 * `cocontraction_standing`: co-contraction index over the last 1 s: the mean over ticks of
   sum over the antagonist pairs (triceps surae, tibialis) at the ankle and (quadriceps,
-  hamstrings) at the knee of min(pw_a, pw_b) / PULSE_WIDTH_CEILING_US [-] (commanded pulse
-  widths; 0: no antagonists stimulated together; None without the commands).
+  hamstrings) at the knee of min(pw_a, pw_b) / PULSE_WIDTH_CEILING_US [-] (the same pulse
+  widths; 0: no antagonists stimulated together; None without them).
 * `joint_accel_rms_deg_s2`: RMS over ticks and joints of the joint angular acceleration
   (second difference of the tick angles) [deg/s^2]: how smooth the movement is.
 * `realtime_factor`: simulated seconds per wall second of the run.
@@ -240,7 +241,7 @@ def rising_figures(r: RunArrays, seat_off: float | None) -> dict:
 
 def stimulation_figures(r: RunArrays, last1: np.ndarray) -> dict:
     """`pw_step_max_standing_us` and `cocontraction_standing` of the module docstring."""
-    pw = r.commanded_pulse_width_us
+    pw = r.commanded_pulse_width_us if r.commanded_pulse_width_us is not None else r.applied_pulse_width_us
     if pw is None or pw.shape[0] != r.t_s.size:
         return {"pw_step_max_standing_us": None, "cocontraction_standing": None}
     window = pw[last1]

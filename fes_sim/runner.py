@@ -25,7 +25,7 @@ from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_plant_node.seated_pose import seated_pose
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
-from fes_msgs_py.timebase import tick_ns
+from fes_msgs_py.timebase import tick_ns, tick_seconds
 from fes_sim.run_config import RunConfig
 from fes_stimulator.safety import SafetyGate
 
@@ -57,7 +57,9 @@ class Trace:
 
     @property
     def t_s(self) -> np.ndarray:
-        return np.array([o.t_s for o in self.outputs])
+        """Tick times [s] as every node stamps them (tick_seconds of tick_ns: the plant log's and a
+        bag's times to the bit; the plant's own summed steps can differ by an ulp)."""
+        return np.array([tick_seconds(tick_ns(k, self.rate_hz)) for k in range(len(self.outputs))])
 
     def series(self, getter: Callable[[PlantOutput], object]) -> np.ndarray:
         return np.array([getter(o) for o in self.outputs], dtype=float)

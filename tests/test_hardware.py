@@ -90,16 +90,16 @@ def test_sensor_topics_are_read_best_effort_in_realtime_and_reliably_in_lockstep
 
 def test_fake_sensor_schedule_sits_until_the_rise_then_follows_the_run_and_stands():
     from fes_sim.fake_sensors import SampleSchedule, rising_trajectory
-    samples = rising_trajectory("pdmr", 2.0, 50.0)
-    assert len(samples) == 100
+    samples = rising_trajectory("pdmr", 3.0, 50.0)                # upright at 2.65 s (README Results)
+    assert len(samples) == 150
     lift = [s.joint_angle_rad[1] for s in samples]                # knee flexion [rad]
     assert lift[0] > 1.2 and lift[-1] < 0.5 * lift[0]            # seated at first, extended at the end
     sched = SampleSchedule(samples, 50.0, seated_s=0.2)
     assert all(sched.sample(n) is samples[0] for n in range(30))     # before the rise
     sched.rise(30)
     sched.rise(40)                                                # the first call counts
-    assert [sched.sample(n) for n in (30, 40, 41, 60, 139, 500)] == [samples[0], samples[0], samples[1],
-                                                                      samples[20], samples[99], samples[99]]
+    assert [sched.sample(n) for n in (30, 40, 41, 60, 189, 500)] == [samples[0], samples[0], samples[1],
+                                                                      samples[20], samples[149], samples[149]]
     with pytest.raises(ValueError, match="seated_s"):
         SampleSchedule(samples, 50.0, seated_s=-1.0)
 

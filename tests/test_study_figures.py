@@ -76,7 +76,7 @@ def test_stance_metrics_cop_after_seat_off_grf_magnitude_steps_and_cocontraction
     pw[:, 2] = np.where(np.arange(n) % 2 == 0, 100.0, 250.0)       # hamstrings stepping 150 us per tick
     pw[:, 3] = 200.0                                               # triceps surae, tibialis off
     m = compute_metrics(arrays(np.zeros((n, 3)), ground_force_x_n=np.full(n, 300.0),
-                               commanded_pulse_width_us=pw), "x")
+                               applied_pulse_width_us=pw), "x")
     assert m["cop_outside_after_seat_off_s"] == pytest.approx(1.0)    # from 3.0 s to 4.0 s
     assert m["legs_grf_fraction_standing"] == pytest.approx(500.0 / HBW)   # |(300, 400)| = 500 N
     assert m["pw_step_max_standing_us"] == pytest.approx(150.0)
