@@ -48,7 +48,7 @@ per core (--workers N), or an existing scheduler's workers (--scheduler tcp://HO
 finished run is appended to DIR/runs.jsonl at once (a failed run as a row with its error and
 traceback) and reported on stderr.  `sweep` and `robustness` write DIR/table.csv, one line per
 run sorted by id: the same seeds give the same bytes whatever the workers.  Exit status 1 if a
-run failed (`paper` and `pose` need every run: they stop before their tables), 2 for bad input.
+run failed (`paper`, `pose` and `buckle` need every run: they stop before their tables), 2 for bad input.
 """
 ROBUSTNESS_LEVELS = (0.10, 0.20, 0.30)
 ROBUSTNESS_RUNS = 10
