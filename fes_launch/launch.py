@@ -61,6 +61,7 @@ import signal
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable
@@ -71,7 +72,8 @@ from fes_graph.params import ConfigError
 from fes_graph.run_records import RUN_DIR_ENV, exit_record_name, read_record
 from fes_graph.spin import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS, StopSignals, make_executor
 from fes_launch.config import check_params_file
-from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env, script_argv
+from fes_launch.executables import package_of, program_argv, ros_executable
+from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env
 from fes_launch.rundir import prepare_log_dir
 from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected, recording_gaps,
                                  recording_summary)
@@ -120,18 +122,43 @@ def _ros_name(key: str) -> str:
     return name
 
 
-#: The line printed for every child started (parsed back by `launched_children`).
-STARTED_LINE = re.compile(r"started (\w+) \(pid (\d+)\)")
+#: The line printed for every child started, with its program (parsed back by `launched_children`,
+#: `launched_programs`).
+STARTED_LINE = re.compile(r"started (\w+) \(pid (\d+)\): (.+)")
 
 
 def launched_children(output: str) -> dict[str, int]:
     """{node key: pid} of the children a fes-launch output says it started."""
-    return {name: int(pid) for name, pid in STARTED_LINE.findall(output)}
+    return {name: int(pid) for name, pid, _ in STARTED_LINE.findall(output)}
+
+
+def launched_programs(output: str) -> dict[str, str]:
+    """{node key: program} of the children a fes-launch output says it started (the executable,
+    or ``python -m module``)."""
+    return {name: program for name, _, program in STARTED_LINE.findall(output)}
 
 
 def _argv(key: str, *args: str) -> list[str]:
     script, module, _ = _EXEC[key]
-    return script_argv(script, module, *args)
+    return program_argv(script, module, *args)
+
+
+@dataclass(frozen=True)
+class NodeCommand:
+    """One graph node as fes-launch starts it: what ``ros2 run`` and a launch file's ``Node`` take.
+
+    key: fes-launch's name of the node (``plant``); package / executable: ``lib/<package>/<executable>``
+    of the colcon route; ros_args: everything after ``--ros-args`` (``-p name:=value``, ``--params-file``).
+    """
+
+    key: str
+    package: str
+    executable: str
+    ros_args: tuple[str, ...]
+
+    def argv(self) -> list[str]:
+        """The command line fes-launch runs (:func:`fes_launch.executables.program_argv`)."""
+        return _argv(self.key, "--ros-args", *self.ros_args)
 
 
 def _versions() -> dict[str, str]:
@@ -328,7 +355,21 @@ class Launch:
         if key in ("plant", "controller", "stimulator"):
             post += ["-p", f"auth_key_file:={self.key_file}"]
         params = ["--params-file", str(Path(self.args.params_file).resolve())] if self.args.params_file else []
-        return ["--ros-args", *pre, *params, *post]
+        return [*pre, *params, *post]
+
+    def commands(self) -> list[NodeCommand]:
+        """The graph's nodes in start order with their package, executable and ROS arguments:
+        what fes-launch starts and what ``standing_up.launch.py`` gives ``launch_ros``."""
+        return [NodeCommand(key, package_of(_EXEC[key][1]), ros_executable(_EXEC[key][0]), tuple(self._ros_args(key)))
+                for key in self.nodes]
+
+    def child_env(self) -> dict[str, str]:
+        """What fes-launch adds to every node's environment beyond ROS's own variables: the run
+        directory (run records), the executor and, with --record, the recorder's node name."""
+        env = {RUN_DIR_ENV: str(self.run_dir), EXECUTOR_ENV: self.args.executor}
+        if self.args.record:     # the nodes count what they publish before they matched the recorder
+            env[RECORDER_ENV] = RECORDER_NODE
+        return env
 
     def _metadata(self) -> dict:
         a = self.args
@@ -345,7 +386,8 @@ class Launch:
         p = self.group.start(argv, env=self.base_env, name=key,
                              log_path=self.run_dir / f"{key}.log")
         self.procs[key] = p
-        print(f"{PROG}: started {key} (pid {p.pid})", flush=True)
+        program = argv[:3] if argv[1:2] == ["-m"] else argv[:1]     # python -m module, or the executable
+        print(f"{PROG}: started {key} (pid {p.pid}): {' '.join(program)}", flush=True)
         return p
 
     # ---------------------------------------------------------------------------- run
@@ -355,12 +397,8 @@ class Launch:
         self.domain_id = a.domain_id if a.domain_id is not None else lease.domain_id
         self.base_env = ros_env(self.domain_id, extra=discovery_env(a.discovery, a.static_peer))
         self.base_env["ROS_LOG_DIR"] = str(self.run_dir / "ros_logs")
-        self.base_env[RUN_DIR_ENV] = str(self.run_dir)        # every child's run records go here
-        self.base_env[EXECUTOR_ENV] = a.executor
-        if a.record:     # the nodes count what they publish before they matched the recorder
-            self.base_env[RECORDER_ENV] = RECORDER_NODE
-        else:
-            self.base_env.pop(RECORDER_ENV, None)
+        self.base_env.pop(RECORDER_ENV, None)
+        self.base_env.update(self.child_env())
         print(f"{PROG}: strategy {a.strategy}, patient {self.patient.name}, mode {a.mode}, {a.rate_hz:g} Hz, {a.duration:g} s, "
               f"ROS_DOMAIN_ID {self.domain_id}, discovery {a.discovery}"
               + (f" + static peers {';'.join(a.static_peer)}" if a.static_peer else "")
@@ -379,9 +417,9 @@ class Launch:
                 self._wait_record(RECORDING, 30.0, stop)
             if a.foxglove is not None:
                 self._start("foxglove", _argv("foxglove", "--port", str(a.foxglove)))
-            for key in self.nodes:
+            for cmd in self.commands():
                 if stop.signum is None:
-                    self._start(key, _argv(key, *self._ros_args(key)))
+                    self._start(cmd.key, cmd.argv())
             if stop.signum is None:
                 ctx, node = self._ros()
                 code = self._supervise(ctx, node, stop)

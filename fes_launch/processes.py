@@ -2,8 +2,9 @@
 
 * :func:`ros_env` builds an environment isolated for ROS 2: the given ``ROS_DOMAIN_ID``,
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Jazzy's replacement of ROS_LOCALHOST_ONLY,
-  which is removed), no static peers, ``AMENT_PREFIX_PATH=sys.prefix`` (the venv, so
-  ament_index finds the .msg files), ``PYTHONUNBUFFERED=1`` and the project root on
+  which is removed), no static peers, ``AMENT_PREFIX_PATH`` led by ``sys.prefix`` (the venv, so
+  ament_index finds the .msg files) and keeping the prefixes it had (a sourced colcon install
+  space, whose packages the children then find as ``ros2 run`` does), ``PYTHONUNBUFFERED=1`` and the project root on
   ``PYTHONPATH`` (so ``python -m fes_stimulator.node`` works from a checkout that is not
   installed).
 * :class:`ManagedProcess` starts one command in its **own process group** (``setsid``) with its
@@ -61,7 +62,8 @@ def ros_env(domain_id: int, base: Mapping[str, str] | None = None,
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_STATIC_PEERS"] = ""
-    env["AMENT_PREFIX_PATH"] = sys.prefix
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p and p != sys.prefix]
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
     env["PYTHONUNBUFFERED"] = "1"
     pp = env.get("PYTHONPATH", "")
     parts = [p for p in pp.split(os.pathsep) if p]

@@ -19,6 +19,7 @@ import pytest
 
 from fes_launch.launch import launched_children
 from fes_launch.processes import pid_alive, script_argv
+from lockstep_compare import differences_from_runner
 
 
 def _wait(proc, timeout_s: float) -> int:
@@ -30,10 +31,6 @@ def _wait(proc, timeout_s: float) -> int:
 
 @pytest.mark.parametrize("strategy, duration_s", [("open_loop", 1.5), ("pdmr", 1.0)])
 def test_lockstep_graph_reproduces_in_process_runner(launch, tmp_path, strategy, duration_s):
-    from fes_controller_node.strategies import make_strategy
-    from fes_plant_node.tick_log import read_plant_log
-    from fes_sim.runner import RunConfig, run
-
     if strategy == "pdmr":
         pytest.importorskip("fes_controller_node.closed_loop")
     ticks, summary = tmp_path / "ticks.npz", tmp_path / "summary.json"
@@ -41,22 +38,11 @@ def test_lockstep_graph_reproduces_in_process_runner(launch, tmp_path, strategy,
                   "--tick-log", str(ticks), "--summary-json", str(summary))
     code = _wait(proc, 60.0)
     assert code == 0, proc.output()[-3000:]
-    cols, stats = read_plant_log(str(ticks))
-    trace = run(make_strategy(strategy, rate_hz=100.0), RunConfig(duration_s, 100.0))
-    n = len(trace.outputs)
+    stats, n, worst, applied_pw_us = differences_from_runner(str(ticks), strategy, duration_s)
     assert stats["ticks"] == n == round(duration_s * 100) and stats["deadline_misses"] == 0
-    expected = {
-        "joint_angle_rad": np.array([o.joint_angle_rad for o in trace.outputs]),
-        "joint_rate_rad_s": np.array([o.joint_rate_rad_s for o in trace.outputs]),
-        "load": np.array([(ld.force_x_n, ld.force_y_n, ld.moment_nm) for ld in trace.loads]),
-        "applied_pw_us": np.array(trace.applied_pw_us),
-        "applied_f_hz": np.array(trace.applied_f_hz),
-    }
-    assert np.array_equal(cols["t_ns"], [round(k * 1e9 / 100.0) for k in range(n)])
-    worst = {k: float(np.max(np.abs(cols[k] - v))) for k, v in expected.items()}
     sys.stderr.write(f"\nlockstep {strategy} vs in-process: largest differences {worst}\n")
     assert all(d == 0.0 for d in worst.values()), f"graph differs from fes_sim.runner: {worst}"
-    assert np.any(expected["applied_pw_us"] > 0) or strategy == "none"   # the test saw stimulation
+    assert np.any(applied_pw_us > 0) or strategy == "none"   # the test saw stimulation
     s = json.loads(summary.read_text())
     assert s["graph"]["ticks"] == n and "stood_up" in s["metrics"]
 

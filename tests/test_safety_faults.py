@@ -2,7 +2,7 @@
 
 The realtime graphs here are started node by node, apart from the launcher (so nothing
 supervises them: what happens is the nodes' own doing), with the launcher's own arguments
-(``Launch._ros_args``).  Every test runs in its own ``ros_domain`` (own ROS_DOMAIN_ID,
+(``Launch.commands``).  Every test runs in its own ``ros_domain`` (own ROS_DOMAIN_ID,
 localhost discovery); every process is stopped by its PID at teardown, also on failure.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from fes_graph.run_records import RUN_DIR_ENV
-from fes_launch.launch import Launch, _argv, build_parser
+from fes_launch.launch import Launch, build_parser
 from fes_msgs_py import auth
 from fes_msgs_py import convert as c
 from fes_msgs_py import topics as T
@@ -38,7 +38,7 @@ def start_graph(ros_domain, tmp_path, strategy: str, duration_s: float, mode: st
     launch = Launch(args)
     launch.nodes = [n for n in launch.nodes if n not in without]
     env = {RUN_DIR_ENV: str(launch.run_dir)}        # the nodes' exit records go there
-    procs = {key: ros_domain.start(_argv(key, *launch._ros_args(key)), name=key, extra_env=env) for key in launch.nodes}
+    procs = {c.key: ros_domain.start(c.argv(), name=c.key, extra_env=env) for c in launch.commands()}
     return launch, procs
 
 

@@ -32,13 +32,14 @@ MS = 1_000_000
 INSTANT = ("ramp_down_s:=0.000001", "ramp_up_s:=0.000001", "rise_rate_max_us_per_s:=10000000.0")
 
 
-def start_driver(ros_domain, *params: str, name: str = "stim"):
+def start_driver(ros_domain, *params: str, name: str = "stim", program: list[str] | None = None, extra_env=None):
+    """The driver (``python -m fes_stimulator.node`` unless ``program``) on the test's key and e-stop file."""
     args = ["--ros-args", "-p", "diagnostics_period_s:=0.1", "-p", f"auth_key_file:={ros_domain.key_file}",
             "-p", f"estop_state_file:={ros_domain.log_dir / 'driver.estop'}"]
     for p in params:
         args += ["-p", p]
-    proc = ros_domain.start(python_module_argv("fes_stimulator.node", *args), name=name)
-    return proc
+    argv = [*program, *args] if program is not None else python_module_argv("fes_stimulator.node", *args)
+    return ros_domain.start(argv, name=name, extra_env=extra_env)
 
 
 class Probe:
