@@ -8,6 +8,9 @@ command -v "$PY" >/dev/null 2>&1 || PY=python3
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
+# the ROS wheels put package.xml files in .venv/share/: colcon must not take them for this
+# checkout's packages when the checkout sits in a workspace's src/ (docs/WORKSPACE.md)
+touch .venv/COLCON_IGNORE
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"
 # compile the numba kernels once into their on-disk cache (fresh checkout: ~30-60 s; then ~2 s)
 .venv/bin/python -m fes_sim.warmup

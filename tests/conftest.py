@@ -112,13 +112,15 @@ def ros_domain(monkeypatch, tmp_path, request):
 
 @pytest.fixture
 def launch(ros_domain):
-    """Start ``fes-launch --domain-id <the test's domain> ARGS`` (returns the ManagedProcess);
-    at the end stop it and kill its children's leftovers by pid (each leads its own group)."""
+    """Start ``fes-launch --domain-id <the test's domain> ARGS`` (returns the ManagedProcess; program:
+    another fes-launch executable, extra_env: added to its environment); at the end stop it and
+    kill its children's leftovers by pid (each leads its own group)."""
     started: list[ManagedProcess] = []
 
-    def start(*args: str, name: str = "fes-launch") -> ManagedProcess:
-        proc = ros_domain.start(script_argv("fes-launch", "fes_launch.launch", "--domain-id",
-                                            str(ros_domain.domain_id), *args), name=name)
+    def start(*args: str, name: str = "fes-launch", program: str | None = None, extra_env=None) -> ManagedProcess:
+        head = [program] if program is not None else script_argv("fes-launch", "fes_launch.launch")
+        proc = ros_domain.start([*head, "--domain-id", str(ros_domain.domain_id), *args], name=name,
+                                extra_env=extra_env)
         started.append(proc)
         return proc
 

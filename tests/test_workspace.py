@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fes_launch.executables import installed_executable, ros_executable
-from fes_launch.launch import _EXEC, Launch, build_parser, launched_children, launched_programs
-from fes_launch.processes import pid_alive
+from fes_launch.executables import installed_executable, program_argv, ros_executable
+from fes_launch.launch import _EXEC, Launch, build_parser, launched_programs
+from fes_launch.processes import ros_env
 from floors import _cycles
 from lockstep_compare import differences_from_runner
 
@@ -212,23 +212,19 @@ def test_the_node_executable_found_as_ros2_run_finds_it_joins_the_graph_and_answ
         probe.close()
 
 
-def test_lockstep_pdmr_from_the_install_space_equals_fes_sim(workspace, sourced, ros_domain, tmp_path):
+def test_lockstep_pdmr_from_the_install_space_equals_fes_sim(workspace, sourced, launch, tmp_path):
     """fes-launch from install/fes_launch/lib/fes_launch/ starts every node from its package's
     lib/ (ament index) and the run is bit-equal to the in-process runner fes-sim runs."""
     exe = installed_executable("fes_launch", "fes-launch")
     assert exe == workspace.install / "fes_launch/lib/fes_launch/fes-launch"
     ticks = tmp_path / "ticks.npz"
     env = {"PYTHONPATH": sourced["PYTHONPATH"], "AMENT_PREFIX_PATH": os.environ["AMENT_PREFIX_PATH"]}
-    proc = ros_domain.start([str(exe), "--domain-id", str(ros_domain.domain_id), "--mode", "lockstep",
-                             "--strategy", "pdmr", "--duration", "1", "--tick-log", str(ticks)],
-                            name="fes-launch", extra_env=env)
+    proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--duration", "1", "--tick-log", str(ticks),
+                  program=str(exe), extra_env=env)
     try:
         code = proc.wait(90.0)
-    finally:
-        proc.stop(sigint_timeout_s=15.0, sigterm_timeout_s=3.0)
-        for pid in launched_children(proc.output()).values():
-            if pid_alive(pid):
-                os.killpg(pid, 9)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"fes-launch did not finish within 90 s; output:\n{proc.output()[-3000:]}")
     assert code == 0, proc.output()[-3000:]
     programs = launched_programs(proc.output())
     assert set(programs) == {"plant", "arm", "controller", "stimulator"}
@@ -326,3 +322,41 @@ def test_package_xml_names_python_dependencies_by_rosdep_key_and_the_pip_only_on
     assert re.search(r"<!-- pip only \(no rosdep key\): .*mcap==\d", bags)
     stim = (ROOT / "ros" / "fes_stimulator" / "package.xml").read_text()
     assert re.search(r"pysciencemode==\d", stim)
+
+
+def test_setup_keeps_colcon_out_of_the_venv():
+    """scripts/setup.sh marks .venv/ COLCON_IGNORE: its 70-odd ROS wheel package.xml files are not
+    this checkout's packages when the checkout (with its venv) sits in a workspace's src/."""
+    venv = ROOT / ".venv"
+    assert list(venv.glob("share/*/package.xml")) and (venv / "COLCON_IGNORE").is_file()
+
+
+def _prefix(root: Path, package: str, executable: str, mode: int = 0o755) -> Path:
+    """A colcon-like install prefix registering ``package`` with one file in lib/<package>/."""
+    (root / "share/ament_index/resource_index/packages").mkdir(parents=True)
+    (root / "share/ament_index/resource_index/packages" / package).write_text("")
+    exe = root / "lib" / package / executable
+    exe.parent.mkdir(parents=True)
+    exe.write_text("#!/bin/sh\n")
+    exe.chmod(mode)
+    return exe
+
+
+def test_program_argv_prefers_the_ament_index_then_the_venv(tmp_path, monkeypatch):
+    monkeypatch.setenv("AMENT_PREFIX_PATH", sys.prefix)
+    assert program_argv("fes-plant-node", "fes_plant_node.node", "-x") == [str(BIN / "fes-plant-node"), "-x"]
+    exe = _prefix(tmp_path / "ws", "fes_plant_node", "fes_plant_node")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join([sys.prefix, str(tmp_path / "ws")]))
+    assert program_argv("fes-plant-node", "fes_plant_node.node", "-x") == [str(exe), "-x"]
+    assert program_argv("fes-launch", "fes_launch.launch") == [str(BIN / "fes-launch")]  # not registered there
+    exe.chmod(0o644)                       # registered but not executable: not what ros2 run would run
+    assert installed_executable("fes_plant_node", "fes_plant_node") is None
+    monkeypatch.delenv("AMENT_PREFIX_PATH")
+    assert installed_executable("fes_plant_node", "fes_plant_node") is None
+
+
+def test_children_keep_the_sourced_prefixes_after_the_venv(monkeypatch):
+    monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join(["/ws/install/fes_plant_node", sys.prefix]))
+    assert ros_env(7)["AMENT_PREFIX_PATH"] == os.pathsep.join([sys.prefix, "/ws/install/fes_plant_node"])
+    monkeypatch.delenv("AMENT_PREFIX_PATH")
+    assert ros_env(7)["AMENT_PREFIX_PATH"] == sys.prefix
