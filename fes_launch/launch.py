@@ -13,7 +13,8 @@ Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``--sensors imu``: the plant then publishes its exact states on ``plant/true_joint_states`` /
 ``plant/true_shoulder_state`` and three IMUs on ``imu/*``, and the estimator publishes the
 contract's ``joint_states`` / ``shoulder_state``; without the plant, real IMU drivers feed it),
-each in its own process group
+each from where ``ros2 run`` finds it when a colcon install is sourced (``lib/<pkg>/<executable>``
+through the ament index, ``docs/WORKSPACE.md``), else the venv's console script, each in its own process group
 with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery (unless
 ``--discovery subnet`` / ``--static-peer``); every child is killed if fes-launch dies, even by
 SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node reports on ``/diagnostics``, runs until
