@@ -13,7 +13,6 @@
   <exec_depend>fes_plant_node</exec_depend>
   <exec_depend>fes_stimulator</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
