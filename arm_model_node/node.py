@@ -45,7 +45,7 @@ from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ARM_NODE
-from fes_graph.params import Param, dataclass_from_params, declare_params
+from fes_graph.params import RT_PRIORITY, Param, dataclass_from_params, declare_params
 
 _DEFAULTS = ArmParams()
 PARAMETERS: tuple[Param, ...] = tuple(
@@ -60,6 +60,7 @@ PARAMETERS: tuple[Param, ...] = tuple(
     *(Param(f"seated_{f.name}", 0.0, f"seated pose given: SeatedPose.{f.name} (fes_msgs_py/seated.py)", -10.0, 10.0)
       for f in fields(SeatedPose)),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    RT_PRIORITY,
     *INPUT_PARAMS,
 )
 

@@ -32,6 +32,12 @@ only: a publisher may not have matched the recorder's reader yet (discovery is p
 per direction; a lag of seconds was seen), so fes-launch also waits for every node to report
 its publishers matched (see ``fes_msgs_py.topics.RECORDING_READY``).
 
+Scheduling (``--rt-priority N``, fes-launch gives it): once subscribed, the recorder schedules
+itself (``fes_graph.main.schedule``: SCHED_FIFO N, memory locked, RLIMIT_RTTIME guard; the mode
+of ``$FES_RT``), back to SCHED_OTHER when its spin ends; at close the bag gets a metadata record
+``graph.scheduling``: every ``<prog>.scheduling`` record of the run directory (prog -> JSON),
+how each process of the run was scheduled.
+
 SIGINT/SIGTERM: stop taking new work, drain what is already queued, close the bag with its
 summary, print counts per topic, exit 0.
 
@@ -40,7 +46,7 @@ Usage::
     python -m bags.recorder -o run.mcap [--topics T ...] [--all] [--use-sim-time]
         [--metadata KEY=VALUE ...] [--metadata-file run.json] [--chunk-size BYTES]
         [--chunk-interval S] [--compression none|lz4|zstd] [--ready-when-matched TOPIC=N ...]
-        [--ros-args ...]
+        [--rt-priority N] [--ros-args ...]
 """
 from __future__ import annotations
 
@@ -55,7 +61,7 @@ import time
 from importlib.metadata import PackageNotFoundError, version
 
 from fes_graph.cli import split_ros_args
-from fes_graph.run_records import write_record
+from fes_graph.run_records import RUN_DIR_ENV, read_scheduling, write_record
 
 from . import msgdefs
 from .writer import (DEFAULT_CHUNK_SIZE, DEFAULT_MAX_CHUNK_INTERVAL_S, INFINITE_NS, LIBRARY,
@@ -277,6 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-duration", type=float, default=None, metavar="S",
                    help="stop after this many wall seconds")
     p.add_argument("--node-name", default="fes_recorder")
+    p.add_argument("--rt-priority", type=int, default=0, choices=range(100), metavar="N",
+                   help="SCHED_FIFO priority 1..99 once subscribed (memory locked, RLIMIT_RTTIME guard; "
+                        "0: the default scheduler, the default; docs/REALTIME.md)")
     p.add_argument("--ready-when-matched", nargs="+", action="extend", default=[],
                    metavar="TOPIC=N", help="start handshake: once every TOPIC has N matched "
                    "publishers, print 'fes-record: ready (matched ...)'")
@@ -342,6 +351,9 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
+    from fes_graph.main import schedule
+    from fes_graph.params import ConfigError
+    from fes_graph.realtime import unschedule
     from fes_graph.spin import StopSignals, make_executor
 
     rclpy.init(args=["fes-record", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
@@ -422,6 +434,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             exit_code = 2
         else:
+            schedule("fes-record", args.rt_priority)
             state["timer"] = node.create_timer(CHECK_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
             check()
             stop.spin(executor, timeout_sec=args.max_duration)
@@ -433,7 +446,15 @@ def main(argv: list[str] | None = None) -> int:
             executor.spin_until_future_complete(never, timeout_sec=DRAIN_QUIET_S)
             if rec.received == last:
                 break
+    except ConfigError as exc:        # --rt required and not granted, a bad $FES_RT
+        print(f"fes-record: error: {exc}", file=sys.stderr)
+        exit_code = 2
     finally:
+        unschedule()
+        run_dir = os.environ.get(RUN_DIR_ENV)
+        if run_dir:
+            writer.add_metadata("graph.scheduling", {prog: json.dumps(r, sort_keys=True)
+                                                     for prog, r in read_scheduling(run_dir).items()})
         rec.close()
         executor.shutdown(timeout_sec=0.5)
         node.destroy_node()

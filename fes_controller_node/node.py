@@ -48,7 +48,7 @@ from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import CONTROLLER_NODE
-from fes_graph.params import ConfigError, Param, declare_params, one_line, params_from_dataclass
+from fes_graph.params import ConfigError, RT_PRIORITY, Param, declare_params, one_line, params_from_dataclass
 
 PARAMETERS: tuple[Param, ...] = (
     Param("strategy", "none", "stimulation strategy (fes_controller_node.strategies registry)",
@@ -57,6 +57,7 @@ PARAMETERS: tuple[Param, ...] = (
           "integrators)", 1.0, 1000.0),
     PATIENT_PARAM,
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    RT_PRIORITY,
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
     *INPUT_PARAMS,

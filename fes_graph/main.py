@@ -12,7 +12,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 from fes_graph.params import ConfigError, Param, one_line, param_help
-from fes_graph.run_records import exit_record_name, write_record
+from fes_graph.realtime import (CPU_AFFINITY_ENV, RealtimeUnavailable, Scheduling, parse_cpus, rt_mode,
+                                schedule_process, unschedule, warning_line)
+from fes_graph.run_records import exit_record_name, scheduling_record_name, write_record
 from fes_graph.spin import StopSignals, make_executor
 
 
@@ -20,6 +22,22 @@ def wants_help(args: list[str]) -> bool:
     """-h / --help among the program's own arguments (before ``--ros-args``)."""
     own = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
     return "-h" in own or "--help" in own
+
+
+def schedule(prog: str, priority: int) -> Scheduling:
+    """This process scheduled by ``fes_graph.realtime.schedule_process`` (priority; the mode of
+    ``$FES_RT``, the CPUs of ``$FES_CPU_AFFINITY``), one warning line on stderr when it got less
+    than it asked for, its run record ``<prog>.scheduling`` written; ConfigError (exit 2) for a
+    bad ``$FES_RT`` / ``$FES_CPU_AFFINITY`` or when ``required`` cannot be met."""
+    try:
+        sched = schedule_process(priority, rt_mode(), parse_cpus(os.environ.get(CPU_AFFINITY_ENV)))
+    except (ValueError, RealtimeUnavailable) as exc:
+        raise ConfigError(one_line(exc)) from None
+    line = warning_line(prog, sched)
+    if line:
+        print(line, file=sys.stderr, flush=True)
+    write_record(scheduling_record_name(prog), {"prog": prog, "pid": os.getpid(), **sched.as_dict()})
+    return sched
 
 
 def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = None,
@@ -36,6 +54,10 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
     pid, exit code, ``stopped_by`` (the signal's name, or None), its ``publish_counts``, its
     ``final_state()`` if it has one) goes to the run directory.  ConfigError (also a bad ``$FES_EXECUTOR``) -> one line on stderr,
     exit 2; any other error -> one line, exit 1.
+
+    Once the node is built (its kernels loaded) and on its executor, the process schedules itself
+    (:func:`schedule`: its ``rt_priority`` parameter, 0 = the default scheduler) and goes back to
+    SCHED_OTHER when its spin ends (its close and records are not real-time work).
 
     ``gc.freeze()`` once the node is built and again at the end: the cyclic collector then never
     walks the objects of the start-up.  With numba's registries and kernels loaded a process
@@ -63,6 +85,7 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
                 executor = make_executor()
                 executor.add_node(node)
                 gc.freeze()     # the start-up's objects are never walked again (see above)
+                schedule(prog, node.get_parameter("rt_priority").value if node.has_parameter("rt_priority") else 0)
                 stop.spin(executor)
             except ConfigError as exc:
                 print(f"{prog}: error: {exc}", file=sys.stderr)
@@ -73,6 +96,7 @@ def run_node(prog: str, factory: Callable[[], Any], argv: list[str] | None = Non
                 print(f"{prog}: error: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
                 code = 1
     finally:
+        unschedule()
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:

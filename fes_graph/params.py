@@ -46,6 +46,11 @@ ROS_STANDARD_PARAMS: tuple[Param, ...] = (
     Param("start_type_description_service", True, "rclpy: serve ~/get_type_description"),
 )
 
+#: Declared by every graph node (in its PARAMETERS); read by ``fes_graph.main.run_node``.
+RT_PRIORITY = Param("rt_priority", 0, "SCHED_FIFO priority of every thread of the node once it is built, with its "
+                    "memory locked and an RLIMIT_RTTIME guard; 0: the default scheduler (fes-launch --rt gives "
+                    "each node its priority; docs/REALTIME.md)", 0, 99)
+
 
 def param_help(prog: str, about: str, params: tuple[Param, ...]) -> str:
     """The ``--help`` text of a graph node: usage, the first paragraph of `about` (the node

@@ -16,6 +16,10 @@ Member 0 sends a probe (``frame_id`` "probe") every ``PROBE_PERIOD_S`` until one
 (every member up and matched), then times ``laps`` laps of one message (``frame_id`` "lap"),
 dropping late probes, prints one JSON line (``lap_report``) and exits; the others forward until
 SIGINT / SIGTERM.  Member 0 exits 1 when the ring does not close within ``timeout_s``.
+
+With ``--rt-priority N`` a member schedules itself once its node is built
+(``fes_graph.main.schedule``: SCHED_FIFO N, memory locked, RLIMIT_RTTIME guard, the mode of
+``$FES_RT``), as a graph node does; its JSON gains ``scheduling`` (its record).
 """
 from __future__ import annotations
 
@@ -31,6 +35,9 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Header
 
+from fes_graph.main import schedule
+from fes_graph.params import ConfigError
+from fes_graph.realtime import unschedule
 from fes_graph.spin import StopSignals, make_executor
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
@@ -116,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--laps", type=int, default=2000, help="laps member 0 times (>= 1)")
     ap.add_argument("--clock", action="store_true", help="members on sim time, member 0 publishes /clock per lap")
     ap.add_argument("--timeout-s", type=float, default=60.0, help="member 0: longest wait for the ring [s]")
+    ap.add_argument("--rt-priority", type=int, default=0, choices=range(100), metavar="N",
+                    help="SCHED_FIFO priority 1..99 once built (0: the default scheduler, the default)")
     args = ap.parse_args(argv)
     if args.processes < 2 or not 0 <= args.index < args.processes or args.laps < 1 or not args.timeout_s > 0:
         ap.error("needs processes >= 2, 0 <= index < processes, laps >= 1, timeout-s > 0")
@@ -124,6 +133,11 @@ def main(argv: list[str] | None = None) -> int:
     executor = make_executor()
     executor.add_node(node)
     code = 0
+    try:
+        sched = schedule(f"fes_graph.ring_{args.index}", args.rt_priority)
+    except ConfigError as exc:
+        print(f"fes_graph.ring: error: {exc}", file=sys.stderr)
+        return 2
     with StopSignals() as stop:
         if args.index == 0:
             node.done = stop.future(executor)
@@ -131,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             if len(node.lap_ns) == args.laps:
                 report = lap_report(node.lap_ns, args.processes, node.cpu_s)
                 report["member0_clock_s"] = node.get_clock().now().nanoseconds * 1e-9   # sim time with --clock
+                report["scheduling"] = sched.as_dict()
                 print(json.dumps(report), flush=True)
             else:
                 print(f"fes_graph.ring: error: {len(node.lap_ns)} of {args.laps} laps within "
@@ -138,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                 code = 1
         else:
             stop.spin(executor)
+    unschedule()
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()

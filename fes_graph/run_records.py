@@ -3,7 +3,8 @@
 ``$FES_RUN_DIR`` (set by ``fes-launch`` for every child) names the directory; a process writes
 ``<name>.json`` there atomically (temporary file + rename), so a reader sees a whole record or
 none.  Records: ``<prog>.exit`` (every node at exit: pid, exit code, ``stopped_by`` (the name of
-the signal that stopped it, or null), publish counts, final state), ``fes-record.recording`` / ``fes-record.ready`` (the recorder subscribed / matched the
+the signal that stopped it, or null), publish counts, final state), ``<prog>.scheduling`` (every node and the recorder once
+scheduled: ``fes_graph.realtime.Scheduling``), ``fes-record.recording`` / ``fes-record.ready`` (the recorder subscribed / matched the
 publishers it was told to wait for) and ``fes-record.exit`` (per-topic counts in the bag).
 Without ``$FES_RUN_DIR`` nothing is written.
 """
@@ -40,5 +41,18 @@ def read_record(run_dir: str | os.PathLike, name: str) -> dict[str, Any] | None:
         return None
 
 
+def read_scheduling(run_dir: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """prog -> its ``<prog>.scheduling`` record, of every process of the run that wrote one."""
+    out = {}
+    for path in sorted(Path(run_dir).glob("*.scheduling.json")):
+        out[path.name[:-len(".scheduling.json")]] = json.loads(path.read_text())
+    return out
+
+
 def exit_record_name(prog: str) -> str:
     return f"{prog}.exit"
+
+
+def scheduling_record_name(prog: str) -> str:
+    """How the process was scheduled (``fes_graph.realtime.Scheduling``), written when it started."""
+    return f"{prog}.scheduling"

@@ -27,7 +27,7 @@ from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ESTIMATOR_NODE
-from fes_graph.params import Param, dataclass_from_params, declare_params, params_from_dataclass
+from fes_graph.params import RT_PRIORITY, Param, dataclass_from_params, declare_params, params_from_dataclass
 from fes_imu_estimator.core import EstimatorCore
 from fes_imu_estimator.estimator import FilterParams, SegmentAngleEstimator
 from fes_msgs_py import convert
@@ -42,6 +42,7 @@ PARAMETERS: tuple[Param, ...] = (
     *(p for p in params_from_dataclass(ImuParams) if p.name in _MOUNTS),
     *params_from_dataclass(FilterParams),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    RT_PRIORITY,
     *INPUT_PARAMS,
 )
 

@@ -6,7 +6,8 @@
                [--discovery {localhost,subnet}] [--static-peer HOST ...]
                [--record PATH.mcap [--record-compression none|lz4|zstd]]
                [--tick-log PATH.npz] [--log-dir DIR [--clean-log-dir]] [--hang-timeout S]
-               [--foxglove [PORT]]
+               [--foxglove [PORT]] [--rt {auto,off,required}] [--cpu-affinity CPUS]
+               [--keep-awake {off,dma-latency,idle-spinners}]
 
 Starts ``fes-plant-node``, ``fes-arm-model-node``, ``fes-controller-node`` and
 ``fes-stimulator-driver`` (and ``fes-record`` with ``--record``; ``fes-imu-estimator`` with
@@ -40,6 +41,17 @@ wall seconds, default 3) is named with how (exit code, signal) and the graph sto
 is finished only when the plant says so (its ``/diagnostics`` state, or exit code 0 with an exit
 record saying finished): a plant that crashed, was killed or stopped from outside is a fault.
 
+Scheduling (``--rt``, default ``auto``; docs/REALTIME.md): every node, the recorder and
+fes-launch itself run SCHED_FIFO at their priority of ``fes_graph.realtime.PRIORITIES`` (the
+deadline path first), memory locked, under an ``RLIMIT_RTTIME`` guard: a node that runs that
+long without blocking is stopped by the kernel (SIGXCPU) and named here.  ``auto`` without the
+privilege (CAP_SYS_NICE or an ``rtprio`` limit, ``memlock``) prints one warning line naming what
+is missing and runs on the default scheduler; ``required`` refuses (exit 2, nothing started);
+``off``: the default scheduler.  A node's ``rt_priority`` in the ``--params-file`` overrides
+its priority.  The summary's ``graph.scheduling`` says how each process was scheduled.
+``--keep-awake`` keeps the CPUs from halting while the run lasts (``fes_launch.keep_awake``:
+the idle wake-up costs milliseconds on a VM).
+
 Parameters: ``--params-file`` goes to every node (``/**:`` or per node name: ``plant``,
 ``arm_model``, ``controller``, ``stimulator_driver``); ``--mode``, ``--rate-hz``,
 ``--duration``, ``--strategy``, ``--patient`` and the run directory's files override it.
@@ -68,9 +80,14 @@ from typing import Any, Callable
 from fes_sim.argtypes import FOXGLOVE_PORT, port_number, positive_float
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
-from fes_graph.run_records import RUN_DIR_ENV, exit_record_name, read_record
+from fes_graph.realtime import (CPU_AFFINITY_ENV, PRIORITIES, RT_ENV, RT_MODES, RTTIME_SOFT_US,
+                                RealtimeUnavailable, Scheduling, missing_privileges, parse_cpus,
+                                schedule_process, unschedule)
+from fes_graph.run_records import (RUN_DIR_ENV, exit_record_name, read_record, read_scheduling,
+                                   scheduling_record_name, write_record)
 from fes_graph.spin import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS, StopSignals, make_executor
 from fes_launch.config import check_params_file
+from fes_launch.keep_awake import KEEP_AWAKE, KeepAwake
 from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env, script_argv
 from fes_launch.rundir import prepare_log_dir
 from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected, recording_gaps,
@@ -192,6 +209,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--executor", choices=EXECUTORS, default=os.environ.get(EXECUTOR_ENV) or DEFAULT_EXECUTOR,
                     help=f"the rclpy executor of every node and of fes-launch (${EXECUTOR_ENV} of the children; "
                          f"default ${EXECUTOR_ENV} or {DEFAULT_EXECUTOR}; single_threaded: the fallback)")
+    ap.add_argument("--rt", choices=RT_MODES, default="auto",
+                    help="real-time scheduling of every node, the recorder and fes-launch (SCHED_FIFO at "
+                         "fes_graph.realtime.PRIORITIES, memory locked, RLIMIT_RTTIME guard): auto (default) falls "
+                         "back to the default scheduler with one warning line naming the missing privilege, "
+                         "required refuses with exit 2 without it, off never asks (docs/REALTIME.md)")
+    ap.add_argument("--cpu-affinity", metavar="CPUS", default=None,
+                    help="pin every process of the graph to these CPUs (e.g. 1 or 0-1; default: every CPU)")
+    ap.add_argument("--keep-awake", choices=KEEP_AWAKE, default="off",
+                    help="keep the CPUs from halting while the run lasts: dma-latency (hold /dev/cpu_dma_latency "
+                         "at 0, bare metal) or idle-spinners (a SCHED_IDLE busy loop per CPU, also on a VM); "
+                         "both cost a busy core's power (default off; docs/REALTIME.md)")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node and, with --record, as long again from then for the "
                          f"recording to connect (default {GRAPH_UP_TIMEOUT_S:g})")
@@ -248,6 +276,14 @@ class Launch:
                               f"periods), got {args.hang_timeout:g}", 2)
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
+        try:
+            self.cpus = parse_cpus(args.cpu_affinity)
+        except ValueError as exc:
+            raise LaunchError(f"--cpu-affinity: {exc}", 2) from None
+        #: what --rt auto lacks (nothing asked for with off); --rt required refuses it here, before anything starts
+        self.rt_missing = missing_privileges(max(PRIORITIES.values())) if args.rt != "off" else ()
+        if self.rt_missing and args.rt == "required":
+            raise LaunchError(f"--rt required: missing {'; '.join(self.rt_missing)} (docs/REALTIME.md)", 2)
         from fes_plant_node.patients import resolve_patient
         try:
             self.patient = resolve_patient(args.patient)
@@ -284,6 +320,8 @@ class Launch:
         self.failed = False
         self._after_diag: Callable[[], None] | None = None     # the supervision pass, once it runs
         self.t_start = time.monotonic()
+        self.keep_awake = KeepAwake(args.keep_awake, self.cpus)
+        self.scheduling: Scheduling | None = None     # fes-launch's own, once the nodes are started
         self.graph_up_s: float | None = None     # from the start of the run to every node's /diagnostics [s]
 
     def _check_params_file(self) -> None:
@@ -300,7 +338,8 @@ class Launch:
     def _ros_args(self, key: str) -> list[str]:
         a = self.args
         sim = "true" if self.lockstep else "false"
-        pre: list[str] = ["-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S!r}"]   # defaults a params file may change
+        pre: list[str] = ["-p", f"diagnostics_period_s:={DIAGNOSTICS_PERIOD_S!r}",    # defaults a params file may change
+                          "-p", f"rt_priority:={self._rt_priority(key)}"]
         post: list[str] = []      # what the launch options decide
         if key == "plant":
             imu = a.sensors == "imu"       # the plant's exact states go to plant/true_*, read by the recorder only
@@ -330,6 +369,10 @@ class Launch:
         params = ["--params-file", str(Path(self.args.params_file).resolve())] if self.args.params_file else []
         return ["--ros-args", *pre, *params, *post]
 
+    def _rt_priority(self, key: str) -> int:
+        """The SCHED_FIFO priority fes-launch gives a process (0 with --rt off)."""
+        return 0 if self.args.rt == "off" else PRIORITIES[key]
+
     def _metadata(self) -> dict:
         a = self.args
         text = Path(a.params_file).read_text() if a.params_file else ""
@@ -339,7 +382,9 @@ class Launch:
         return {"strategy": a.strategy, "patient": self.patient.as_dict(),
                 "seated_pose": asdict(patient_seated_pose(self.patient.params)), "mode": a.mode, "rate_hz": a.rate_hz, "duration_s": a.duration,
                 "params_file": a.params_file or "", "params": text, "without": a.without,
-                "sensors": a.sensors, "versions": _versions(), "launched_by": PROG}
+                "sensors": a.sensors, "versions": _versions(), "launched_by": PROG,
+                "rt": a.rt, "rt_priorities": {k: self._rt_priority(k) for k in ("launcher", "recorder", *self.nodes)},
+                "cpu_affinity": list(self.cpus) if self.cpus else None, "keep_awake": a.keep_awake}
 
     def _start(self, key: str, argv: list[str]) -> ManagedProcess:
         p = self.group.start(argv, env=self.base_env, name=key,
@@ -357,6 +402,11 @@ class Launch:
         self.base_env["ROS_LOG_DIR"] = str(self.run_dir / "ros_logs")
         self.base_env[RUN_DIR_ENV] = str(self.run_dir)        # every child's run records go here
         self.base_env[EXECUTOR_ENV] = a.executor
+        self.base_env[RT_ENV] = a.rt
+        if self.cpus:
+            self.base_env[CPU_AFFINITY_ENV] = ",".join(map(str, self.cpus))
+        else:
+            self.base_env.pop(CPU_AFFINITY_ENV, None)
         if a.record:     # the nodes count what they publish before they matched the recorder
             self.base_env[RECORDER_ENV] = RECORDER_NODE
         else:
@@ -365,6 +415,10 @@ class Launch:
               f"ROS_DOMAIN_ID {self.domain_id}, discovery {a.discovery}"
               + (f" + static peers {';'.join(a.static_peer)}" if a.static_peer else "")
               + f", logs in {self.run_dir}", flush=True)
+        if self.rt_missing:
+            print(f"{PROG}: warning: --rt auto: real-time scheduling not available, missing "
+                  f"{'; '.join(self.rt_missing)}: the graph runs on the default scheduler "
+                  f"(docs/REALTIME.md)", file=sys.stderr, flush=True)
         code = 1
         ctx = None
         self.t_start = time.monotonic()
@@ -374,21 +428,31 @@ class Launch:
                 meta.write_text(json.dumps(self._metadata(), indent=1))
                 rec_args = ["-o", str(Path(a.record).resolve()), "--metadata-file", str(meta),
                             "--compression", a.record_compression, "--node-name", RECORDER_NODE,
+                            "--rt-priority", str(self._rt_priority("recorder")),
                             "--ready-when-matched", *ready_when_matched(self.nodes, a.sensors)]
                 rec = self._start("recorder", _argv("recorder", *rec_args, *(["--use-sim-time"] if self.lockstep else [])))
                 self._wait_record(RECORDING, 30.0, stop)
             if a.foxglove is not None:
                 self._start("foxglove", _argv("foxglove", "--port", str(a.foxglove)))
+            try:
+                held = self.keep_awake.start(self.group, self.base_env, self.run_dir)
+            except OSError as exc:
+                raise LaunchError(f"--keep-awake {a.keep_awake}: {exc}", 2) from None
+            if held:
+                print(f"{PROG}: keep-awake: {held}", flush=True)
             for key in self.nodes:
                 if stop.signum is None:
                     self._start(key, _argv(key, *self._ros_args(key)))
             if stop.signum is None:
                 ctx, node = self._ros()
+                self.scheduling = self._schedule_self()     # after its imports: none at real-time priority
                 code = self._supervise(ctx, node, stop)
         except LaunchError as exc:
             print(f"{PROG}: error: {exc}", file=sys.stderr, flush=True)
             code = exc.code
         finally:
+            unschedule()         # stopping the graph and the summary are not real-time work
+            self.keep_awake.stop()
             codes = self.group.stop_all(10.0, 3.0, last=("recorder",))   # the recorder once the nodes are gone
             if ctx is not None:
                 ctx.try_shutdown()
@@ -435,6 +499,17 @@ class Launch:
             else:
                 print(f"{PROG}: process logs kept in {self.run_dir}", file=sys.stderr)
         return code
+
+    def _schedule_self(self) -> Scheduling:
+        """fes-launch's own scheduling (``PRIORITIES["launcher"]``), its record in the run directory
+        (the children start on SCHED_OTHER: ``fes_launch.processes``; each schedules itself)."""
+        try:
+            sched = schedule_process(self._rt_priority("launcher"), self.args.rt, self.cpus)
+        except RealtimeUnavailable as exc:
+            raise LaunchError(f"--rt required: {exc}", 2) from None
+        write_record(scheduling_record_name(PROG), {"prog": PROG, "pid": os.getpid(), **sched.as_dict()},
+                     self.run_dir)
+        return sched
 
     def _wait_record(self, name: str, timeout_s: float, stop: StopSignals) -> None:
         deadline = time.monotonic() + timeout_s
@@ -492,7 +567,12 @@ class Launch:
         rc = p.returncode
         assert rc is not None
         if rc < 0:
-            return f"died: killed by {signal.Signals(-rc).name}"
+            sig = signal.Signals(-rc)
+            sched = read_record(self.run_dir, scheduling_record_name(_EXEC[key][0])) or {}
+            if sig in (signal.SIGXCPU, signal.SIGKILL) and sched.get("policy") == "SCHED_FIFO":
+                return (f"died: killed by {sig.name}: RLIMIT_RTTIME, it ran {RTTIME_SOFT_US // 1000} ms at "
+                        f"real-time priority {sched['priority']} without blocking (a spinning thread)")
+            return f"died: killed by {sig.name}"
         if rc > 0:
             return f"died with exit code {rc}"
         by = self._exit_record(key).get("stopped_by")
@@ -622,8 +702,10 @@ class Launch:
         from fes_sim.metrics import compute_metrics, summary_text
 
         cols, stats = read_plant_log(str(self.plant_log))
+        stats["scheduling"] = self._scheduling_summary()
         summary: dict = {"strategy": self.args.strategy, "mode": self.args.mode, "rate_hz": self.args.rate_hz,
-                         "executor": self.args.executor, "graph_up_s": self.graph_up_s,
+                         "executor": self.args.executor, "rt": self.args.rt,
+                         "keep_awake": self.args.keep_awake, "graph_up_s": self.graph_up_s,
                          "graph": stats}
         if not stats["finished"]:
             print(f"{PROG}: partial run: the plant stopped at t = {stats['t_s']:.3f} s of {self.args.duration:g} s")
@@ -639,6 +721,7 @@ class Launch:
         wall = "-" if g["wall_s"] is None else f"{g['wall_s']:.2f}"
         lat = "/".join("-" if g[k] is None else f"{g[k]:.3f}" for k in ("latency_p50_ms", "latency_p99_ms",
                                                                            "latency_max_ms"))
+        print(f"  scheduling: {scheduling_text(stats['scheduling'])}")
         print(f"  graph: {g['ticks']} ticks ({g['mode']}, {g['rate_hz']:g} Hz) in {wall} s wall, "
               f"republished {g['republished']}, late timer ticks caught up {g.get('overruns', 0)}\n"
               f"  deadline misses {g['deadline_misses']} ({100 * g['deadline_miss_fraction']:.1f} % of ticks; "
@@ -646,6 +729,25 @@ class Launch:
               f"  latency state -> stimulation/applied p50/p99/max {lat} ms over {g['latency_samples']} ticks",
               flush=True)
         return summary
+
+
+    def _scheduling_summary(self) -> dict[str, dict]:
+        """node key (and "launcher") -> its scheduling record (none for a process that wrote none)."""
+        by_prog = read_scheduling(self.run_dir)
+        out = {"launcher": by_prog[PROG]} if PROG in by_prog else {}
+        for key in self.procs:
+            rec = by_prog.get(_EXEC[key][0])
+            if rec is not None:
+                out[key] = rec
+        return out
+
+
+def scheduling_text(scheduling: dict[str, dict]) -> str:
+    """'plant FIFO 60, controller FIFO 56, ..., launcher FIFO 40 (memory locked)' or with OTHER."""
+    parts = [f"{k} {'FIFO ' + str(r['priority']) if r['policy'] == 'SCHED_FIFO' else 'OTHER'}"
+             for k, r in scheduling.items()]
+    locked = all(r["memory_locked"] for r in scheduling.values())
+    return ", ".join(parts) + (" (memory locked)" if locked else "")
 
 
 def _json_default(o):

@@ -11,7 +11,8 @@
   then SIGTERM, then SIGKILL, each after a timeout.  Nothing is ever signalled by name.  The
   child dies with its parent (``PR_SET_PDEATHSIG`` = SIGKILL, :func:`_child_setup`), also when
   the parent is killed by SIGKILL, and starts with SIGINT / SIGTERM at their defaults (a shell's
-  background job inherits SIGINT ignored, and a Python child would then never stop on SIGINT).
+  background job inherits SIGINT ignored, and a Python child would then never stop on SIGINT),
+  and on SCHED_OTHER whatever its parent's policy.
 * :class:`ProcessGroup` holds several and stops them in reverse start order; both are context
   managers, so an exception in the ``with`` body still stops everything.
 * :class:`DomainLease` picks a ``ROS_DOMAIN_ID`` in 1..101 that no other lease-holder on this
@@ -104,12 +105,15 @@ _PRCTL = ctypes.CDLL(None, use_errno=True).prctl     # resolved here: the forked
 
 
 def _child_setup(parent_pid: int) -> None:
-    """In the forked child before exec: default SIGINT / SIGTERM, SIGKILL when the parent thread
+    """In the forked child before exec: default SIGINT / SIGTERM, SCHED_OTHER, SIGKILL when the parent thread
     that started it exits, and exit at once if the parent already died before prctl took effect
     (the child was then re-parented: getppid() differs).  Start children from the main thread:
     the death signal follows the thread, not the process."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
+    # a real-time parent's child starts on the default scheduler (it schedules itself once
+    # loaded, fes_graph.realtime): its imports must not run at SCHED_FIFO
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
     if os.getppid() != parent_pid:
         os._exit(1)

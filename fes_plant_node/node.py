@@ -52,7 +52,7 @@ from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_graph.diagnostics import DiagnosticsReporter, fmt_ms
 from fes_graph.main import run_node
 from fes_graph.names import PLANT_NODE
-from fes_graph.params import ConfigError, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
+from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
 from fes_plant_node.imu import ImuModel, ImuParams
 from fes_plant_node.loop import MODES, PlantLoop
 from fes_plant_node.numba_start import load_cpu_target_without_blas_probe
@@ -83,6 +83,7 @@ PARAMETERS: tuple[Param, ...] = (
     Param("start_timeout_s", 30.0, "start anyway after this many wall seconds (with a warning); never with "
           "wait_for_recorder (a recorded run does not start unrecorded: fes-launch stops it)", 0.0, 3600.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    RT_PRIORITY,
     Param("stick_figure_period_s", 0.04, "plant/stick_figure at a viewer rate: on tick 0 and the first tick of "
           "every period of plant time (fes_msgs_py.timebase.starts_period) [s]; 0 = every tick", 0.0, 60.0),
     Param("device_timeout_s", 1.0, "realtime: the emulated stimulator stops (zero stimulation) after this "

@@ -4,8 +4,10 @@
     fes-bench loop --strategy S [--duration 5] [--rate-hz 100] [--python] [--json]
     fes-bench study --runs N [--workers W | --scheduler tcp://HOST:8786]
     fes-bench graph --mode lockstep|realtime [--rate-hz 100] [--strategy pdmr] [--duration 5]
-                    [--executor events|single_threaded]
+                    [--executor events|single_threaded] [--rt auto|off|required] [--load N]
+                    [--compare-rt [--repeat K]] [--keep-awake off|dma-latency|idle-spinners]
     fes-bench ring [--processes 4] [--laps 2000] [--clock] [--executor events|single_threaded]
+                   [--rt auto|off|required]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
 support, inputs held over each control tick); reports simulated seconds per wall second, and
@@ -24,9 +26,17 @@ temporary folder; prints one JSON line: runs per second, wall seconds (the whole
 cluster start included), workers.
 
 `graph`: one `fes-launch` run of the node graph; prints one JSON line: real-time factor,
-deadline misses, state -> stimulation/applied latency percentiles [ms], graph-up time [s].
+deadline misses, state -> stimulation/applied latency percentiles [ms], graph-up time [s], how
+each process was scheduled (`scheduling`: node -> "FIFO <priority>" or "OTHER", `--rt` as
+fes-launch's), `load` and the 1-minute load average before and after (`loadavg`).  `--load N`
+runs N busy loops (`sh -c 'while :; do :; done'`, normal priority, one process group, bounded by
+`timeout`) for the length of the run: the stand-in for a busy laptop; the bench stops them.
+`--compare-rt` runs the same case with `--rt off` and `--rt auto` back to back, alternating,
+`--repeat K` times (default 5), and prints one JSON line with every run and, per pair, the
+ratios auto / off of the real-time factor and off / auto of the p99 latency (`pairs`).
 
-`ring`: the transport alone, what a lockstep tick costs with no work in it: N processes
+`ring`: the transport alone (`--rt` gives the members the priorities of the nodes they stand
+for, `fes_launch.ring`), what a lockstep tick costs with no work in it: N processes
 (`fes_graph.ring`, the graph's QoS and executor, an isolated ROS domain) forward one message
 around a ring.  One lockstep tick of the graph is one lap of 4 processes (plant -> arm model ->
 controller -> stimulator driver -> plant), so laps per second / rate_hz bounds the lockstep
@@ -133,19 +143,64 @@ def bench_study(runs: int, workers: int | None, scheduler: str | None) -> dict:
 
 
 GRAPH_MODES = ("lockstep", "realtime")
+RT_CHOICES = ("auto", "off", "required")
+#: The busy loop of `--load` (one process each, normal priority).
+LOAD_COMMAND = ("sh", "-c", "while :; do :; done")
+#: A `--load` loop's longest life [s] beyond the run's duration (`timeout -s KILL`): gone even if
+#: the bench itself is killed.
+LOAD_MARGIN_S = 180.0
 
 
-def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, executor: str | None) -> dict:
-    """One fes-launch run (executor None: fes-launch's default); RuntimeError with its last
-    output lines if it failed."""
+def loadavg() -> float:
+    """The 1-minute load average (/proc/loadavg)."""
+    with open("/proc/loadavg") as fh:
+        return float(fh.read().split()[0])
+
+
+class BusyLoad:
+    """n busy loops at normal priority in one new process group while the ``with`` lasts; each is
+    killed by ``timeout`` after ``life_s`` [s] at the latest."""
+
+    def __init__(self, n: int, life_s: float) -> None:
+        self.n, self.life_s = n, life_s
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> "BusyLoad":
+        for _ in range(self.n):
+            pgid = self.procs[0].pid if self.procs else 0
+            self.procs.append(subprocess.Popen(["timeout", "--foreground", "-s", "KILL", f"{self.life_s:.0f}", *LOAD_COMMAND],
+                                               process_group=pgid, stdin=subprocess.DEVNULL))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.procs:
+            try:
+                os.killpg(self.procs[0].pid, 9)
+            except ProcessLookupError:
+                pass
+            for p in self.procs:
+                p.wait()
+
+
+def _scheduling_brief(scheduling: dict[str, dict]) -> dict[str, str]:
+    return {k: f"FIFO {r['priority']}" if r["policy"] == "SCHED_FIFO" else "OTHER" for k, r in scheduling.items()}
+
+
+def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, executor: str | None,
+                rt: str = "auto", load: int = 0, keep_awake: str = "off") -> dict:
+    """One fes-launch run (executor None: fes-launch's default; rt, keep_awake: its --rt,
+    --keep-awake) beside `load` busy loops; RuntimeError with its last output lines if it failed."""
     with tempfile.TemporaryDirectory(prefix="fes-bench-graph-") as tmp:
         summary_path = os.path.join(tmp, "summary.json")
         argv = [sys.executable, "-m", "fes_launch.launch", "--mode", mode, "--rate-hz", repr(rate_hz),
                 "--strategy", strategy, "--duration", repr(duration_s), "--summary-json", summary_path,
-                *(["--executor", executor] if executor else [])]
-        start = time.perf_counter()
-        proc = subprocess.run(argv, capture_output=True, text=True)
-        launch_wall = time.perf_counter() - start
+                "--rt", rt, "--keep-awake", keep_awake, *(["--executor", executor] if executor else [])]
+        load_before = loadavg()
+        with BusyLoad(load, duration_s * 20 + LOAD_MARGIN_S):
+            start = time.perf_counter()
+            proc = subprocess.run(argv, capture_output=True, text=True)
+            launch_wall = time.perf_counter() - start
+        load_after = loadavg()
         if proc.returncode != 0 or not os.path.exists(summary_path):
             tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-8:])
             raise RuntimeError(f"fes-launch exited with code {proc.returncode}:\n{tail}")
@@ -153,12 +208,42 @@ def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, exe
             summary = json.load(f)
     g = summary["graph"]
     return {"benchmark": "graph", "mode": mode, "rate_hz": rate_hz, "strategy": strategy,
-            "executor": summary["executor"],
+            "executor": summary["executor"], "rt": rt, "keep_awake": keep_awake, "scheduling": _scheduling_brief(g["scheduling"]),
+            "load": load, "loadavg": {"before": load_before, "after": load_after},
             "simulated_s": g["t_s"], "wall_s": g["wall_s"], "realtime_factor": g["realtime_factor"],
             "ticks": g["ticks"], "deadline_misses": g["deadline_misses"],
             "deadline_miss_fraction": g["deadline_miss_fraction"],
             "latency_ms": {"p50": g["latency_p50_ms"], "p99": g["latency_p99_ms"], "max": g["latency_max_ms"]},
             "graph_up_s": summary["graph_up_s"], "launch_wall_s": launch_wall}
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None or b == 0 else a / b
+
+
+def compare_rt(mode: str, rate_hz: float, strategy: str, duration_s: float, executor: str | None,
+               load: int, repeat: int, keep_awake: str = "off", progress=None) -> dict:
+    """`repeat` pairs of runs, ``--rt off`` then ``--rt auto`` (alternating, back to back); every
+    run and per pair the ratios (real-time factor auto / off; p99 latency off / auto)."""
+    runs, pairs = [], []
+    for k in range(repeat):
+        pair = {}
+        for rt in ("off", "auto"):
+            if progress is not None:
+                progress(f"fes-bench: repeat {k + 1}/{repeat}, --rt {rt} (load average {loadavg():.2f})")
+            pair[rt] = bench_graph(mode, rate_hz, strategy, duration_s, executor, rt, load,
+                                   keep_awake if rt == "auto" else "off")
+            runs.append(pair[rt])
+        off, auto = pair["off"], pair["auto"]
+        pairs.append({"realtime_factor_auto_over_off": _ratio(auto["realtime_factor"], off["realtime_factor"]),
+                      "latency_p99_off_over_auto": _ratio(off["latency_ms"]["p99"], auto["latency_ms"]["p99"]),
+                      "deadline_miss_fraction": {"off": off["deadline_miss_fraction"],
+                                                 "auto": auto["deadline_miss_fraction"]},
+                      "latency_p99_ms": {"off": off["latency_ms"]["p99"], "auto": auto["latency_ms"]["p99"]},
+                      "realtime_factor": {"off": off["realtime_factor"], "auto": auto["realtime_factor"]}})
+    return {"benchmark": "graph-compare-rt", "mode": mode, "rate_hz": rate_hz, "strategy": strategy,
+            "duration_s": duration_s, "load": load, "repeat": repeat,
+            "keep_awake_with_rt": keep_awake, "pairs": pairs, "runs": runs}
 
 
 def _ring_processes(text: str) -> int:
@@ -168,11 +253,11 @@ def _ring_processes(text: str) -> int:
     return n
 
 
-def bench_ring(processes: int, laps: int, executor: str | None, clock: bool = False) -> int:
-    """`python -m fes_launch.ring` (executor None: $FES_EXECUTOR, else events), its JSON line or
-    error on this process's stdout / stderr; returns its exit code."""
+def bench_ring(processes: int, laps: int, executor: str | None, clock: bool = False, rt: str = "off") -> int:
+    """`python -m fes_launch.ring` (executor None: $FES_EXECUTOR, else events; rt: its --rt), its
+    JSON line or error on this process's stdout / stderr; returns its exit code."""
     argv = [sys.executable, "-m", "fes_launch.ring", "--processes", str(processes), "--laps", str(laps),
-            *(["--executor", executor] if executor else []), *(["--clock"] if clock else [])]
+            "--rt", rt, *(["--executor", executor] if executor else []), *(["--clock"] if clock else [])]
     return subprocess.run(argv).returncode
 
 
@@ -201,6 +286,16 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
     g.add_argument("--executor", metavar="{events,single_threaded}",
                    help="the nodes' rclpy executor, passed to fes-launch --executor (default: fes-launch's)")
+    g.add_argument("--rt", choices=RT_CHOICES, default="auto",
+                   help="fes-launch --rt: real-time scheduling of the graph (default auto, as fes-launch)")
+    g.add_argument("--load", type=int, default=0, metavar="N",
+                   help="N busy-loop processes at normal priority for the length of each run (default 0)")
+    g.add_argument("--keep-awake", choices=("off", "dma-latency", "idle-spinners"), default="off",
+                   help="fes-launch --keep-awake (with --compare-rt: of the --rt auto runs only)")
+    g.add_argument("--compare-rt", action="store_true",
+                   help="the same case with --rt off and --rt auto back to back, alternating, --repeat times")
+    g.add_argument("--repeat", type=positive_int, default=None, metavar="K",
+                   help="pairs of runs of --compare-rt (default 5)")
     r = sub.add_parser("ring", help="the transport alone: N processes forwarding one message in a ring")
     r.add_argument("--processes", type=_ring_processes, default=4, help="processes in the ring (>= 2; default 4)")
     r.add_argument("--laps", type=positive_int, default=2000, help="laps timed (default 2000)")
@@ -208,17 +303,32 @@ def main(argv: list[str] | None = None) -> int:
                    help="members on sim time, /clock published every lap (as the graph in lockstep)")
     r.add_argument("--executor", choices=("events", "single_threaded"), default=None,
                    help="the members' rclpy executor (default: $FES_EXECUTOR, else events)")
+    r.add_argument("--rt", choices=RT_CHOICES, default="off",
+                   help="the members' real-time scheduling, as fes-launch --rt (default off: the floors as "
+                        "first measured)")
     args = ap.parse_args(argv)
     if args.which == "ring":
-        return bench_ring(args.processes, args.laps, args.executor, args.clock)
+        return bench_ring(args.processes, args.laps, args.executor, args.clock, args.rt)
     if args.which == "study":
         if args.scheduler is not None and args.workers is not None:
             ap.error("--workers sizes the local cluster; an existing --scheduler brings its own workers")
         print(json.dumps(bench_study(args.runs, args.workers, args.scheduler)))
         return 0
     if args.which == "graph":
+        if args.load < 0:
+            ap.error(f"--load must be >= 0, got {args.load}")
+        if args.compare_rt and args.rt != "auto":
+            ap.error("--compare-rt runs --rt off and --rt auto itself; --rt is not for it")
+        if args.repeat is not None and not args.compare_rt:
+            ap.error("--repeat is the number of pairs of --compare-rt")
         try:
-            result = bench_graph(args.mode, args.rate_hz, args.strategy, args.duration, args.executor)
+            if args.compare_rt:
+                result = compare_rt(args.mode, args.rate_hz, args.strategy, args.duration, args.executor,
+                                    args.load, args.repeat or 5, args.keep_awake,
+                                    lambda m: print(m, file=sys.stderr, flush=True))
+            else:
+                result = bench_graph(args.mode, args.rate_hz, args.strategy, args.duration, args.executor,
+                                     args.rt, args.load, args.keep_awake)
         except RuntimeError as exc:
             print(f"fes-bench: error: {exc}", file=sys.stderr)
             return 1

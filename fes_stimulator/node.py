@@ -33,7 +33,7 @@ from fes_msgs_py.qos import qos_for
 from fes_graph.counting import PublishCounts
 
 from fes_graph.main import run_node
-from fes_graph.params import ConfigError, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
+from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
 from fes_graph.run_records import RUN_DIR_ENV
 from fes_msgs_py import auth
 
@@ -52,6 +52,7 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_fro
     Param("watchdog_s", 0.1, "longest time without a valid command before all channels go to zero "
            "[s, node clock]", 0.001, 10.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
+    RT_PRIORITY,
     Param("on_reject", "hold", "output after a rejected command: 'hold' the last valid one "
            "(until the watchdog) or 'zero'", choices=ON_REJECT_CHOICES),
     Param("backend", "sim", f"stimulator backend: one of {sorted(BACKENDS)}", choices=tuple(sorted(BACKENDS))),
