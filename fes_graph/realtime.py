@@ -41,12 +41,17 @@ CPU_AFFINITY_ENV = "FES_CPU_AFFINITY"
 #: tick is.  The stimulator driver applies commands to the patient and holds the watchdog.  The
 #: controller turns a state into a command within the tick; the IMU estimator (``--sensors imu``)
 #: is on that path before it; the arm model answers beside it (its handle wrench is one tick old
-#: at worst).  The recorder buffers (queue depth 1000) and only has to keep up on average;
-#: fes-launch supervises at 50 ms and 3 s of hang timeout: least urgent, but above normal work
+#: at worst).  In realtime the recorder buffers (queue depth 1000) and only has to keep up on
+#: average: the nodes block between ticks and leave it the CPU.  In lockstep the nodes keep both
+#: cores busy from tick to tick, and a recorder below them was starved until the publishers'
+#: histories overwrote what it had not taken (about half of every topic lost in a lockstep IMU
+#: run): there it runs above the deadline path (:data:`RECORDER_LOCKSTEP_PRIORITY`), blocking as
+#: soon as its queue is empty (30-50 µs of work per message).  fes-launch supervises at 50 ms and 3 s of hang timeout: least urgent, but above normal work
 #: so that a busy machine does not make it take a starved node for a hung one.  All below 99
 #: (the kernel's own watchdogs) and around ros2_control's 50.
 PRIORITIES: dict[str, int] = {"plant": 60, "stimulator": 58, "controller": 56, "estimator": 54, "arm": 52,
                               "recorder": 45, "launcher": 40}
+RECORDER_LOCKSTEP_PRIORITY = PRIORITIES["plant"] + 1
 #: RLIMIT_RTTIME: CPU time [µs] a thread may run at real-time priority without blocking.  A tick
 #: of the graph's nodes takes < 2 ms (the plant's 10 RK4 steps, a PDMR command), writing the
 #: plant's per-tick log at the end of the run < 50 ms: 250 ms is far above any legitimate burst

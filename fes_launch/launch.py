@@ -80,8 +80,8 @@ from typing import Any, Callable
 from fes_sim.argtypes import FOXGLOVE_PORT, port_number, positive_float
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
-from fes_graph.realtime import (CPU_AFFINITY_ENV, PRIORITIES, RT_ENV, RT_MODES, RTTIME_SOFT_US,
-                                RealtimeUnavailable, Scheduling, missing_privileges, parse_cpus,
+from fes_graph.realtime import (CPU_AFFINITY_ENV, PRIORITIES, RECORDER_LOCKSTEP_PRIORITY, RT_ENV, RT_MODES,
+                                RTTIME_SOFT_US, RealtimeUnavailable, Scheduling, missing_privileges, parse_cpus,
                                 schedule_process, unschedule)
 from fes_graph.run_records import (RUN_DIR_ENV, exit_record_name, read_record, read_scheduling,
                                    scheduling_record_name, write_record)
@@ -370,8 +370,11 @@ class Launch:
         return ["--ros-args", *pre, *params, *post]
 
     def _rt_priority(self, key: str) -> int:
-        """The SCHED_FIFO priority fes-launch gives a process (0 with --rt off)."""
-        return 0 if self.args.rt == "off" else PRIORITIES[key]
+        """The SCHED_FIFO priority fes-launch gives a process (0 with --rt off; the recorder in
+        lockstep above the nodes, ``fes_graph.realtime.RECORDER_LOCKSTEP_PRIORITY``)."""
+        if self.args.rt == "off":
+            return 0
+        return RECORDER_LOCKSTEP_PRIORITY if key == "recorder" and self.lockstep else PRIORITIES[key]
 
     def _metadata(self) -> dict:
         a = self.args
@@ -568,10 +571,12 @@ class Launch:
         assert rc is not None
         if rc < 0:
             sig = signal.Signals(-rc)
-            sched = read_record(self.run_dir, scheduling_record_name(_EXEC[key][0])) or {}
-            if sig in (signal.SIGXCPU, signal.SIGKILL) and sched.get("policy") == "SCHED_FIFO":
-                return (f"died: killed by {sig.name}: RLIMIT_RTTIME, it ran {RTTIME_SOFT_US // 1000} ms at "
-                        f"real-time priority {sched['priority']} without blocking (a spinning thread)")
+            if sig == signal.SIGXCPU:      # only RLIMIT_RTTIME's soft limit sends it here (no RLIMIT_CPU is set)
+                # the priority it asked for: a spin may start before its scheduling record is written
+                sched = read_record(self.run_dir, scheduling_record_name(_EXEC[key][0])) or {}
+                prio = sched.get("priority") or self._rt_priority(key)
+                return (f"died: killed by SIGXCPU: RLIMIT_RTTIME, it ran {RTTIME_SOFT_US // 1000} ms at "
+                        f"real-time priority {prio} without blocking (a spinning thread)")
             return f"died: killed by {sig.name}"
         if rc > 0:
             return f"died with exit code {rc}"

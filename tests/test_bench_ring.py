@@ -53,3 +53,20 @@ def test_bench_ring_refuses_bad_options(ros_domain, args, message):
     proc = ros_domain.start(script_argv("fes-bench", "fes_sim.bench", "ring", *args), name="fes-bench")
     assert proc.wait(60) == 2
     assert message in proc.output()
+
+
+def test_bench_ring_rt_schedules_the_members_as_the_nodes_they_stand_for(ros_domain):
+    """--rt auto: member 0 (the plant's place) SCHED_FIFO 60 with its memory locked; the
+    members 1, 2 of a ring of 3 get the controller's and the driver's priorities."""
+    from fes_launch.ring import ring_priority
+
+    proc = ros_domain.start(script_argv("fes-bench", "fes_sim.bench", "ring", "--processes", "3", "--laps", "40",
+                                        "--rt", "auto"), name="fes-bench")
+    assert proc.wait(120) == 0, proc.output()[-3000:]
+    r = json.loads([ln for ln in proc.output().splitlines() if ln.startswith("{")][0])
+    s = r["scheduling"]
+    assert r["rt"] == "auto" and (s["policy"], s["priority"], s["memory_locked"]) == ("SCHED_FIFO", 60, True)
+    assert [ring_priority(i, 3, "auto") for i in range(3)] == [60, 56, 58]
+    assert [ring_priority(i, 4, "auto") for i in range(4)] == [60, 52, 56, 58]
+    assert [ring_priority(i, 4, "off") for i in range(4)] == [0, 0, 0, 0]
+    assert not any(pid_alive(p) for p in r["member_pids"])
