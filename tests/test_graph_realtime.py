@@ -78,8 +78,14 @@ def test_rt_auto_schedules_every_process_and_the_summary_and_bag_say_so(launch, 
 
 def test_rt_auto_without_cap_sys_nice_warns_once_and_runs(ros_domain, tmp_path):
     summary = tmp_path / "summary.json"
-    proc = _launch_as(ros_domain, NO_SYS_NICE, *QUICK, "--duration", "1", "--summary-json", str(summary))
+    run = tmp_path / "run"
+    proc = _launch_as(ros_domain, NO_SYS_NICE, *QUICK, "--duration", "1", "--summary-json", str(summary),
+                      "--log-dir", str(run))
     assert _wait(proc, 120) == 0, proc.output()[-3000:]
+    for key, prio in (("plant", 60), ("arm", 52), ("controller", 56), ("stimulator", 58)):   # each node: one line
+        lines = [ln for ln in (run / f"{key}.log").read_text().splitlines() if "warning" in ln]
+        assert len(lines) == 1 and f"real-time scheduling (priority {prio}) incomplete, running SCHED_OTHER" \
+            in lines[0] and "missing CAP_SYS_NICE or an rtprio limit >= " in lines[0], (key, lines)
     warnings = [ln for ln in proc.output().splitlines() if "warning" in ln]
     assert warnings == ["fes-launch: warning: --rt auto: real-time scheduling not available, missing CAP_SYS_NICE "
                         "or an rtprio limit >= 60 (rtprio limit 0): the graph runs on the default scheduler "
