@@ -177,3 +177,46 @@ def test_bad_cpu_affinity_is_refused(launch):
     assert _wait(proc, 60) == 2
     assert proc.output().strip().splitlines()[-1].startswith("fes-launch: error: --cpu-affinity: cpu affinity "
                                                               "'999': CPUs must be among")
+
+
+def _children_of(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    if int(fh.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (FileNotFoundError, ProcessLookupError, IndexError):
+                continue
+    return out
+
+
+def _dma_latency_us() -> int:
+    import struct
+    with open("/dev/cpu_dma_latency", "rb") as fh:
+        return struct.unpack("i", fh.read(4))[0]
+
+
+def test_keep_awake_holds_what_it_says_while_the_run_lasts(launch, tmp_path):
+    """idle-spinners: one SCHED_IDLE child per CPU while the run lasts, none after it;
+    dma-latency: the PM QoS request reads 0 µs during the run, and is released after it."""
+    cpus = sorted(os.sched_getaffinity(0))
+    before = _dma_latency_us()
+    for how in ("idle-spinners", "dma-latency"):
+        proc = launch("--mode", "realtime", "--rate-hz", "100", "--strategy", "none", "--duration", "3",
+                      "--keep-awake", how, "--log-dir", str(tmp_path / how))
+        _wait_for(proc, "graph up")
+        nodes = set(launched_children(proc.output()).values())
+        spinners = [p for p in _children_of(proc.pid) if p not in nodes]
+        policies = sorted(os.sched_getscheduler(p) for p in spinners)
+        held = _dma_latency_us()
+        assert _wait(proc, 120) == 0, proc.output()[-3000:]
+        if how == "idle-spinners":
+            assert f"keep-awake: {len(cpus)} SCHED_IDLE spinners on CPU {','.join(map(str, cpus))}" in proc.output()
+            assert policies == [os.SCHED_IDLE] * len(cpus), policies
+            assert not any(pid_alive(p) for p in spinners)
+        else:
+            assert "keep-awake: /dev/cpu_dma_latency held at 0 us" in proc.output()
+            assert spinners == [] and held == 0
+            assert _dma_latency_us() == before != 0
