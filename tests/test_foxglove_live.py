@@ -111,9 +111,10 @@ def _receive(port: int, n_each: int, timeout_s: float) -> tuple[dict, dict[str, 
 
 def test_launch_foxglove_serves_joint_states_and_markers(launch, tmp_path):
     run_dir = tmp_path / "run"
-    # 6 s of lockstep: /diagnostics (each node once per second of wall time) must reach 20 before
-    # the run ends and the server with it (2 s ran 1.1 s wall and sent fewer once)
-    proc = launch("--mode", "lockstep", "--strategy", "none", "--duration", "6", "--foxglove", "0", "--hang-timeout", "10",
+    # 6 s of realtime, 6 s of wall time: /diagnostics (each node once per second of wall time) must
+    # reach 20 before the run ends and the server with it (lockstep under --rt auto runs at
+    # 3.4-5.4x real time: the run and the server ended before a joint_states reached the client)
+    proc = launch("--mode", "realtime", "--strategy", "none", "--duration", "6", "--foxglove", "0", "--hang-timeout", "10",
                   "--log-dir", str(run_dir))
     assert re.search(r"started foxglove \(pid \d+\)", proc.output()) or proc.running()
     log = run_dir / "foxglove.log"
