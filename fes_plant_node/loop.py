@@ -4,13 +4,16 @@
 when the plant may integrate, what is held and counted as a deadline miss, the publish ->
 ``stimulation/applied`` latency, and the per-tick log written at exit (NPZ,
 :func:`read_plant_log`).  ``node.py`` beside it is the rclpy shell.
+
+Nothing here grows with the length of a run: the log is spooled to disk in chunks
+(:class:`~fes_plant_node.tick_log.TickLog`), the latencies are counted in a fixed-resolution
+histogram (:class:`~fes_plant_node.latency.LatencyHistogram`) and the publish times are kept
+for the last :data:`PUBLISH_WINDOW_TICKS` ticks only.
 """
 from __future__ import annotations
 
-import json
+from collections import OrderedDict
 import math
-import os
-import tempfile
 import time
 
 import numpy as np
@@ -22,7 +25,8 @@ from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
-from fes_plant_node.tick_log import LOG_COLUMNS
+from fes_plant_node.latency import LatencyHistogram
+from fes_plant_node.tick_log import CHUNK_ROWS, TickLog
 from fes_stimulator.limits import DeviceLimits
 from fes_stimulator.safety import command_problems
 
@@ -31,9 +35,10 @@ DEVICE_LIMITS = DeviceLimits()
 
 MODES: tuple[str, ...] = ("lockstep", "realtime")
 
-
-def _percentile_ms(values_ns: list[int], q: float) -> float | None:
-    return float(np.percentile(np.asarray(values_ns, dtype=float), q) / 1e6) if values_ns else None
+#: How many of the newest ticks' publish times are kept: a stimulation/applied for an older tick
+#: is not timed (counted in ``latency_expired``), a handle_wrench for one is not held.  10 s at
+#: 100 Hz; at least one log chunk, so every latency that can still be timed finds its row.
+PUBLISH_WINDOW_TICKS = 1024
 
 
 class PlantLoop:
@@ -59,6 +64,11 @@ class PlantLoop:
 
     Latency = arrival (first, by stamp) of ``stimulation/applied`` for t_k minus the publish of
     t_k's state, both on the plant's monotonic clock; tick 0 (the start handshake) is excluded.
+    Only the newest :data:`PUBLISH_WINDOW_TICKS` ticks can be timed (an older one counts in
+    ``latency_expired``); one that arrives after its row was spooled to disk (``log_chunk_rows``
+    rows later) is in the statistics but not in the log's ``latency_ns`` column (-1 there;
+    counted in ``latency_after_flush``).  The statistics' percentiles come from
+    :class:`~fes_plant_node.latency.LatencyHistogram` (its resolution is stated there).
 
     Inputs are trusted only when valid: ``stimulation/applied`` must carry the driver's tag
     (``applied_verifier``, ``fes_msgs_py.auth``) and lie within the device limits
@@ -74,7 +84,8 @@ class PlantLoop:
 
     def __init__(self, mode: str, rate_hz: float, duration_s: float = 0.0,
                  plant_params: PlantParams | None = None, dt_s: float = 0.001, *,
-                 applied_verifier: auth.Verifier | None = None, device_timeout_s: float = 1.0) -> None:
+                 applied_verifier: auth.Verifier | None = None, device_timeout_s: float = 1.0,
+                 log_dir: str | None = None, log_chunk_rows: int = CHUNK_ROWS) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
@@ -104,14 +115,18 @@ class PlantLoop:
         self.stamp_epoch_ns = 0              # the stamp of tick 0 [ns] (start_stamps)
         self.out: PlantOutput = self.plant.output()
         self.finished = False
-        self._published_ns: dict[int, int] = {}      # t_k -> wall ns of the state publish
+        # stamp -> [wall ns of the state publish, tick k, timed?]: the newest PUBLISH_WINDOW_TICKS
+        self._published: OrderedDict[int, list] = OrderedDict()
+        self._published_any = False
         self._last_publish_ns: int | None = None
         self._load: dict[int, ShoulderLoad] = {}
         self._applied: dict[int, StimulationCommand] = {}
         self._held_load: tuple[int, ShoulderLoad] = (-1, ShoulderLoad())
         self._held_applied: StimulationCommand = zero_command(0)
-        self._latency_by_stamp: dict[int, int] = {}
-        self.latencies_ns: list[int] = []
+        self.latency = LatencyHistogram()
+        self._latency_now: int = -1          # latency of the current tick's row, before it is logged [ns]
+        self.latency_after_flush = 0
+        self.latency_expired = 0
         self.stale = 0
         self.misses_load = 0
         self.misses_applied = 0
@@ -120,7 +135,7 @@ class PlantLoop:
         self.overruns = 0
         self.started_wall_ns: int | None = None
         self.finished_wall_ns: int | None = None
-        self._rows: list[tuple] = []
+        self.log = TickLog(log_dir, log_chunk_rows)
 
     # ------------------------------------------------------------------------ tick state
     @property
@@ -136,23 +151,26 @@ class PlantLoop:
     def start_stamps(self, wall_ns: int) -> None:
         """realtime: stamp tick k with wall_ns + t_k (wall_ns: the wall clock [ns] as tick 0 is
         first published); before anything is published only."""
-        if self.mode != "realtime" or self._published_ns:
+        if self.mode != "realtime" or self._published_any:
             raise RuntimeError("start_stamps: realtime only, before tick 0 is published")
         self.stamp_epoch_ns = int(wall_ns)
 
     def published(self, now_ns: int) -> None:
         self._last_publish_ns = now_ns
-        if self.stamp_ns in self._published_ns:
+        self._published_any = True
+        if self.stamp_ns in self._published:
             self.republished += 1
-        else:
-            self._published_ns[self.stamp_ns] = now_ns
+            return
+        self._published[self.stamp_ns] = [now_ns, self.k, False]
+        while len(self._published) > PUBLISH_WINDOW_TICKS:
+            self._published.popitem(last=False)
 
     # ---------------------------------------------------------------------------- inputs
     def on_load(self, load: ShoulderLoad, stamp_ns: int, now_ns: int) -> bool:
         """handle_wrench arrived; returns :meth:`ready`."""
         if self._accept(stamp_ns):
             self._load.setdefault(stamp_ns, load)
-        if self.mode == "realtime" and stamp_ns in self._published_ns and stamp_ns >= self._held_load[0]:
+        if self.mode == "realtime" and stamp_ns in self._published and stamp_ns >= self._held_load[0]:
             self._held_load = (stamp_ns, load)
         return self.ready()
 
@@ -167,15 +185,30 @@ class PlantLoop:
             return self.ready()
         self._last_valid_applied_ns = now_ns
         stamp = cmd.stamp_ns
-        sent = self._published_ns.get(stamp)
-        if sent is not None and stamp not in self._latency_by_stamp and stamp != self.stamp_epoch_ns:
-            self._latency_by_stamp[stamp] = now_ns - sent
-            self.latencies_ns.append(now_ns - sent)
+        self._time_applied(stamp, now_ns)
         if self._accept(stamp):
             self._applied.setdefault(stamp, cmd)
         if self.mode == "realtime":
             self._held_applied = cmd
         return self.ready()
+
+    def _time_applied(self, stamp: int, now_ns: int) -> None:
+        """The latency of tick `stamp` at its first valid stimulation/applied (tick 0 excluded)."""
+        entry = self._published.get(stamp)
+        if entry is None:
+            if self._published and self.stamp_epoch_ns <= stamp < next(iter(self._published)):
+                self.latency_expired += 1       # published, but older than the window
+            return
+        sent, k, timed = entry
+        if timed or stamp == self.stamp_epoch_ns:
+            return
+        entry[2] = True
+        latency = now_ns - sent
+        self.latency.add(latency)
+        if k == self.log.rows:                  # its row is not logged yet
+            self._latency_now = latency
+        elif not self.log.set("latency_ns", k, latency):
+            self.latency_after_flush += 1
 
     def _applied_problem(self, cmd: StimulationCommand, tag: str, clock_ns: int) -> str | None:
         if self.applied_verifier is not None:
@@ -204,7 +237,7 @@ class PlantLoop:
 
     def _accept(self, stamp_ns: int) -> bool:
         """Does an input stamped stamp_ns answer the current tick (after its publish)?"""
-        if not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published_ns:
+        if not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published:
             return True
         self.stale += 1      # lockstep: ignored; realtime: too late for its tick (or unknown)
         return False
@@ -212,7 +245,7 @@ class PlantLoop:
     def ready(self) -> bool:
         """Both inputs of t_k are there (lockstep: the condition to advance)."""
         t = self.stamp_ns
-        return not self.finished and t in self._published_ns and t in self._load and t in self._applied
+        return not self.finished and t in self._published and t in self._load and t in self._applied
 
     def waiting_s(self, now_ns: int) -> float:
         """Wall seconds since the state of t_k was last published (0 before the first)."""
@@ -272,28 +305,30 @@ class PlantLoop:
 
     def _log(self, o: PlantOutput, load: ShoulderLoad, applied: StimulationCommand, miss_l: bool,
              miss_a: bool) -> None:
-        self._rows.append((self.t_ns, o.joint_angle_rad, o.joint_rate_rad_s, o.theta_rad.copy(), o.hip_m,
-                           o.shoulder_m, o.seat_force_n, o.ground_reaction_n, o.cop_m, o.cop_ok,
-                           (load.force_x_n, load.force_y_n, load.moment_nm), applied.pulse_width_us,
-                           applied.frequency_hz, miss_l, miss_a, -1, applied.stamp_ns - self.stamp_epoch_ns))
+        latency, self._latency_now = self._latency_now, -1
+        self.log.append((self.t_ns, o.joint_angle_rad, o.joint_rate_rad_s, o.theta_rad, o.hip_m,
+                         o.shoulder_m, o.seat_force_n, o.ground_reaction_n, o.cop_m, o.cop_ok,
+                         (load.force_x_n, load.force_y_n, load.moment_nm), applied.pulse_width_us,
+                         applied.frequency_hz, miss_l, miss_a, latency, applied.stamp_ns - self.stamp_epoch_ns))
 
     # ------------------------------------------------------------------------- reporting
     def stats(self) -> dict:
-        lat = self.latencies_ns
+        lat = self.latency
         wall = None
         if self.started_wall_ns is not None:
             end = self.finished_wall_ns if self.finished_wall_ns is not None else time.monotonic_ns()
             wall = (end - self.started_wall_ns) / 1e9
-        n = len(self._rows)
+        n = self.log.rows
         rtf = (n - 1) * self.tick_s / wall if wall and n > 1 else None
         return {"mode": self.mode, "rate_hz": self.rate_hz, "ticks": n, "ticks_total": self.total_ticks,
                 "t_s": tick_seconds(self.t_ns), "finished": self.finished,
                 "deadline_misses": self.deadline_misses, "missed_handle_wrench": self.misses_load,
                 "missed_applied": self.misses_applied,
                 "deadline_miss_fraction": self.deadline_misses / n if n else 0.0,
-                "latency_samples": len(lat), "latency_p50_ms": _percentile_ms(lat, 50),
-                "latency_p99_ms": _percentile_ms(lat, 99),
-                "latency_max_ms": max(lat) / 1e6 if lat else None,
+                "latency_samples": lat.count, "latency_p50_ms": lat.percentile_ms(50),
+                "latency_p99_ms": lat.percentile_ms(99),
+                "latency_max_ms": lat.max_ns / 1e6 if lat.count else None,
+                "latency_after_flush": self.latency_after_flush, "latency_expired": self.latency_expired,
                 "republished": self.republished, "overruns": self.overruns, "stale_inputs": self.stale, "wall_s": wall,
                 "realtime_factor": rtf, "applied_rejected": self.applied_rejected,
                 "applied_last_rejection": self.applied_last_rejection,
@@ -304,33 +339,11 @@ class PlantLoop:
                 "stamp_epoch_ns": self.stamp_epoch_ns}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
-        rows = self._rows
-        cols: dict[str, np.ndarray] = {}
-        for i, name in enumerate(LOG_COLUMNS):
-            vals = [r[i] for r in rows]
-            if name == "latency_ns":
-                vals = [self._latency_by_stamp.get(self.stamp_epoch_ns + r[0], -1) for r in rows]
-            dtype = np.int64 if name in ("t_ns", "latency_ns", "input_stamp_ns") else \
-                (bool if name in ("cop_ok", "missed_load", "missed_applied") else np.float64)
-            cols[name] = np.array(vals, dtype=dtype)
-            if not rows and name not in ("t_ns", "cop_m", "cop_ok", "missed_load", "missed_applied",
-                                         "latency_ns", "input_stamp_ns"):
-                width = {"joint_angle_rad": 3, "joint_rate_rad_s": 3, "theta_rad": 3, "load": 3,
-                         "applied_pw_us": N_CHANNELS, "applied_f_hz": N_CHANNELS}.get(name, 2)
-                cols[name] = cols[name].reshape(0, width)
-        return cols
+        """The per-tick log read back whole (tests, short runs)."""
+        return self.log.arrays()
 
     def write_log(self, path: str) -> None:
-        """Per-tick log + stats (JSON string) as NPZ, written atomically (tmp file + rename)."""
-        cols = self.log_arrays()
-        cols["stats_json"] = np.array(json.dumps(self.stats()))
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".plant-log-", suffix=".npz", dir=directory)
-        os.close(fd)
-        try:
-            np.savez(tmp, **cols)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-
+        """Per-tick log + stats (JSON string) as NPZ, streamed from the spool, written atomically
+        (tmp file + rename); the spool is removed."""
+        self.log.write_npz(path, self.stats())
+        self.log.close()

@@ -35,6 +35,7 @@ At exit (SIGINT/SIGTERM) or when ``duration_s`` is reached it writes the per-tic
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -115,7 +116,8 @@ class PlantNode(Node):
         load_cpu_target_without_blas_probe()       # about 0.5 s less start-up (numba_start.py)
         try:
             self.loop = PlantLoop(p["mode"], p["rate_hz"], p["duration_s"], patient_from_param(p).params,
-                                  dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"])
+                                  dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"],
+                                  log_dir=os.path.dirname(os.path.abspath(p["log_path"])) if p["log_path"] else None)
             self.loop.applied_verifier = auth.Verifier(auth.load_key(str(p["auth_key_file"])), auth.APPLIED,
                                                        float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))
             self._gate_topic = T.recording_ready_topic(p["recording_token"]) if p["wait_for_recorder"] else None

@@ -6,6 +6,8 @@
     fes-bench graph --mode lockstep|realtime [--rate-hz 100] [--strategy pdmr] [--duration 5]
                     [--executor events|single_threaded]
     fes-bench ring [--processes 4] [--laps 2000] [--clock] [--executor events|single_threaded]
+    fes-bench soak [--lockstep-s 3600] [--realtime-s 600] [--rate-hz 100] [--strategy pdmr]
+                   [--sample-s 1] [--target-mb 20]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
 support, inputs held over each control tick); reports simulated seconds per wall second, and
@@ -35,6 +37,12 @@ on `use_sim_time`, member 0 publishing `/clock` every lap, as the plant does).  
 second, lap times [ms] (mean, p50, p99, p99.9, max), mean hop [µs] and member 0's CPU per lap
 [µs] (all its threads).  A realtime PDMR tick's deadline path is a lap of 3 (plant ->
 controller -> stimulator driver -> plant; the arm model answers beside it), without /clock.
+
+`soak`: memory over a long run (fes_sim/soak.py): a lockstep `fes-launch` run of
+`--lockstep-s` simulated seconds, then a realtime one of `--realtime-s` wall seconds (0 leaves
+a run out); each node's RSS when the graph is up and at its end, the growth per node.  Prints
+one JSON line, then a table; exits 1 when a node grew by more than `--target-mb` (default 20)
+or a run failed.  The full hour takes about an hour of wall time per run.
 """
 from __future__ import annotations
 
@@ -50,7 +58,8 @@ import time
 import numpy as np
 
 from fes_controller_node.strategies import strategy_names
-from fes_sim.argtypes import positive_float, positive_int
+from fes_sim.argtypes import nonnegative_float, positive_float, positive_int
+from fes_sim.soak import TARGET_GROWTH_MB, soak, soak_table
 
 #: The constant pattern of `fes-bench plant`: pulse width [µs] per channel (gluteal, quadriceps,
 #: hamstrings, triceps surae, tibialis) at 30 Hz.
@@ -208,7 +217,29 @@ def main(argv: list[str] | None = None) -> int:
                    help="members on sim time, /clock published every lap (as the graph in lockstep)")
     r.add_argument("--executor", choices=("events", "single_threaded"), default=None,
                    help="the members' rclpy executor (default: $FES_EXECUTOR, else events)")
+    k = sub.add_parser("soak", help="each node's RSS growth over a long lockstep and a long realtime run")
+    k.add_argument("--lockstep-s", type=nonnegative_float, default=3600.0,
+                   help="simulated seconds of the lockstep run (default 3600; 0: no lockstep run)")
+    k.add_argument("--realtime-s", type=nonnegative_float, default=600.0,
+                   help="wall seconds of the realtime run (default 600; 0: no realtime run)")
+    k.add_argument("--rate-hz", type=positive_float, default=100.0, help="control tick rate (default 100)")
+    k.add_argument("--strategy", choices=strategy_names(), default="pdmr", help="(default pdmr)")
+    k.add_argument("--sample-s", type=positive_float, default=1.0, help="RSS read every S wall seconds (default 1)")
+    k.add_argument("--target-mb", type=positive_float, default=TARGET_GROWTH_MB,
+                   help=f"accepted growth per node [MB] (default {TARGET_GROWTH_MB:g})")
     args = ap.parse_args(argv)
+    if args.which == "soak":
+        if args.lockstep_s == 0 and args.realtime_s == 0:
+            k.error("--lockstep-s and --realtime-s are both 0: nothing to run")
+        try:
+            result = soak(args.lockstep_s, args.realtime_s, args.rate_hz, args.strategy, args.sample_s,
+                          args.target_mb, progress=lambda msg: print(f"fes-bench: {msg}", file=sys.stderr, flush=True))
+        except RuntimeError as exc:
+            print(f"fes-bench: error: {exc}", file=sys.stderr)
+            return 1
+        print(json.dumps(result))
+        print(soak_table(result))
+        return 0 if result["within_target"] else 1
     if args.which == "ring":
         return bench_ring(args.processes, args.laps, args.executor, args.clock)
     if args.which == "study":

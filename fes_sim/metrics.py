@@ -116,17 +116,17 @@ class RunArrays:
             upright_hip_y_m=p.segments.length_m[0] + p.segments.length_m[1],
             seat_force_y_n=np.array([o.seat_force_n[1] for o in outs]),
             ground_force_y_n=np.array([o.ground_reaction_n[1] for o in outs]),
-            shoulder_force_y_n=np.array([ld.force_y_n for ld in trace.loads]),
+            shoulder_force_y_n=trace.load_array[:, 1].copy(),
             shoulder_xy_m=np.array([o.shoulder_m for o in outs]),
-            desired_xy_m=np.array([d[:2] for d in trace.desired]),
+            desired_xy_m=trace.desired[:, :2].copy(),
             cop_ok=np.array([o.cop_ok for o in outs]),
             half_body_weight_n=sum(p.segments.mass_kg) * p.segments.gravity_m_s2,
             wall_s=trace.wall_s,
             chain_m=tuple(float(v) for v in outs[0].chain_m) if outs else None,
             trunk_rad=np.array([o.theta_rad[2] for o in outs]),
-            desired_trunk_rad=np.array([d[2] for d in trace.desired]),
-            shoulder_force_x_n=np.array([ld.force_x_n for ld in trace.loads]),
-            shoulder_moment_nm=np.array([ld.moment_nm for ld in trace.loads]),
+            desired_trunk_rad=trace.desired[:, 2].copy(),
+            shoulder_force_x_n=trace.load_array[:, 0].copy(),
+            shoulder_moment_nm=trace.load_array[:, 2].copy(),
             seat_force_x_n=np.array([o.seat_force_n[0] for o in outs]),
             ground_force_x_n=np.array([o.ground_reaction_n[0] for o in outs]),
             cop_x_m=np.array([o.cop_m for o in outs]),
@@ -134,8 +134,8 @@ class RunArrays:
             applied_pulse_width_us=np.array(trace.applied_pw_us, dtype=float).reshape(len(outs), -1),
             applied_frequency_hz=np.array(trace.applied_f_hz, dtype=float).reshape(len(outs), -1),
             commanded_pulse_width_us=np.array(trace.commanded_pw_us, dtype=float).reshape(len(outs), -1),
-            moment_deficit_nm=debug_series(trace.debug, "moment_deficit_nm"),
-            required_moment_nm=debug_series(trace.debug, "required_moment_nm"),
+            moment_deficit_nm=trace.debug_series("moment_deficit_nm"),
+            required_moment_nm=trace.debug_series("required_moment_nm"),
             arm_limits=(a.force_x_limit_n, a.force_y_limit_n, a.moment_limit_nm),
             com_x_m=body_com_m(np.array([o.theta_rad for o in outs]).reshape(-1, 3), p.segments)[:, 0])
 
@@ -144,19 +144,6 @@ class RunArrays:
         if self.chain_m is None:
             raise ValueError("RunArrays.chain_m is None: no segment lengths for body points")
         return sagittal_points_m(self.joint_angle_rad, self.chain_m)
-
-
-def debug_series(debug: list[dict], key: str, width: int = 3) -> np.ndarray | None:
-    """Stack a strategy's per-tick debug[key] into (n, width) (nan where a tick lacks it);
-    None when no tick has it."""
-    if not any(key in d for d in debug):
-        return None
-    out = np.full((len(debug), width), np.nan)
-    for k, d in enumerate(debug):
-        if key in d and d[key] is not None:
-            values = np.asarray(d[key], dtype=float).ravel()
-            out[k, :min(width, values.size)] = values[:width]
-    return out
 
 
 def _first(mask: np.ndarray, t: np.ndarray) -> float | None:

@@ -10,7 +10,7 @@ The tick order is ARCHITECTURE.md's, so a lockstep run of the node graph reprodu
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 import time
 from typing import Callable
 
@@ -30,37 +30,124 @@ from fes_sim.run_config import RunConfig
 from fes_stimulator.safety import SafetyGate
 
 
-@dataclass
-class Trace:
-    """Per-tick record of a run (arrays over ticks; see `as_arrays`)."""
+#: The strategies' per-tick debug entries a Trace keeps (each (3,) per joint [N m]; metrics, figures).
+TRACE_DEBUG_KEYS = ("moment_deficit_nm", "required_moment_nm")
 
-    rate_hz: float
-    strategy: str
-    outputs: list[PlantOutput] = field(default_factory=list)
-    loads: list[ShoulderLoad] = field(default_factory=list)
-    desired: list[tuple[float, ...]] = field(default_factory=list)
-    commanded_pw_us: list[np.ndarray] = field(default_factory=list)
-    applied_pw_us: list[tuple[float, ...]] = field(default_factory=list)
-    applied_f_hz: list[tuple[float, ...]] = field(default_factory=list)
-    debug: list[dict] = field(default_factory=list)
-    wall_s: float = 0.0
+
+class _Rows(Sequence):
+    """Per-tick records made on demand from a Trace's arrays (nothing per tick is retained)."""
+
+    def __init__(self, trace: "Trace", make: Callable[[int], object]) -> None:
+        self._trace, self._make = trace, make
+
+    def __len__(self) -> int:
+        return self._trace.n
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self._make(i) for i in range(*k.indices(len(self)))]
+        n = len(self)
+        if not -n <= k < n:
+            raise IndexError(f"tick {k} of {n}")
+        return self._make(k % n)
+
+
+class Trace:
+    """Per-tick record of a run in arrays preallocated for `capacity` ticks (sized by the run's
+    duration: memory does not grow while the run goes on; 142 float64 per tick, 1.1 kB).
+
+    ``outputs`` and ``loads`` are sequences of PlantOutput / ShoulderLoad made on demand from
+    the arrays (the same values, bit for bit); ``desired`` (n, 6), ``commanded_pw_us``,
+    ``applied_pw_us``, ``applied_f_hz`` (n, channels) are arrays; of the strategy's debug dict
+    only TRACE_DEBUG_KEYS are kept (:meth:`debug_series`).
+    """
+
+    def __init__(self, rate_hz: float, strategy: str, capacity: int) -> None:
+        self.rate_hz = rate_hz
+        self.strategy = strategy
+        self.capacity = capacity
+        self.n = 0
+        self.wall_s = 0.0
+        self._chain_m: tuple[float, float, float] | None = None
+        self._t_s = np.empty(capacity)
+        self._load = np.empty((capacity, 3))
+        self._desired = np.empty((capacity, 0))
+        self._arrays: dict[str, np.ndarray] = {}
+        self._debug = {k: np.full((capacity, 3), np.nan) for k in TRACE_DEBUG_KEYS}
+        self._debug_present = {k: np.zeros(capacity, dtype=bool) for k in TRACE_DEBUG_KEYS}
+        self.outputs: Sequence[PlantOutput] = _Rows(self, self._output)
+        self.loads: Sequence[ShoulderLoad] = _Rows(self, self._load_at)
+
+    def _column(self, name: str, value) -> np.ndarray:
+        """The array of `name`, made at the first tick (its width from the first value)."""
+        arr = self._arrays.get(name)
+        if arr is None:
+            arr = self._arrays[name] = np.empty((self.capacity, *np.shape(value)))
+        return arr
 
     def add(self, out: PlantOutput, load: ShoulderLoad, desired, commanded, applied: StimulationCommand,
             debug: dict) -> None:
-        self.outputs.append(out)
-        self.loads.append(load)
-        self.desired.append(tuple(desired))
-        self.commanded_pw_us.append(np.asarray(commanded, dtype=float))
-        self.applied_pw_us.append(applied.pulse_width_us)
-        self.applied_f_hz.append(applied.frequency_hz)
-        self.debug.append(debug)
+        k = self.n
+        if k >= self.capacity:
+            raise IndexError(f"Trace holds {self.capacity} ticks")
+        if self._chain_m is None:
+            self._chain_m = out.chain_m
+            self._desired = np.empty((self.capacity, len(desired)))
+        self._t_s[k] = out.t_s
+        for name, value in (("state", out.state), ("aux", out.aux),
+                            ("out_pw_us", out.applied_pulse_width_us), ("out_f_hz", out.applied_frequency_hz),
+                            ("commanded_pw_us", np.asarray(commanded, dtype=float)),
+                            ("applied_pw_us", applied.pulse_width_us), ("applied_f_hz", applied.frequency_hz)):
+            self._column(name, value)[k] = value
+        self._load[k] = (load.force_x_n, load.force_y_n, load.moment_nm)
+        self._desired[k] = desired
+        for key in TRACE_DEBUG_KEYS:
+            if key in debug:
+                self._debug_present[key][k] = True
+                if debug[key] is not None:
+                    values = np.asarray(debug[key], dtype=float).ravel()[:3]
+                    self._debug[key][k, :values.size] = values
+        self.n = k + 1
+
+    def _array(self, name: str) -> np.ndarray:
+        arr = self._arrays.get(name)
+        return np.empty((0, 0)) if arr is None else arr[:self.n]
+
+    def _output(self, k: int) -> PlantOutput:
+        a = self._arrays
+        assert self._chain_m is not None
+        rows = [a[name][k] for name in ("state", "aux", "out_pw_us", "out_f_hz")]
+        for r in rows:
+            r.flags.writeable = False
+        return PlantOutput(float(self._t_s[k]), *rows, self._chain_m)
+
+    def _load_at(self, k: int) -> ShoulderLoad:
+        return ShoulderLoad(*(float(v) for v in self._load[k]))
+
+    commanded_pw_us = property(lambda self: self._array("commanded_pw_us"), doc="(n, channels) [us]")
+    applied_pw_us = property(lambda self: self._array("applied_pw_us"), doc="(n, channels) [us]")
+    applied_f_hz = property(lambda self: self._array("applied_f_hz"), doc="(n, channels) [Hz]")
+    desired = property(lambda self: self._desired[:self.n], doc="(n, 6) the arm model's desired shoulder")
+    load_array = property(lambda self: self._load[:self.n], doc="(n, 3): force x, y [N], moment [N m]")
 
     @property
     def t_s(self) -> np.ndarray:
-        return np.array([o.t_s for o in self.outputs])
+        return self._t_s[:self.n].copy()
 
     def series(self, getter: Callable[[PlantOutput], object]) -> np.ndarray:
         return np.array([getter(o) for o in self.outputs], dtype=float)
+
+    def debug_series(self, key: str) -> np.ndarray | None:
+        """The strategy's debug[key] per tick (n, 3), nan where a tick lacks it; None when no
+        tick has it (key: one of TRACE_DEBUG_KEYS)."""
+        present = self._debug_present[key][:self.n]
+        return self._debug[key][:self.n].copy() if present.any() else None
+
+    def deficit_nm(self) -> np.ndarray:
+        """(n, 3) per tick: moment_deficit_nm, else required_moment_nm, else nan [N m]."""
+        d, r = (self._debug[k][:self.n] for k in TRACE_DEBUG_KEYS)
+        return np.where(self._debug_present["moment_deficit_nm"][:self.n, None], d,
+                        np.where(self._debug_present["required_moment_nm"][:self.n, None], r, np.nan))
 
 
 def default_reference(plant: Plant, params: ReferenceParams | None = None) -> MinJerkReference:
@@ -88,7 +175,7 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
         reference = default_reference(plant, reference_params)
     arm = make_arm(plant, arm_params, reference)
     gate = SafetyGate(watchdog_s=max(0.1, 3.0 / config.rate_hz))
-    trace = Trace(config.rate_hz, strategy.name)
+    trace = Trace(config.rate_hz, strategy.name, config.ticks)
     dt = 1.0 / config.rate_hz
     out = plant.output()
     start = time.perf_counter()

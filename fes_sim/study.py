@@ -185,11 +185,10 @@ def _extra(r: RunArrays, m: dict) -> dict:
 
 def _arrays_for_plots(trace, plant) -> dict:
     """Plain arrays of a run for the comparison figures (pickle-friendly)."""
-    deficits = [d.get("moment_deficit_nm", d.get("required_moment_nm", np.full(3, np.nan))) for d in trace.debug]
     return {"t_s": trace.t_s, "joint_angle_deg": np.degrees(trace.series(lambda o: o.joint_angle_rad)),
             "ground_force_n": trace.series(lambda o: o.ground_reaction_n),
-            "shoulder_force_n": np.array([(ld.force_x_n, ld.force_y_n) for ld in trace.loads]),
-            "deficit_nm": np.array(deficits, dtype=float),
+            "shoulder_force_n": trace.load_array[:, :2].copy(),
+            "deficit_nm": trace.deficit_nm(),
             "points_m": trace.series(lambda o: (0.0, 0.0, *o.knee_m, *o.hip_m, *o.shoulder_m)),
             "half_body_weight_n": sum(plant.segments.mass_kg) * plant.segments.gravity_m_s2,
             "foot_m": (plant.foot.heel_m, plant.foot.toes_m)}

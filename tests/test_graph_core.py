@@ -83,7 +83,8 @@ def test_realtime_holds_missing_inputs_counts_misses_and_measures_latency(loops)
     assert cols["missed_applied"].tolist() == [False, True, True]
     assert cols["missed_load"].tolist() == [False, False, True]
     assert s["deadline_misses"] == 2 and s["missed_applied"] == 2 and s["missed_handle_wrench"] == 1
-    assert loop.latencies_ns == [12 * MS]                        # tick 0 excluded, tick 1 late
+    assert s["latency_samples"] == 1 and s["latency_max_ms"] == 12.0     # tick 0 excluded, tick 1 late
+    assert s["latency_p50_ms"] == s["latency_p99_ms"] == 12.0 and s["latency_after_flush"] == 0
     assert cols["latency_ns"].tolist() == [-1, 12 * MS, -1]
 
 

@@ -12,9 +12,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fes_controller_node.strategy import NoStimulation, OpenLoop, Stimulation  # noqa: E402
-from fes_sim.metrics import RunArrays, compute_metrics, debug_series  # noqa: E402
+from fes_sim.metrics import RunArrays, compute_metrics  # noqa: E402
 from fes_sim.plots import plot_comparison, plot_run, stick_times  # noqa: E402
 from fes_sim.runner import RunConfig, run  # noqa: E402
+from fes_msgs_py.shoulder import ShoulderLoad  # noqa: E402
+from fes_msgs_py.stimulation import stimulation_command  # noqa: E402
+from fes_plant_node.plant import Plant  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 BASE_FIELDS = [f.name for f in fields(RunArrays)][:12]
@@ -80,12 +83,19 @@ def test_without_geometry_the_geometric_metrics_are_none(open_loop_trace):
     assert compute_metrics(full, "open_loop")["com_behind_heel_max_m"] > 0.0
 
 
-def test_debug_series_stacks_and_fills_gaps():
-    d = [{}, {"moment_deficit_nm": [1.0, 2.0, 3.0]}, {"other": 1}]
-    s = debug_series(d, "moment_deficit_nm")
+def test_trace_debug_series_stacks_and_fills_gaps():
+    from fes_sim.runner import Trace
+    tr = Trace(100.0, "fake", 3)
+    o = Plant().output()
+    for debug in ({}, {"moment_deficit_nm": [1.0, 2.0, 3.0]}, {"other": 1}):
+        tr.add(o, ShoulderLoad(), (0.0,) * 6, [0.0] * 5, stimulation_command([0.0] * 5, [0.0] * 5, 0), debug)
+    s = tr.debug_series("moment_deficit_nm")
     assert s.shape == (3, 3) and np.isnan(s[0]).all() and np.isnan(s[2]).all()
     assert s[1].tolist() == [1.0, 2.0, 3.0]
-    assert debug_series(d, "required_moment_nm") is None
+    assert tr.debug_series("required_moment_nm") is None
+    assert tr.deficit_nm()[1].tolist() == [1.0, 2.0, 3.0] and np.isnan(tr.deficit_nm()[[0, 2]]).all()
+    with pytest.raises(IndexError):        # preallocated for 3 ticks: a 4th is refused, not grown
+        tr.add(o, ShoulderLoad(), (0.0,) * 6, [0.0] * 5, stimulation_command([0.0] * 5, [0.0] * 5, 0), {})
 
 
 def test_deficits_from_strategy_debug_reach_the_arrays():
