@@ -5,7 +5,9 @@ One ``fes-launch`` run per mode (lockstep: ``lockstep_s`` simulated seconds; rea
 pids fes-launch prints as it starts them) is read when the graph is up (fes-launch's "graph up"
 line: every node publishing /diagnostics), then every ``sample_s`` while it runs; "end" is the
 last reading before the node exits (so the plant's is taken before it writes its log), and
-``peak_mb`` the largest VmRSS or VmHWM read (the kernel updates both lazily, so either may lead).  Growth = end - start [MB, 10^6 bytes]; the target is
+``peak_mb`` the largest VmRSS or VmHWM read (the kernel updates both lazily, so either may lead).
+``second_half_growth_mb``: end minus the reading nearest the middle of the run, the growth once
+start-up is over (buffers filled, caches warm); its rate is what an hour would add.  Growth = end - start [MB, 10^6 bytes]; the target is
 ``target_mb`` per node (the issue: 20 MB).
 """
 from __future__ import annotations
@@ -83,6 +85,7 @@ def soak_run(mode: str, duration_s: float, rate_hz: float, strategy: str, sample
         try:
             start: dict[str, tuple[float, float]] = {}
             end: dict[str, tuple[float, float]] = {}
+            readings: dict[str, list[tuple[float, float]]] = {}      # key -> [(monotonic s, RSS MB)]
             last_note = time.monotonic()
             while proc.poll() is None:
                 if out.graph_up.is_set():
@@ -91,6 +94,7 @@ def soak_run(mode: str, duration_s: float, rate_hz: float, strategy: str, sample
                         if mem is not None:
                             start.setdefault(key, mem)
                             end[key] = (mem[0], max(mem[0], mem[1], end.get(key, mem)[1]))
+                            readings.setdefault(key, []).append((time.monotonic(), mem[0]))
                     if progress and time.monotonic() - last_note >= 30.0:
                         last_note = time.monotonic()
                         plant = end.get("plant")
@@ -112,9 +116,16 @@ def soak_run(mode: str, duration_s: float, rate_hz: float, strategy: str, sample
         with open(summary_path) as f:
             g = json.load(f)["graph"]
     nodes = {key: {"start_mb": start[key][0], "end_mb": end[key][0], "growth_mb": end[key][0] - start[key][0],
+                   "second_half_growth_mb": end[key][0] - _middle_rss_mb(readings[key]),
                    "peak_mb": end[key][1]} for key in sorted(start)}
     return {"mode": mode, "simulated_s": g["t_s"], "wall_s": g["wall_s"], "ticks": g["ticks"],
             "deadline_misses": g["deadline_misses"], "nodes": nodes}
+
+
+def _middle_rss_mb(readings: list[tuple[float, float]]) -> float:
+    """The RSS read nearest the middle of a node's readings (in time) [MB]."""
+    middle = (readings[0][0] + readings[-1][0]) / 2
+    return min(readings, key=lambda r: abs(r[0] - middle))[1]
 
 
 def soak(lockstep_s: float, realtime_s: float, rate_hz: float, strategy: str, sample_s: float,
@@ -130,16 +141,16 @@ def soak(lockstep_s: float, realtime_s: float, rate_hz: float, strategy: str, sa
 
 def soak_table(result: dict) -> str:
     """The soak result as a table: one row per run and node."""
-    lines = [f"{'run':<10} {'node':<24} {'start MB':>9} {'end MB':>9} {'growth MB':>10} {'MB/h':>8} "
-             f"{'peak MB':>8}"]
+    lines = [f"{'run':<10} {'node':<12} {'start MB':>9} {'end MB':>9} {'growth MB':>10} {'2nd half MB':>12} "
+             f"{'2nd half MB/h':>14} {'peak MB':>8}"]
     for r in result["runs"]:
         span_h = (r["simulated_s"] if r["mode"] == "lockstep" else r["wall_s"]) / 3600.0
         for key, n in r["nodes"].items():
-            rate = n["growth_mb"] / span_h if span_h > 0 else float("nan")
-            lines.append(f"{r['mode']:<10} {key:<24} {n['start_mb']:9.1f} {n['end_mb']:9.1f} "
-                         f"{n['growth_mb']:10.2f} {rate:8.1f} {n['peak_mb']:8.1f}")
+            rate = n["second_half_growth_mb"] / (span_h / 2) if span_h > 0 else float("nan")
+            lines.append(f"{r['mode']:<10} {key:<12} {n['start_mb']:9.1f} {n['end_mb']:9.1f} "
+                         f"{n['growth_mb']:10.2f} {n['second_half_growth_mb']:12.2f} {rate:14.1f} {n['peak_mb']:8.1f}")
     verdict = "within" if result["within_target"] else "OVER"
     lines.append(f"largest growth {result['max_growth_mb']:.2f} MB: {verdict} the target of "
-                 f"{result['target_growth_mb']:g} MB per node (MB/h: per simulated hour in lockstep, "
-                 f"per wall hour in realtime)")
+                 f"{result['target_growth_mb']:g} MB per node (MB/h: of the second half, per simulated "
+                 f"hour in lockstep, per wall hour in realtime)")
     return "\n".join(lines)

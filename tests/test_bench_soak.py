@@ -65,7 +65,8 @@ def test_soak_lockstep_json_and_table(ros_domain):
     for key, n in run["nodes"].items():
         assert 10.0 < n["start_mb"] <= n["peak_mb"] and n["end_mb"] <= n["peak_mb"], key
         assert n["growth_mb"] == pytest.approx(n["end_mb"] - n["start_mb"]), key
+        assert 10.0 < n["end_mb"] - n["second_half_growth_mb"] <= n["peak_mb"], key      # the middle reading
     assert r["max_growth_mb"] == max(n["growth_mb"] for n in run["nodes"].values())
     table = out[out.index(lines[0]) + len(lines[0]):]
-    assert all(f"lockstep   {key}" in table for key in NODES), table
+    assert all(f"lockstep   {key:<12}" in table for key in NODES), table
     assert "target of 20 MB per node" in table
