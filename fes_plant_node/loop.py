@@ -36,8 +36,8 @@ DEVICE_LIMITS = DeviceLimits()
 MODES: tuple[str, ...] = ("lockstep", "realtime")
 
 #: How many of the newest ticks' publish times are kept: a stimulation/applied for an older tick
-#: is not timed (counted in ``latency_expired``), a handle_wrench for one is not held.  10 s at
-#: 100 Hz; at least one log chunk, so every latency that can still be timed finds its row.
+#: is not timed (counted in ``latency_expired``), a handle_wrench for one is not held (realtime).
+#: 10.24 s at 100 Hz: an answer that late answers nothing.
 PUBLISH_WINDOW_TICKS = 1024
 
 
@@ -65,9 +65,9 @@ class PlantLoop:
     Latency = arrival (first, by stamp) of ``stimulation/applied`` for t_k minus the publish of
     t_k's state, both on the plant's monotonic clock; tick 0 (the start handshake) is excluded.
     Only the newest :data:`PUBLISH_WINDOW_TICKS` ticks can be timed (an older one counts in
-    ``latency_expired``); one that arrives after its row was spooled to disk (``log_chunk_rows``
-    rows later) is in the statistics but not in the log's ``latency_ns`` column (-1 there;
-    counted in ``latency_after_flush``).  The statistics' percentiles come from
+    ``latency_expired``); one that arrives after its row was spooled to disk (a full chunk of
+    ``log_chunk_rows`` rows is spooled as the next row is logged) is in the statistics but not
+    in the log's ``latency_ns`` column (-1 there; counted in ``latency_after_flush``).  The statistics' percentiles come from
     :class:`~fes_plant_node.latency.LatencyHistogram` (its resolution is stated there).
 
     Inputs are trusted only when valid: ``stimulation/applied`` must carry the driver's tag
