@@ -42,7 +42,8 @@ controller -> stimulator driver -> plant; the arm model answers beside it), with
 `--lockstep-s` simulated seconds, then a realtime one of `--realtime-s` wall seconds (0 leaves
 a run out); each node's RSS when the graph is up and at its end, the growth per node.  Prints
 one JSON line, then a table; exits 1 when a node grew by more than `--target-mb` (default 20)
-or a run failed.  The full hour takes about an hour of wall time per run.
+or a run failed.  The defaults take 1.2-1.5 h of wall time here (lockstep ran at 0.66-1.0x real
+time on this shared 2-core machine).
 """
 from __future__ import annotations
 
@@ -217,7 +218,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="members on sim time, /clock published every lap (as the graph in lockstep)")
     r.add_argument("--executor", choices=("events", "single_threaded"), default=None,
                    help="the members' rclpy executor (default: $FES_EXECUTOR, else events)")
-    k = sub.add_parser("soak", help="each node's RSS growth over a long lockstep and a long realtime run")
+    k = sub.add_parser("soak", help="each node's RSS growth over a long lockstep and a long realtime run",
+                       description="A lockstep fes-launch run, then a realtime one; each node's RSS when the graph "
+                       "is up, at its end, the growth (and over the run's second half). Prints one JSON line, then "
+                       "a table; exit 1 when a node grew by more than --target-mb or a run failed.")
     k.add_argument("--lockstep-s", type=nonnegative_float, default=3600.0,
                    help="simulated seconds of the lockstep run (default 3600; 0: no lockstep run)")
     k.add_argument("--realtime-s", type=nonnegative_float, default=600.0,
