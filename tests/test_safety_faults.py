@@ -211,10 +211,13 @@ def test_rogue_publisher_changes_nothing_the_plant_receives(launch, ros_domain, 
         # --hang-timeout 15: the flood starts before the driver is up; on EventsExecutor (FIFO events)
         # a slow VM's driver can then fall > 3 s behind on its /diagnostics timer, and fes-launch
         # stops the graph as hung (fails closed; seen 1 run in 4, docs/SAFETY.md). What is asserted
-        # here is that nothing of the stranger's reaches the plant.
+        # here is that nothing of the stranger's reaches the plant. --rt off: under --rt auto the
+        # SCHED_FIFO graph starves this normal-priority stranger for the 0.2 s the run lasts, so its
+        # packets did not reach the plant at all (measured: 0 rejected) and the plant's check went
+        # untested; on the default scheduler the flood competes with the graph, as before.
         proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration",
                       str(duration), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"),
-                      "--hang-timeout", "15")
+                      "--hang-timeout", "15", "--rt", "off")
         code = proc.wait(90)
     finally:
         rogue.stop.set()
