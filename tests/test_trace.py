@@ -7,6 +7,8 @@ import tracemalloc
 
 import numpy as np
 
+from fes_msgs_py.timebase import tick_ns, tick_seconds
+
 from fes_controller_node.strategies import make_strategy
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import stimulation_command
@@ -37,7 +39,8 @@ def test_trace_arrays_equal_the_per_tick_records_bit_for_bit(monkeypatch):
         assert tr.debug_series("required_moment_nm")[k].tobytes() == np.asarray(debug["required_moment_nm"]).tobytes()
     assert tr.debug_series("moment_deficit_nm") is None and "moment_deficit_nm" not in seen[0][5]
     assert tr.outputs[-1].t_s == seen[-1][0].t_s and [o.t_s for o in tr.outputs[1:3]] == [seen[1][0].t_s, seen[2][0].t_s]
-    assert np.array_equal(tr.t_s, [s[0].t_s for s in seen])
+    # the tick times as the nodes stamp them (not the plant's summed steps, which can differ by an ulp)
+    assert np.array_equal(tr.t_s, [tick_seconds(tick_ns(k, 100.0)) for k in range(50)])
 
 
 def test_trace_memory_stays_flat_over_10x_more_ticks():
