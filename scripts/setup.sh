@@ -12,5 +12,5 @@ fi
 # checkout's packages when the checkout sits in a workspace's src/ (docs/WORKSPACE.md)
 touch .venv/COLCON_IGNORE
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"
-# compile the numba kernels once into their on-disk cache (fresh checkout: ~30-60 s; then ~2 s)
+# compile the numba kernels once into their on-disk cache (fresh clone: 48 s on the 2-core VM; then ~1.5 s)
 .venv/bin/python -m fes_sim.warmup
