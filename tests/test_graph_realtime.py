@@ -12,34 +12,16 @@ from __future__ import annotations
 import json
 import os
 import re
-import subprocess
 import sys
-import time
 
-import pytest
 
 from fes_graph.realtime import PRIORITIES, RTTIME_SOFT_US
 from fes_launch.launch import launched_children
 from fes_launch.processes import pid_alive, script_argv
+from test_launch_supervision import QUICK, _wait, _wait_for
 
-QUICK = ("--mode", "lockstep", "--rate-hz", "50", "--strategy", "none")
 #: CAP_SYS_NICE dropped (root keeps CAP_IPC_LOCK: memory still locks), rtprio limit 0.
 NO_SYS_NICE = ("setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice", "prlimit", "--rtprio=0")
-
-
-def _wait(proc, timeout_s: float) -> int:
-    try:
-        return proc.wait(timeout_s)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"fes-launch did not finish within {timeout_s} s; output:\n{proc.output()[-3000:]}")
-
-
-def _wait_for(proc, needle: str, timeout_s: float = 90.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while needle not in proc.output():
-        assert proc.running() or needle in proc.output(), proc.output()[-3000:]
-        assert time.monotonic() < deadline, f"no {needle!r} within {timeout_s} s:\n{proc.output()[-3000:]}"
-        time.sleep(0.02)
 
 
 def _launch_as(ros_domain, prefix: tuple[str, ...], *args: str):

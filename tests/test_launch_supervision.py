@@ -33,7 +33,7 @@ def _wait(proc, timeout_s: float) -> int:
         pytest.fail(f"fes-launch did not finish within {timeout_s} s; output:\n{proc.output()[-3000:]}")
 
 
-def _wait_for(proc, needle: str, timeout_s: float = 60.0) -> float:
+def _wait_for(proc, needle: str, timeout_s: float = 90.0) -> float:
     """Wait until needle is in proc's output; returns the time it was seen [s, monotonic]."""
     deadline = time.monotonic() + timeout_s
     while needle not in proc.output():
