@@ -20,6 +20,8 @@ import json
 from pathlib import Path
 import time
 
+from fes_sim.cases import run_all
+
 #: The arm model's y-deviation normaliser [m], y-velocity normaliser [m/s], x-velocity
 #: normaliser [m/s] (ArmParams) and the reference's rise duration [s] from 1.2 s (ReferenceParams).
 GRID = {"y_deviation_norm_m": (0.05, 0.10, 0.20), "y_velocity_norm_m_s": (0.5, 1.0),
@@ -33,7 +35,7 @@ def points() -> list[dict]:
 
 
 def case_for(point: dict, strategy: str) -> dict:
-    """The study case (fes_sim.study.run_case) of a point; the trunk is back 0.1 s after the
+    """The study case (fes_sim.cases.run_case) of a point; the trunk is back 0.1 s after the
     shoulder arrives, as in the default reference."""
     rise_end = RISE_START_S + point["rise_duration_s"]
     return {"id": f"buckle_{strategy}_" + "_".join(f"{v:g}" for v in point.values()), "strategy": strategy,
@@ -78,7 +80,6 @@ def markdown(rows: list[dict], rng: dict) -> str:
 
 
 def run_scan(out: Path, workers: int | None, scheduler: str | None = None) -> dict:
-    from fes_sim.study import run_all
     out.mkdir(parents=True, exist_ok=True)
     grid = points()
     todo = [case_for(p, s) for p in grid for s in ("pdmr", "chrelms")]

@@ -14,7 +14,7 @@ never on a sum of final angles; one claim per finding; "arm forces reduced" is a
 movement as a whole (the arm impulse), the legs carrying the body in standing is its own claim.
 
 Inputs: `r` metrics by run id (fes_sim.metrics.compute_metrics), `extra` study-only figures by
-run id (fes_sim.study._extra), `groups` the robustness and noise summaries.  Run ids: none,
+run id (fes_sim.cases._extra), `groups` the robustness and noise summaries.  Run ids: none,
 open_loop, chrelms, pdmr, pdmr_fmax100, chrelms_integrator, other_chrelms, other_pdmr.
 """
 from __future__ import annotations

@@ -31,6 +31,8 @@ import json
 from pathlib import Path
 import time
 
+from fes_sim.cases import run_all
+
 #: Seated shank inclination [deg] (MODEL.md: 10-20), trunk lean [deg] (MODEL.md 30-40, and 25:
 #: the trunk overshoots its reference by 6-7 deg, so 30 already exceeds 125 deg achieved), the
 #: arm model's x-velocity normaliser [m/s] and trunk-velocity normaliser [rad/s].
@@ -91,7 +93,7 @@ def points() -> list[dict]:
 
 
 def case_for(point: dict, strategy: str) -> dict:
-    """The study case (fes_sim.study.run_case) of a grid point."""
+    """The study case (fes_sim.cases.run_case) of a grid point."""
     rise_end = LEAN_END_S + RISE_DURATION_S
     return {"id": f"pose_{strategy}_" + "_".join(f"{v:g}" for v in point.values()), "strategy": strategy,
             "seated_shank_deg": point["seated_shank_deg"], "arm": {k: point[k] for k in ARM_AXES},
@@ -162,7 +164,6 @@ def markdown(rows: list[dict], chosen: dict | None) -> str:
 def run_sweep(out: Path, workers: int | None, scheduler: str | None = None) -> dict:
     """Run every point (arm-only and PDMR) on the study's engine (rows in DIR/runs.jsonl), write
     the JSON and the table, return the result."""
-    from fes_sim.study import run_all
     out.mkdir(parents=True, exist_ok=True)
     grid = points()
     todo = [case_for(p, s) for p in grid for s in ("none", "pdmr")]

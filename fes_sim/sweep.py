@@ -30,9 +30,11 @@ import numpy as np
 
 from arm_model_node.reference import ReferenceParams
 from fes_controller_node.strategies import strategy_names
+from fes_sim.cases import run_case
+from fes_sim.engine import run_cases, table_csv
 
 PATIENTS = ("paper", "other")
-#: Case parameters of fes_sim.study.run_case a spec may vary.
+#: Case parameters of fes_sim.cases.run_case a spec may vary.
 PARAMETERS = ("force_scale", "seated_shank_deg", "error_level")
 TOP_KEYS = ("patients", "strategies", "seeds", "parameters", "montecarlo")
 MONTECARLO_KEYS = ("draws", "seed", "uniform")
@@ -167,7 +169,7 @@ def _apply(case: dict, name: str, value: float) -> None:
 
 
 def sweep_cases(spec: dict) -> list[dict]:
-    """Every run of a checked spec (check_spec) as a fes_sim.study.run_case case."""
+    """Every run of a checked spec (check_spec) as a fes_sim.cases.run_case case."""
     grid = [dict(zip(spec["grid"], values)) for values in itertools.product(*spec["grid"].values())]
     out = []
     for patient, strategy, (g, point), (d, draw), seed in itertools.product(
@@ -182,8 +184,6 @@ def sweep_cases(spec: dict) -> list[dict]:
 
 def run_spec(todo: list[dict], out: Path, scheduler: str | None, workers: int | None) -> list[dict]:
     """Run the cases of a spec (sweep_cases), write DIR/runs.jsonl and DIR/table.csv; the results."""
-    from fes_sim.engine import run_cases, table_csv
-    from fes_sim.study import run_case
     out.mkdir(parents=True, exist_ok=True)
     results = run_cases(run_case, todo, out / "runs.jsonl", scheduler, workers)
     (out / "table.csv").write_text(table_csv(results))

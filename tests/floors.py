@@ -14,7 +14,8 @@ Layers, bottom to top (a module may import its own layer and those below, never 
 7. bags (``bags``); 8. tests and scripts.
 
 Layers 0-4 must stay ROS-free: no rclpy, rcl*, *_msgs / *_srvs module reachable, also through
-imports inside functions.  Top-level packages must not import each other in a cycle.
+imports inside functions.  Top-level packages must not import each other in a cycle, nor modules
+each other (a circle of modules, also through imports inside functions, is one module in pieces).
 """
 from __future__ import annotations
 
@@ -125,7 +126,37 @@ def violations(root: Path, packages: tuple[str, ...], layers=LAYERS, ros_free_up
             if d in mods and a != b:
                 pkg_graph.setdefault(a, set()).add(b)
     problems += [f"package cycle: {' -> '.join(c)}" for c in _cycles(pkg_graph)]
+    module_graph = {m: {d for d in deps if d in mods and d != m} for m, deps in graph.items()}
+    problems += [f"module cycle: {' <-> '.join(c)}" for c in _circles(module_graph)]
     return sorted(set(problems))
+
+
+def _circles(g: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one node (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in g.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = stack[stack.index(v):]
+            del stack[stack.index(v):]
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return out
 
 
 def _cycles(g: dict[str, set[str]]) -> list[list[str]]:

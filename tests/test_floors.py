@@ -1,4 +1,4 @@
-"""Every arrow points down: no upward import, no package cycle, no ROS below the ROS layer."""
+"""Every arrow points down: no upward import, no package or module cycle, no ROS below the ROS layer."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -48,6 +48,14 @@ def test_a_package_cycle_fails(tmp_path):
                             "fes_graph/__init__.py": "", "fes_graph/main.py": "from fes_plant_node import params\n",
                             "fes_plant_node/params.py": ""})
     assert "package cycle: fes_graph -> fes_plant_node -> fes_graph" in violations(root, ("fes_plant_node", "fes_graph"))
+
+
+def test_a_module_cycle_through_a_function_level_import_fails(tmp_path):
+    root = _tree(tmp_path, {"fes_sim/__init__.py": "", "fes_sim/study.py": "from fes_sim import sweep\n",
+                            "fes_sim/sweep.py": "def run():\n    from fes_sim.study import run_case\n"})
+    assert violations(root, ("fes_sim",)) == ["module cycle: fes_sim.study <-> fes_sim.sweep"]
+    (root / "fes_sim/sweep.py").write_text("def run():\n    from fes_sim.cases import run_case\n")
+    assert violations(root, ("fes_sim",)) == []
 
 
 def test_layers_are_listed_bottom_up():

@@ -12,7 +12,9 @@ from fes_controller_node.strategy import Measurement
 from fes_plant_node.params import PlantParams
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_sim.claims import claims, count
-from fes_sim.study import NOISE_LEVELS, RATE_FILTER_HZ, ROBUSTNESS_LEVELS, NoisySensor, other_individual, perturbed
+from fes_plant_node.patients import other_individual
+from fes_sim.cases import NoisySensor, perturbed
+from fes_sim.study import NOISE_LEVELS, RATE_FILTER_HZ, ROBUSTNESS_LEVELS
 
 BASE = PlantParams()
 

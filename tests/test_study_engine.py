@@ -19,7 +19,8 @@ import pytest
 
 from fes_sim import bench
 from fes_sim.engine import run_cases, table_csv
-from fes_sim.study import main, robustness_cases, run_case
+from fes_sim.cases import run_case
+from fes_sim.study import main, robustness_cases
 from fes_sim.sweep import SpecError, check_spec, sweep_cases
 
 

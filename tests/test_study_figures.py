@@ -1,4 +1,4 @@
-"""The study's per-run figures behind the new claims (fes_sim.study early_rising,
+"""The study's per-run figures behind the new claims (fes_sim.cases early_rising,
 knee_deficit_figures, ankle_after_buckle) and the stance metrics of fes_sim.metrics, on
 constructed runs whose answers are known."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 
 from fes_sim.buckle_scan import ranges, row
 from fes_sim.metrics import RunArrays, compute_metrics
-from fes_sim.study import ankle_after_buckle, early_rising, knee_deficit_figures
+from fes_sim.cases import ankle_after_buckle, early_rising, knee_deficit_figures
 
 T = np.round(np.arange(0.0, 4.0, 0.01), 10)
 HBW = 400.0                      # half body weight [N]
