@@ -1,5 +1,5 @@
 """The in-process simulation, without ROS: the closed-loop runner (``runner``, ``engine``), its
 metrics and figures (``metrics``, ``plots``, ``animation``), the studies of the paper's claims
-(``study``, ``claims``, ``pose_sweep``, ``sweep``), benchmarks (``bench``) and the CLIs
+(``cases``: one run of a case; ``study``, ``claims``, ``pose_sweep``, ``buckle_scan``, ``sweep``), benchmarks (``bench``) and the CLIs
 (``fes-sim``, ``fes-study``, ``fes-bench``).  Process management and the launcher live in
 ``fes_launch``."""
