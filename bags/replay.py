@@ -19,11 +19,18 @@ The player only publishes (no callbacks, so no executor spins): it sleeps until 
 time on an event that SIGINT/SIGTERM set at once (``fes_graph.spin.StopSignals``), not in
 polling steps.
 
+``--wait-for-sigusr1`` holds the first message until the process gets SIGUSR1 (after
+``--wait-for-subscribers``): discovery is per pair, and a reader may match the player's writer
+after the writer matched it, dropping what came before; a script that sees its own readers
+matched (``Subscription.get_publisher_count()``, or ``fes-record --ready-when-matched``) then
+starts the playback, with no guessed delay.
+
 Exit codes: 0 done (also after SIGINT/SIGTERM), 2 bad bag or arguments.
 """
 from __future__ import annotations
 
 import argparse
+import signal
 import threading
 import sys
 import time
@@ -37,7 +44,7 @@ from .reader import BagError, BagReader, message_class, open_bag
 CLOCK_TOPIC = "/clock"
 #: How long the player waits at the end for reliable subscribers to acknowledge [s].
 ACK_TIMEOUT_S = 10.0
-#: How often --wait-for-subscribers looks at the publishers' matched counts [s].
+#: How often --wait-for-subscribers looks at the publishers' matched counts, and --wait-for-sigusr1 for the signal [s].
 MATCH_CHECK_S = 0.02
 
 
@@ -234,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="wall seconds between creating publishers and the first message")
     p.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
                    help="first wait up to S seconds until every topic has a subscriber")
+    p.add_argument("--wait-for-sigusr1", action="store_true",
+                   help="then hold the first message until SIGUSR1 (a script's own readers matched)")
     p.add_argument("--strict", action="store_true", help="refuse truncated bags")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.add_argument("--foxglove", type=port_number, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
@@ -264,6 +273,9 @@ def main(argv: list[str] | None = None) -> int:
     # run as a program: SIGINT / SIGTERM ignored once done (a late one during interpreter
     # teardown must not kill us: rc -2); called in-process: the old handlers back
     stop = StopSignals(restore=not cli).install()
+    go = threading.Event()
+    if args.wait_for_sigusr1:       # before the publishers exist: a SIGUSR1 can only come after this
+        signal.signal(signal.SIGUSR1, lambda *_: go.set())
     node = rclpy.create_node("fes_player")
     try:
         try:
@@ -280,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
         if args.start_delay:
             stop.wait(args.start_delay)
+        while args.wait_for_sigusr1 and not (go.is_set() or stop.event.is_set()):
+            stop.event.wait(MATCH_CHECK_S)
         print(f"fes-replay: playing {reader.message_count} messages, "
               f"{reader.duration_ns / 1e9:.3f} s of bag at rate {args.rate}", flush=True)
         t0 = time.monotonic()

@@ -164,17 +164,35 @@ def test_record_sigkill_loses_at_most_the_open_chunk(ros_domain, rclpy_context, 
 
 
 def _replay(ros_domain, *args):
-    """fes-replay of the sample bag once every topic has a subscriber, plus 0.5 s: the replay's
-    writer matching our reader is one direction of DDS discovery; our reader may match the
-    writer a little later and would drop what came before (the first message, ~1 run in 10)."""
-    return ros_domain.start(python_module_argv("bags.replay", str(SAMPLE),
-                                               "--wait-for-subscribers", "8", "--start-delay", "0.5",
-                                               "-q", *args),
+    """fes-replay of the sample bag once every topic has a subscriber and, holding its first
+    message until SIGUSR1 (`_start_playing`), once our readers matched it: DDS discovery is per
+    direction; the replay's writer matching our reader is one, our reader matching the writer
+    the other, and a message published before both drops."""
+    return ros_domain.start(python_module_argv("bags.replay", str(SAMPLE), "--wait-for-subscribers", "8",
+                                               "--wait-for-sigusr1", "-q", *args),
                             name="replay")
 
 
-def _collect_replay(ros_domain, ex, got, *args, n_expected, timeout_s=12):
+def _start_playing(proc, matched, timeout_s=30.0):
+    """SIGUSR1 to the replay once matched() - our readers see its writers - is true."""
+    deadline = time.monotonic() + timeout_s
+    while not matched():
+        assert proc.running() and time.monotonic() < deadline, proc.output()
+        time.sleep(0.02)
+    assert proc.send_signal(signal.SIGUSR1)
+
+
+def _matched(ex, subs):
+    """A readiness check: spins ex once, True when every subscription has a matched publisher."""
+    def check():
+        ex.spin_once(timeout_sec=0.0)
+        return all(s.get_publisher_count() > 0 for s in subs)
+    return check
+
+
+def _collect_replay(ros_domain, ex, got, sub, *args, n_expected, timeout_s=12):
     proc = _replay(ros_domain, *args)
+    _start_playing(proc, _matched(ex, [sub]))
     ok = _spin_until(ex, lambda: len(got) >= n_expected or not proc.running(), timeout_s)
     _spin_until(ex, lambda: len(got) >= n_expected, 1.0)
     rc = proc.stop()
@@ -189,14 +207,14 @@ def test_replay_rate_2_takes_half_the_time(ros_domain, rclpy_context):
     from fes_msgs_py.qos import qos_for
     node, ex = _node(rclpy_context, "test_sub")
     arrivals: list[tuple[float, bytes]] = []
-    node.create_subscription(JointState, "/joint_states",
-                             lambda d: arrivals.append((time.monotonic(), d)),
-                             qos_for("joint_states"), raw=True)
+    sub = node.create_subscription(JointState, "/joint_states",
+                                   lambda d: arrivals.append((time.monotonic(), d)),
+                                   qos_for("joint_states"), raw=True)
     recorded = [m.data for m in open_bag(SAMPLE).messages(["/joint_states"])]
     spans = {}
     for rate in (1.0, 2.0):
         arrivals.clear()
-        _collect_replay(ros_domain, ex, arrivals, "--rate", str(rate),
+        _collect_replay(ros_domain, ex, arrivals, sub, "--rate", str(rate),
                         "--topics", "joint_states", n_expected=len(recorded))
         assert [d for _, d in arrivals] == recorded          # every message, exact bytes
         spans[rate] = arrivals[-1][0] - arrivals[0][0]
@@ -215,13 +233,14 @@ def test_replay_clock_follows_bag_timeline_and_remap(ros_domain, rclpy_context):
     node, ex = _node(rclpy_context, "test_sub")
     clocks: list[tuple[float, int]] = []
     remapped, original = [], []
-    node.create_subscription(Clock, "/clock", lambda m: clocks.append(
-        (time.monotonic(), m.clock.sec * 10**9 + m.clock.nanosec)),
-        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-    node.create_subscription(JointState, "/replayed/joint_states", remapped.append, 100)
+    subs = [node.create_subscription(Clock, "/clock", lambda m: clocks.append(
+                (time.monotonic(), m.clock.sec * 10**9 + m.clock.nanosec)),
+                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)),
+            node.create_subscription(JointState, "/replayed/joint_states", remapped.append, 100)]
     node.create_subscription(JointState, "/joint_states", original.append, 100)
     proc = _replay(ros_domain, "--rate", "2", "--clock", "50",
                    "--topics", "joint_states", "--remap", "joint_states:=replayed/joint_states")
+    _start_playing(proc, _matched(ex, subs))
     _spin_until(ex, lambda: len(remapped) >= 100 or not proc.running(), 12)
     _spin_until(ex, lambda: not proc.running(), 3)
     _spin_until(ex, lambda: False, 0.3)
@@ -247,9 +266,11 @@ def test_record_replayed_bag_with_sim_time(ros_domain, rclpy_context, tmp_path):
     """replay --clock -> record --use-sim-time: log_time follows the bag's /clock."""
     from bags.reader import open_bag
     out = tmp_path / "sim.mcap"
-    rec = _start_recorder(ros_domain, out, "--use-sim-time")
+    rec = _start_recorder(ros_domain, out, "--use-sim-time",
+                          "--ready-when-matched", "joint_states=1", "handle_wrench=1")
     play = _replay(ros_domain, "--clock", "0", "--rate", "2",
                    "--topics", "joint_states", "handle_wrench")
+    _start_playing(play, lambda: "fes-record: ready" in rec.output())
     assert wait_for_output(play, "fes-replay: published", 15), play.output()
     assert play.wait(30) == 0, play.output()     # it exits once the recorder acknowledged every message
     assert rec.stop() == 0, rec.output()
