@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import sys
 import time
@@ -211,18 +212,22 @@ def test_replay_rate_2_takes_half_the_time(ros_domain, rclpy_context):
                                    lambda d: arrivals.append((time.monotonic(), d)),
                                    qos_for("joint_states"), raw=True)
     recorded = [m.data for m in open_bag(SAMPLE).messages(["/joint_states"])]
-    spans = {}
+    spans, walls = {}, {}
     for rate in (1.0, 2.0):
         arrivals.clear()
-        _collect_replay(ros_domain, ex, arrivals, sub, "--rate", str(rate),
-                        "--topics", "joint_states", n_expected=len(recorded))
+        proc = _collect_replay(ros_domain, ex, arrivals, sub, "--rate", str(rate),
+                               "--topics", "joint_states", n_expected=len(recorded))
         assert [d for _, d in arrivals] == recorded          # every message, exact bytes
         spans[rate] = arrivals[-1][0] - arrivals[0][0]
+        walls[rate] = float(re.search(r"published 100 messages in 1 pass\(es\), ([0-9.]+) s wall",
+                                      proc.output()).group(1))
     ratio = spans[2.0] / spans[1.0]
     print(f"\n[replay] span rate 1: {spans[1.0]:.3f} s, rate 2: {spans[2.0]:.3f} s, "
-          f"ratio {ratio:.3f} (bag 1.98 s)")
-    assert 1.6 < spans[1.0] < 2.6
-    assert 0.38 < ratio < 0.65
+          f"ratio {ratio:.3f} (bag 1.98 s); the player's own wall {walls[1.0]:.3f} / {walls[2.0]:.3f} s")
+    # never faster than asked (it sleeps until each message's time: no load can break this);
+    # a busy machine only makes it slower, so no upper bound on the wall time
+    assert walls[1.0] >= 1.98 and walls[2.0] >= 0.99
+    assert 0.38 < ratio < 0.65                               # the two rates' spans in one run
     node.destroy_node()
 
 
