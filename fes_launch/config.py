@@ -6,8 +6,11 @@ names, ``rehastim2: {port: ...}`` is ``rehastim2.port``).  Every key must be a p
 node declares (its module's ``PARAMETERS`` or rclpy's own, ``ROS_STANDARD_PARAMS``) and its
 value must pass ``fes_graph.params.check_param`` (type, range, choices); a key under ``/**``
 must be declared by every node of the graph, since each node refuses a key it does not declare
-(``fes_graph.params.refuse_undeclared``).  Launch policy on top: ``autostart: false`` for the
-driver is refused (fes-launch activates it itself), and no node's ``diagnostics_period_s`` may
+(``fes_graph.params.refuse_undeclared``).  Launch policy on top: a parameter fes-launch sets
+itself (``fes_launch.launch.LAUNCHER_OWNED``: ``use_sim_time``, ``auth_key_file``,
+``estop_state_file``, the rate, the mode, the duration, the patient ...) is refused, every one
+given named on one line (the domain is no parameter: ``--domain-id`` / ``ROS_DOMAIN_ID``);
+``autostart: false`` for the driver is refused (fes-launch activates it itself), and no node's ``diagnostics_period_s`` may
 exceed half the hang timeout (a silent node is taken for a hung one).
 
 Errors are :class:`fes_graph.params.ConfigError`, one line naming the file, the node and the key.
@@ -21,6 +24,8 @@ from fes_graph.params import ROS_STANDARD_PARAMS, ConfigError, Param, check_para
 
 WILDCARDS = ("/**", "/*")
 DRIVER_NODE = "stimulator_driver"
+#: The longest driver watchdog fes-launch takes from a params file [s] (a patient's graph).
+WATCHDOG_MAX_S = 0.5
 
 
 def node_parameters(module: str) -> dict[str, Param]:
@@ -47,6 +52,9 @@ def read_sections(path: str | Path) -> dict[str, dict[str, object]]:
 
     try:
         doc = yaml.safe_load(Path(path).read_text())
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not a text file: byte 0x{exc.object[exc.start]:02x} at offset {exc.start} is not "
+                          f"UTF-8 (a parameter file is YAML text)") from None
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f"cannot read: {one_line(exc)}") from None
     if not isinstance(doc, dict):
@@ -100,9 +108,21 @@ def effective_values(sections: dict[str, dict[str, object]], nodes: dict[str, di
     return out
 
 
-def check_launch_policy(values: dict[str, dict[str, object]], hang_timeout_s: float) -> None:
-    """What fes-launch refuses of valid values: a driver that waits for manual activation, and a
-    diagnostics period [s] longer than half the hang timeout [s]."""
+def check_launch_policy(values: dict[str, dict[str, object]], hang_timeout_s: float,
+                        owned: dict[str, tuple[str, ...]] | None = None) -> None:
+    """What fes-launch refuses of valid values: a parameter it sets itself (owned: ROS node name ->
+    its launcher-owned names; every one given is named on one line), a driver that waits for
+    manual activation, and a diagnostics period [s] longer than half the hang timeout [s]."""
+    taken = [(node, sorted(k for k in v if k in (owned or {}).get(node, ()))) for node, v in values.items()]
+    taken = [(node, keys) for node, keys in taken if keys]
+    if taken:
+        raise ConfigError("launcher-owned parameters are refused (fes-launch sets them from its options and the "
+                          "run directory): " + "; ".join(f"{node}: {', '.join(keys)}" for node, keys in taken))
+    watchdog_s = values.get(DRIVER_NODE, {}).get("watchdog_s")
+    if isinstance(watchdog_s, (int, float)) and watchdog_s > WATCHDOG_MAX_S:
+        raise ConfigError(f"{DRIVER_NODE}: watchdog_s {watchdog_s:g} s is refused: at most {WATCHDOG_MAX_S:g} s "
+                          f"without a command before the ramp down (the node's wider range is for a bench "
+                          f"without a patient)")
     if values.get(DRIVER_NODE, {}).get("autostart") is False:
         raise ConfigError(f"{DRIVER_NODE}: autostart: false is refused: fes-launch activates the driver "
                           f"itself; manual activation is for a driver run alone (docs/SAFETY.md)")
@@ -114,14 +134,15 @@ def check_launch_policy(values: dict[str, dict[str, object]], hang_timeout_s: fl
 
 
 def check_params_file(path: str, nodes: dict[str, str], running: set[str],
-                      hang_timeout_s: float) -> dict[str, dict[str, object]]:
+                      hang_timeout_s: float, owned: dict[str, tuple[str, ...]] | None = None
+                      ) -> dict[str, dict[str, object]]:
     """Check a params file (nodes: ROS node name -> module of every node; running: the names this
-    graph starts); returns the values per node; ConfigError ``params file <path>: <node>:
-    <problem>`` (one line) otherwise."""
+    graph starts; owned: ROS node name -> the parameters fes-launch sets itself); returns the
+    values per node; ConfigError ``params file <path>: <node>: <problem>`` (one line) otherwise."""
     try:
         declared = {name: node_parameters(module) for name, module in nodes.items()}
         values = effective_values(read_sections(path), declared, running)
-        check_launch_policy(values, hang_timeout_s)
+        check_launch_policy(values, hang_timeout_s, owned)
     except ConfigError as exc:
         raise ConfigError(f"params file {path}: {exc}") from None
     return values

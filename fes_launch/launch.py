@@ -81,7 +81,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable
 
-from fes_sim.argtypes import FOXGLOVE_HOST, FOXGLOVE_PORT, port_free, port_number, positive_float
+from fes_sim.argtypes import FOXGLOVE_HOST, FOXGLOVE_PORT, domain_id, port_free, port_number, positive_float
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
 from fes_graph.realtime import (CPU_AFFINITY_ENV, PRIORITIES, RECORDER_LOCKSTEP_PRIORITY, RT_ENV, RT_MODES,
@@ -111,6 +111,23 @@ _EXEC = {
     "foxglove": ("fes-foxglove", "bags.live", None),
 }
 _KEY_OF = {ros_name: key for key, (_, _, ros_name) in _EXEC.items() if ros_name is not None}
+#: node key -> the parameters fes-launch sets itself (its options, the run directory's files):
+#: refused in a --params-file (exit 2), since a node given its own value would leave the run
+#: fes-launch vouches for (a controller on the wall clock in a lockstep graph never ticks, a key
+#: or an e-stop latch outside the run directory).  ``use_sim_time`` for every node (the plant
+#: is the clock).  Every ``-p`` fes-launch gives after the params file is here
+#: (tests/test_stop_params.py checks it).
+LAUNCHER_OWNED: dict[str, tuple[str, ...]] = {
+    "plant": ("use_sim_time", "sensors", "min_imu_subscribers", "mode", "rate_hz", "duration_s", "log_path",
+              "min_joint_states_subscribers", "min_shoulder_state_subscribers", "wait_for_recorder",
+              "recorder_node", "recording_token", "patient", "auth_key_file"),
+    "arm": ("use_sim_time", "seated_pose_from_patient", "patient"),
+    "controller": ("use_sim_time", "strategy", "rate_hz", "patient", "auth_key_file"),
+    "stimulator": ("use_sim_time", "estop_state_file", "auth_key_file"),
+    "estimator": ("use_sim_time", "patient"),
+}
+#: How much longer than its ramp_down_s the driver may take to exit on SIGINT [s] (its records).
+DRIVER_STOP_MARGIN_S = 5.0
 GRAPH_UP_TIMEOUT_S = 60.0
 HANG_TIMEOUT_S = 3.0
 DIAGNOSTICS_PERIOD_S = 0.5     # what fes-launch gives every node (a params file may change it)
@@ -211,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--expect-standing", action="store_true",
                     help="exit 3 when the run ended and the patient did not stand up (stood_up of the summary; "
                          "default: exit 0, the summary says so)")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: lease a free one in 1..101; "
+    ap.add_argument("--domain-id", type=domain_id, help="ROS_DOMAIN_ID (default: lease a free one in 1..101; "
                     "required with --without plant)")
     ap.add_argument("--discovery", choices=tuple(DISCOVERY_RANGES), default="localhost",
                     help="ROS_AUTOMATIC_DISCOVERY_RANGE of every node: localhost (default: nothing outside "
@@ -301,14 +318,13 @@ class Launch:
         except ValueError as exc:
             raise LaunchError(str(exc), 2) from None
         if args.params_file and not Path(args.params_file).is_file():
-            raise LaunchError(f"--params-file {args.params_file!r}: no such file", 2)
+            why = "not a regular file" if Path(args.params_file).exists() else "no such file"
+            raise LaunchError(f"--params-file {args.params_file!r}: {why}", 2)
         if args.clean_log_dir and not args.log_dir:
             raise LaunchError("--clean-log-dir needs --log-dir", 2)
         if args.hang_timeout < 2 * DIAGNOSTICS_PERIOD_S:
             raise LaunchError(f"--hang-timeout must be at least {2 * DIAGNOSTICS_PERIOD_S:g} s (two /diagnostics "
                               f"periods), got {args.hang_timeout:g}", 2)
-        if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-            raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
         if args.foxglove:
             why = port_free(FOXGLOVE_HOST, args.foxglove)
             if why:
@@ -332,8 +348,11 @@ class Launch:
             raise LaunchError("--without leaves no node to run", 2)
         if args.sensors == "imu":
             self.nodes.append("estimator")
+        from fes_stimulator.ramps import RampParams
+        self.ramp_down_s = RampParams().ramp_down_s      # the driver's controlled stop [s], or the params file's
         if args.params_file:
-            self._check_params_file()
+            self.ramp_down_s = float(self._check_params_file().get(_ros_name("stimulator"), {}).get(
+                "ramp_down_s", self.ramp_down_s))
         self.lockstep = args.mode == "lockstep"
         self.keep_logs = args.log_dir is not None
         if args.log_dir:
@@ -343,8 +362,12 @@ class Launch:
                 raise LaunchError(str(exc), 2) from None
         self.run_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="fes-launch-"))
         self.plant_log = self.run_dir / "plant_ticks.npz"
-        from fes_msgs_py.auth import new_key_file
+        from fes_msgs_py.auth import load_key, new_key_file
         self.key_file = new_key_file(self.run_dir / KEY_FILE).resolve()
+        try:     # as the nodes will read it (a log dir on a file system without modes: 0777), before any starts
+            load_key(self.key_file)
+        except ValueError as exc:
+            raise LaunchError(str(exc), 2) from None
         self.estop_file = (self.run_dir / "stimulator_driver.estop").resolve()
         self.recording_token = f"r{secrets.token_hex(8)}"    # this run's recording gate (topics.recording_ready_topic)
         self.patient_file = self.run_dir / "patient.json"      # the whole set, given to every node
@@ -361,13 +384,15 @@ class Launch:
         self.scheduling: Scheduling | None = None     # fes-launch's own, once the nodes are started
         self.graph_up_s: float | None = None     # from the start of the run to every node's /diagnostics [s]
 
-    def _check_params_file(self) -> None:
-        """Every key of --params-file declared by its node, every value valid: else exit 2."""
+    def _check_params_file(self) -> dict[str, dict[str, object]]:
+        """Every key of --params-file declared by its node, every value valid (returns the values per
+        ROS node name): else exit 2."""
         a = self.args
         nodes = {_ros_name(k): _EXEC[k][1] for k in (*NODES, "estimator")}
         running = {_ros_name(k) for k in self.nodes}
         try:
-            check_params_file(a.params_file, nodes, running, a.hang_timeout)
+            return check_params_file(a.params_file, nodes, running, a.hang_timeout,
+                              {_ros_name(k): names for k, names in LAUNCHER_OWNED.items()})
         except ConfigError as exc:
             raise LaunchError(str(exc), 2) from None
 
@@ -503,6 +528,7 @@ class Launch:
         finally:
             unschedule()         # stopping the graph and the summary are not real-time work
             self.keep_awake.stop()
+            self._stop_driver_first()
             codes = self.group.stop_all(10.0, 3.0, last=("recorder",))   # the recorder once the nodes are gone
             if ctx is not None:
                 ctx.try_shutdown()
@@ -555,6 +581,19 @@ class Launch:
             else:
                 print(f"{PROG}: process logs kept in {self.run_dir}", file=sys.stderr)
         return code
+
+    def _stop_driver_first(self) -> None:
+        """The controlled stop: SIGINT to the stimulator driver alone, and its ramp to zero
+        (``ramp_down_s``) waited for while the plant and the recorder go on, then the rest.  A
+        driver that does not exit within ``ramp_down_s`` + DRIVER_STOP_MARGIN_S gets SIGTERM,
+        then SIGKILL (the device timeout then); a driver that died or was killed is not waited for."""
+        p = self.procs.get("stimulator")
+        if p is None or not p.running():
+            return
+        t0 = time.monotonic()
+        code = p.stop(sigint_timeout_s=self.ramp_down_s + DRIVER_STOP_MARGIN_S, sigterm_timeout_s=3.0)
+        print(f"{PROG}: stimulator stopped in {time.monotonic() - t0:.2f} s (controlled stop: ramp to zero over "
+              f"{self.ramp_down_s:g} s), exit code {code}", flush=True)
 
     def _schedule_self(self) -> Scheduling:
         """fes-launch's own scheduling (``PRIORITIES["launcher"]``), its record in the run directory

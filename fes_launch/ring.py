@@ -22,6 +22,7 @@ import sys
 from fes_graph.realtime import PRIORITIES, RT_ENV, RT_MODES, missing_privileges
 from fes_graph.spin import EXECUTOR_ENV, EXECUTORS, executor_name
 from fes_launch.processes import DomainLease, ProcessGroup, python_module_argv, ros_env
+from fes_sim.argtypes import domain_id
 
 
 #: The graph node each member stands for, by ring size (see the module doc).
@@ -79,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"the members' rclpy executor (default ${EXECUTOR_ENV}, else events)")
     ap.add_argument("--clock", action="store_true",
                     help="members on sim time and /clock published every lap, as the graph in lockstep")
-    ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: a free one, leased)")
+    ap.add_argument("--domain-id", type=domain_id, default=None, help="ROS_DOMAIN_ID (default: a free one, leased)")
     ap.add_argument("--rt", choices=RT_MODES, default="off",
                     help="members' real-time scheduling, as fes-launch --rt (default off)")
     args = ap.parse_args(argv)

@@ -36,6 +36,7 @@ import os
 from pathlib import Path
 import re
 import secrets
+import stat
 import struct
 import time
 from typing import Sequence
@@ -68,17 +69,23 @@ def new_key_file(path: str | os.PathLike) -> Path:
 
 
 def load_key(path: str | os.PathLike) -> bytes:
-    """The key in path; KeyFileError when it is missing, not 64 hex characters, or readable
-    by group or others (mode & 0o077)."""
+    """The key in path; KeyFileError when it is missing, not a regular file (a FIFO is never
+    opened), not 64 hex characters, or readable by group or others (mode & 0o077)."""
     p = Path(path)
     if not str(path):
         raise KeyFileError("auth_key_file is empty: a key file is required (fes-launch makes one "
                            "per run; `fes-keygen PATH` makes one)")
     try:
         mode = p.stat().st_mode
+        if not stat.S_ISREG(mode):       # a FIFO would block the read for ever, a device read for ever
+            raise KeyFileError(f"auth_key_file {str(p)!r}: not a regular file (a key file is 64 hex characters "
+                               "in a file, mode 0600)")
         text = p.read_text().strip()
     except OSError as exc:
         raise KeyFileError(f"auth_key_file {str(p)!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise KeyFileError(f"auth_key_file {str(p)!r}: expected {2 * KEY_BYTES} hex characters, got binary "
+                           "content") from None
     if mode & 0o077:
         raise KeyFileError(f"auth_key_file {str(p)!r}: mode {mode & 0o777:o} lets others read the key "
                            "(chmod 600)")
@@ -157,11 +164,15 @@ class Verifier:
     """Checks tags of one purpose: the MAC, a strictly increasing seq, and the age of ``sent``
     on the receiver's clock (max_age_s into the past, max_future_s into the future)."""
 
-    def __init__(self, key: bytes, purpose: str, max_age_s: float, max_future_s: float) -> None:
+    def __init__(self, key: bytes, purpose: str, max_age_s: float, max_future_s: float,
+                 instance: str | None = None) -> None:
         for name, v in (("max_age_s", max_age_s), ("max_future_s", max_future_s)):
             if not (isinstance(v, (int, float)) and v > 0):
                 raise ValueError(f"{name} must be > 0 s, got {v!r}")
         self.purpose = purpose
+        #: the receiver instance's nonce (:func:`new_nonce`): when set, the signed content's last
+        #: name must be it, so a message signed for an earlier instance (a restarted driver) is refused
+        self.instance = instance
         self._pkey = purpose_key(key, purpose)
         self.max_age_ns = round(max_age_s * 1e9)
         self.max_future_ns = round(max_future_s * 1e9)
@@ -195,6 +206,10 @@ class Verifier:
             return "malformed: content cannot be authenticated"
         if not hmac.compare_digest(expected, mac):
             return "bad_mac: signature does not match (wrong key or altered content)"
+        if self.instance is not None and (not names or names[-1] != self.instance):
+            got = names[-1] if names else ""
+            return (f"replayed: signed for another instance (nonce {got[:12]!r}), this one's is "
+                    f"{self.instance[:12]!r}...")
         if self.last_seq is not None and seq <= self.last_seq:
             return f"replayed: seq {seq} <= last accepted {self.last_seq}"
         age = int(now_ns) - sent
@@ -218,16 +233,27 @@ def stimulation_problem(verifier: Verifier, cmd: StimulationCommand, tag: str, n
 
 
 CONTROL_OPS = ("reset_estop", "activate", "deactivate")
+NONCE_BYTES = 16
+_NONCE = re.compile(r"^[0-9a-f]{%d}$" % (2 * NONCE_BYTES))
 
 
-def control_text(signer: Signer, op: str, sent_ns: int) -> str:
-    """The ``fes/stimulator_control`` payload ``"<op> <tag>"`` (op in CONTROL_OPS)."""
+def new_nonce() -> str:
+    """A fresh random instance nonce (32 hex): a driver announces one at each start, and control
+    operations sign it, so none signed for an earlier instance is accepted."""
+    return secrets.token_hex(NONCE_BYTES)
+
+
+def control_text(signer: Signer, op: str, nonce: str, sent_ns: int) -> str:
+    """The ``fes/stimulator_control`` payload ``"<op> <nonce> <tag>"`` (op in CONTROL_OPS; nonce: the
+    driver instance's, from its /diagnostics ``control_nonce``), the tag over op and nonce."""
     if op not in CONTROL_OPS:
         raise ValueError(f"op must be one of {CONTROL_OPS}, got {op!r}")
-    return f"{op} {signer.sign(0, (op,), (), sent_ns)}"
+    if not _NONCE.match(nonce):
+        raise ValueError(f"nonce must be {2 * NONCE_BYTES} hex characters, got {nonce!r}")
+    return f"{op} {nonce} {signer.sign(0, (op, nonce), (), sent_ns)}"
 
 
-def parse_control(text: str) -> tuple[str, str]:
-    """(op, tag) of a control payload; op '' when the text has no known operation."""
-    op, _, tag = text.partition(" ") if isinstance(text, str) else ("", "", "")
-    return (op if op in CONTROL_OPS else ""), tag
+def parse_control(text: str) -> tuple[str, str, str]:
+    """(op, nonce, tag) of a control payload; op '' when the text has no known operation."""
+    op, nonce, tag = (text.split(" ", 2) + ["", ""])[:3] if isinstance(text, str) else ("", "", "")
+    return (op if op in CONTROL_OPS else ""), nonce, tag

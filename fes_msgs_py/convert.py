@@ -406,7 +406,7 @@ def auth_tag(msg) -> str:
 
 
 def control_msg(text: str) -> String:
-    """fes/stimulator_control: ``"<op> <tag>"`` (``fes_msgs_py.auth.control_text``)."""
+    """fes/stimulator_control: ``"<op> <nonce> <tag>"`` (``fes_msgs_py.auth.control_text``)."""
     return String(data=text)
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from fes_msgs_py.validate import REASONS, InputError
+from fes_msgs_py.validate import REASONS, InputError, bounded
 
 NS_PER_S = 1_000_000_000
 
@@ -131,7 +131,7 @@ class InputGuard:
 
     def _reject(self, reason: str, message: str, steady_ns: int) -> None:
         self.rejected[reason] += 1
-        self.last_rejection = f"{reason}: {' '.join(message.split())}"
+        self.last_rejection = f"{reason}: {bounded(message)}"
         self._last_rejected_ns = steady_ns
 
     def silence_s(self, steady_ns: int) -> float:

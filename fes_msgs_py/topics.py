@@ -73,8 +73,9 @@ Mappings (SI units; the paper's sign conventions, see ``fes_msgs_py/joints.py``)
     explicit reset (``data = false`` does *not* reset; see fes_stimulator.safety).  Anyone may
     stop; only an authorised ``reset_estop`` on ``fes/stimulator_control`` resumes.
 
-``fes/stimulator_control`` (std_msgs/String, not recorded): ``"<op> <tag>"`` with op one of
-    ``reset_estop``, ``activate``, ``deactivate`` and an authentication tag
+``fes/stimulator_control`` (std_msgs/String, not recorded): ``"<op> <nonce> <tag>"`` with op one
+    of ``reset_estop``, ``activate``, ``deactivate``, the driver instance's nonce (its
+    /diagnostics ``control_nonce``) and an authentication tag over both
     (``fes_msgs_py.auth.control_text``; command ``fes-stim-control``).  Unauthorised: ignored,
     counted.
 

@@ -32,6 +32,18 @@ REASONS: tuple[str, ...] = ("not_a_number", "nan_or_inf", "names", "lengths", "r
                             "stamp", "stamp_far", "invalid")
 
 
+#: The longest text of a rejection a node keeps (its /diagnostics, its exit record) [characters]:
+#: one message of a million names must not become a megabyte in every report.
+KEPT_TEXT_MAX_CHARS = 300
+
+
+def bounded(text: str, max_chars: int = KEPT_TEXT_MAX_CHARS) -> str:
+    """text on one line, cut to max_chars with its full length said: what a node keeps of a rejection."""
+    if len(text) <= max_chars:
+        return " ".join(text.split())
+    return f"{' '.join(text[:max_chars].split())}... ({len(text)} characters)"
+
+
 class InputError(ValueError):
     """A malformed or implausible value from a message; ``reason`` is one of :data:`REASONS`."""
 

@@ -23,6 +23,7 @@ from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
+from fes_msgs_py.validate import bounded
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_plant_node.latency import LatencyHistogram
@@ -181,7 +182,7 @@ class PlantLoop:
         problem = self._applied_problem(cmd, tag, clock_ns)
         if problem is not None:
             self.applied_rejected += 1
-            self.applied_last_rejection = problem
+            self.applied_last_rejection = bounded(problem)
             return self.ready()
         self._last_valid_applied_ns = now_ns
         stamp = cmd.stamp_ns
@@ -221,7 +222,7 @@ class PlantLoop:
     def reject_input(self, topic: str, reason: str) -> None:
         """An input that could not be decoded (e.g. a NaN in handle_wrench): counted, ignored."""
         self.inputs_rejected[topic] = self.inputs_rejected.get(topic, 0) + 1
-        self.last_input_rejection = f"{topic}: {reason}"
+        self.last_input_rejection = bounded(f"{topic}: {reason}")
 
     def _device_applied(self, applied: StimulationCommand, now_ns: int) -> StimulationCommand:
         """realtime: zero once no valid stimulation/applied came for device_timeout_s."""

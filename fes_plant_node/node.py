@@ -88,11 +88,11 @@ PARAMETERS: tuple[Param, ...] = (
     Param("stick_figure_period_s", 0.04, "plant/stick_figure at a viewer rate: on tick 0 and the first tick of "
           "every period of plant time (fes_msgs_py.timebase.starts_period) [s]; 0 = every tick", 0.0, 60.0),
     Param("device_timeout_s", 1.0, "realtime: the emulated stimulator stops (zero stimulation) after this "
-          "long without a valid stimulation/applied [s, monotonic clock] (RehaStim 2: about 1 s)", 0.01, 60.0),
+          "long without a valid stimulation/applied [s, monotonic clock] (RehaStim 2: about 1 s; at most 2 s)", 0.01, 2.0),
     Param("max_applied_age_s", 0.25, "refuse a stimulation/applied signed longer ago than this [s; plant time "
-          "in lockstep, wall time in realtime]", 0.001, 10.0),
+          "in lockstep, wall time in realtime] (at most 0.5 s)", 0.001, 0.5),
     Param("max_applied_future_s", 0.5, "refuse a stimulation/applied signed further ahead than this [s]",
-          0.001, 10.0),
+          0.001, 0.5),
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
     Param("sensors", "ideal", "ideal: the exact states on joint_states / shoulder_state; imu: the exact states on "

@@ -47,6 +47,19 @@ def positive_int(text: str) -> int:
     return value
 
 
+#: The largest ROS_DOMAIN_ID (ROS 2's documented range on Linux is 0..232; Fast DDS's port
+#: formula overflows above it).
+DOMAIN_ID_MAX = 232
+
+
+def domain_id(text: str) -> int:
+    """A ROS_DOMAIN_ID: 0..232."""
+    value = nonnegative_int(text)
+    if value > DOMAIN_ID_MAX:
+        raise argparse.ArgumentTypeError(f"must be a ROS_DOMAIN_ID 0..{DOMAIN_ID_MAX}, got {text!r}")
+    return value
+
+
 #: The Foxglove app's default WebSocket port (fes-foxglove, fes-launch / fes-replay --foxglove).
 FOXGLOVE_PORT = 8765
 #: Where the live view listens by default (loopback: other machines only when asked, --host).

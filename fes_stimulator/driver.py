@@ -7,9 +7,11 @@ While inactive (lifecycle), commands are ignored and nothing is applied.
 Authority (``fes_msgs_py.auth``, :class:`Authority`): a command whose tag does not authorise it
 (unsigned, bad MAC, replayed, stale, future) never reaches the gate - no output, no watchdog
 feed - and is counted per reason.  Every output is signed for the plant.  Control operations
-(``reset_estop``, ``activate``, ``deactivate``) need an authorised tag on the wall clock.
-A latched emergency stop is kept in an :class:`~fes_stimulator.estop_store.EstopStore` and
-restored by a restarted driver.
+(``reset_estop``, ``activate``, ``deactivate``) need an authorised tag on the wall clock, at
+most ``CONTROL_MAX_AGE_S`` old, signed for this driver instance's nonce (announced in
+/diagnostics as ``control_nonce``).  A latched emergency stop and the highest accepted control
+sequence are kept in an :class:`~fes_stimulator.estop_store.EstopStore` and restored by a
+restarted driver.
 """
 from __future__ import annotations
 
@@ -23,8 +25,8 @@ from .estop_store import EstopStore
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from .safety import GateOutput, SafetyGate
 
-#: Age window of control operations [s, wall clock] (a person or a script sends them).
-CONTROL_MAX_AGE_S = 5.0
+#: Age window of control operations [s, wall clock] (fes-stim-control signs just before it sends).
+CONTROL_MAX_AGE_S = 1.0
 #: /diagnostics stays WARN this long after the last unauthorised command [s, driver's clock].
 UNAUTHORISED_WARN_S = 10.0
 
@@ -49,14 +51,17 @@ class Authority:
 
     def __init__(self, key: bytes, max_command_age_s: float = 0.25, max_command_future_s: float = 0.5) -> None:
         self.commands = auth.Verifier(key, auth.COMMAND, max_command_age_s, max_command_future_s)
-        self.control = auth.Verifier(key, auth.CONTROL, CONTROL_MAX_AGE_S, CONTROL_MAX_AGE_S)
+        #: this driver instance's nonce, announced in /diagnostics (``control_nonce``): control
+        #: operations sign it, so one signed for an earlier instance is refused as replayed
+        self.nonce = auth.new_nonce()
+        self.control = auth.Verifier(key, auth.CONTROL, CONTROL_MAX_AGE_S, CONTROL_MAX_AGE_S, instance=self.nonce)
         self.applied = auth.Signer(key, auth.APPLIED)
 
     def command_problem(self, cmd: StimulationCommand, tag: str, now_ns: int) -> str | None:
         return auth.stimulation_problem(self.commands, cmd, tag, now_ns)
 
-    def control_problem(self, op: str, tag: str, wall_ns: int) -> str | None:
-        return self.control.problem(tag, 0, (op,), (), wall_ns)
+    def control_problem(self, op: str, nonce: str, tag: str, wall_ns: int) -> str | None:
+        return self.control.problem(tag, 0, (op, nonce), (), wall_ns)
 
     def applied_tag(self, out: StimulationCommand, now_ns: int) -> str:
         return auth.sign_stimulation(self.applied, out, now_ns)
@@ -81,6 +86,8 @@ class StimulatorDriver:
         self.last_control = ""
         if estop_store is not None and estop_store.latched():
             gate.restore_latch()
+        if estop_store is not None and authority is not None:      # the replay state kept with the latch
+            authority.control.last_seq = estop_store.control_last_seq()
 
     def activate(self, now_ns: int) -> None:
         """Start delivering: output zero, watchdog counts from now."""
@@ -97,7 +104,7 @@ class StimulatorDriver:
     def on_command(self, cmd: StimulationCommand, now_ns: int, tag: str = "") -> GateOutput | None:
         """A command arrived: check its authority, gate it and apply the result (one output per
         authorised command; None when inactive or unauthorised)."""
-        if not self.active:
+        if not self.active or self.gate.stopping:
             return None
         if self.authority is not None and self.authority.command_problem(cmd, tag, now_ns) is not None:
             return None
@@ -107,11 +114,26 @@ class StimulatorDriver:
 
     def on_tick(self, now_ns: int) -> StimulationCommand | None:
         """Watchdog tick: applies and returns the zero output if the watchdog trips now."""
-        if not self.active:
+        if not self.active or self.gate.stopping:
             return None
         out = self.gate.tick(now_ns)
         if out is not None:
             self._deliver(out)
+        return out
+
+    def begin_stop(self, now_ns: int) -> bool:
+        """A controlled stop at now_ns (the stop's clock): from now on the output only ramps to
+        zero (:meth:`stop_step`), commands are ignored.  False when there is nothing to ramp
+        (inactive, or the output is zero already)."""
+        if not self.active or self.gate.output.is_zero():
+            return False
+        self.gate.begin_stop(now_ns)
+        return True
+
+    def stop_step(self, now_ns: int, stamp_ns: int) -> StimulationCommand:
+        """One step of the controlled stop's ramp (now_ns: the stop's clock), delivered."""
+        out = self.gate.stop_step(now_ns, stamp_ns)
+        self._deliver(out)
         return out
 
     def on_estop(self, asserted: bool, now_ns: int) -> StimulationCommand | None:
@@ -123,17 +145,20 @@ class StimulatorDriver:
             self._deliver(out)
         return out
 
-    def on_control(self, op: str, tag: str, wall_ns: int | None = None) -> tuple[bool, str]:
-        """An operation on fes/stimulator_control: (authorised and done, message).  reset_estop is
-        done here; activate / deactivate are only authorised here (the node runs the lifecycle
-        transition)."""
+    def on_control(self, op: str, nonce: str, tag: str, wall_ns: int | None = None) -> tuple[bool, str]:
+        """An operation on fes/stimulator_control (nonce: the driver instance it was signed for):
+        (authorised and done, message).  reset_estop is done here; activate / deactivate are only
+        authorised here (the node runs the lifecycle transition).  An authorised operation's
+        sequence is stored with the latch (a restarted driver continues above it)."""
         wall = time.time_ns() if wall_ns is None else wall_ns
         if not op:
             ok, msg = False, "unknown operation"
         elif self.authority is None:
             ok, msg = False, "no authority configured"
         else:
-            problem = self.authority.control_problem(op, tag, wall)
+            problem = self.authority.control_problem(op, nonce, tag, wall)
+            if problem is None and self.estop_store is not None and self.authority.control.last_seq is not None:
+                self.estop_store.store_control_seq(self.authority.control.last_seq)
             ok, msg = (False, problem) if problem else self._control(op)
         parsed = auth.parse_tag(tag)
         ref = f" #{parsed[0]}" if parsed else ""      # the sender finds its own answer by its seq
@@ -179,10 +204,12 @@ class StimulatorDriver:
             "last_rejection_stamp_ns": str(s.last_rejection_stamp_ns),
             "on_reject": self.gate.on_reject,
             "ramping_down": str(s.ramping_down).lower(),
+            "stopping": str(s.stopping).lower(),
             "rise_limited": str(s.rise_limited),
             "last_control": self.last_control,
         }
         if self.authority is not None:
+            values["control_nonce"] = self.authority.nonce
             values.update(self.authority.commands.counts.as_values("auth_"))
             values.update(self.authority.control.counts.as_values("control_"))
         if self.estop_store is not None:
@@ -194,6 +221,8 @@ class StimulatorDriver:
             return Health(ERROR, "emergency stop latched: output zero", values)
         if not self.active:
             return Health(WARN, "inactive: no output", values)
+        if s.stopping:
+            return Health(WARN, "stopping: every channel ramps to zero", values)
         if s.watchdog_tripped:
             return Health(ERROR, f"watchdog: no valid command for {self.gate.watchdog_s:g} s, output zero", values)
         if self.last_result is not None and not self.last_result.accepted:

@@ -26,6 +26,7 @@ import sys
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
+from rclpy.task import Future
 
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
@@ -49,8 +50,9 @@ NODE_NAME = "stimulator_driver"
 
 
 PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_from_dataclass(RampParams) + (
-    Param("watchdog_s", 0.1, "longest time without a valid command before all channels go to zero "
-           "[s, node clock]", 0.001, 10.0),
+    Param("watchdog_s", 0.1, "longest time without a valid command before all channels ramp to zero "
+           "[s, node clock]; up to 10 s only for a driver on a bench without a patient, whose commands come "
+           "by hand (the node tests); fes-launch, a patient's graph, refuses more than 0.5 s", 0.001, 10.0),
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
     RT_PRIORITY,
     Param("on_reject", "hold", "output after a rejected command: 'hold' the last valid one "
@@ -60,9 +62,9 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_fro
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
     Param("max_command_age_s", 0.25, "reject a command signed longer ago than this on the driver's clock "
-          "[s] (stale)", 0.001, 10.0),
+          "[s] (stale; at most 0.5 s: an older command is no answer to the patient's state)", 0.001, 0.5),
     Param("max_command_future_s", 0.5, "reject a command signed further ahead of the driver's clock than "
-          "this [s]", 0.001, 10.0),
+          "this [s]", 0.001, 0.5),
     Param("estop_state_file", "", "file that keeps a latched emergency stop across driver restarts "
           "until an authorised reset; '' = <$FES_RUN_DIR or ~/.local/state/fes_standing_up>/<node>.estop"),
     # backend rehastim2 (fes_stimulator/rehastim2.py); limits are tightened to the device's
@@ -78,6 +80,19 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_fro
     Param("rehastim2.keepalive_s", 0.5, "device keep-alive period, sent only while commands arrive this "
           "recently [s]", 0.05, 0.9),
 )
+
+
+#: Steps of the controlled stop's ramp, and the shortest time between two (a RehaStim 2 takes an
+#: update every 20 ms at most): ramp_down_s 0.5 s -> 25 steps of 20 ms.
+STOP_RAMP_STEPS = 25
+STOP_STEP_MIN_S = 0.02
+#: How much longer than ramp_down_s the stop spins before it gives up (a starved machine) [s].
+STOP_SPIN_MARGIN_S = 2.0
+
+
+def stop_step_s(ramp_down_s: float) -> float:
+    """The period of the controlled stop's steps [s]: ramp_down_s / STOP_RAMP_STEPS, at least 20 ms."""
+    return max(STOP_STEP_MIN_S, ramp_down_s / STOP_RAMP_STEPS)
 
 
 def estop_path(values: dict[str, object], node_name: str) -> str:
@@ -116,6 +131,7 @@ class StimulatorDriverNode(LifecycleNode):
         self._drv_subs: list = []
         self._watchdog_timer = None
         self._last_level: tuple[int, str] | None = None
+        self._last_estop: tuple[bool, bool] | None = None
         self.configure_error = ""
         self._diag_pub = self.publish_counts.counted(self, self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
                                                              qos_for(T.DIAGNOSTICS)))
@@ -201,7 +217,39 @@ class StimulatorDriverNode(LifecycleNode):
         """Final zero (if active) and backend stop; safe to call more than once."""
         self.driver.deactivate(self._now_ns())
 
-    close = stop_output        # what run_node calls on the way out
+    def close(self) -> None:
+        """What run_node calls on the way out (SIGINT / SIGTERM): the controlled stop, then the
+        final zero and the backend's stop."""
+        self.ramp_to_zero()
+        self.stop_output()
+
+    def ramp_to_zero(self) -> int:
+        """The controlled stop: every channel ramps from its output to zero over ``ramp_down_s``
+        on the steady clock (in lockstep the sim clock stands still once a node is gone), one
+        signed ``stimulation/applied`` per step (:func:`stop_step_s`); the executor keeps
+        spinning, so an e-stop still zeroes at once.  Returns the number of steps delivered."""
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.executor is None or not self.driver.begin_stop(steady.now().nanoseconds):
+            return 0
+        if self._watchdog_timer is not None:
+            self._watchdog_timer.cancel()              # the stop times the ramp now
+        self.get_logger().info(f"controlled stop: ramping to zero over {self.driver.gate.ramps.ramp_down_s:g} s")
+        done = Future()
+        steps = [0]
+
+        def step() -> None:
+            if done.done():
+                return
+            steps[0] += 1
+            if self.driver.stop_step(steady.now().nanoseconds, self._now_ns()).is_zero():
+                done.set_result(True)
+
+        ramp_s = self.driver.gate.ramps.ramp_down_s
+        timer = self.create_timer(stop_step_s(ramp_s), step, clock=steady)
+        step()
+        self.executor.spin_until_future_complete(done, timeout_sec=ramp_s + STOP_SPIN_MARGIN_S)
+        self.destroy_timer(timer)
+        return steps[0]
 
     # -- callbacks (one line each) ----------------------------------------------------------
     def _on_command(self, msg) -> None:
@@ -211,6 +259,14 @@ class StimulatorDriverNode(LifecycleNode):
 
     def _on_estop(self, msg) -> None:
         self.driver.on_estop(convert.estop_from_msg(msg), self._now_ns())
+        self._diagnostics_on_estop()
+
+    def _diagnostics_on_estop(self) -> None:
+        """/diagnostics at once when the e-stop's input or latch changed (fes-stim-control waits for it)."""
+        s = self.driver.gate.status()
+        if (s.estop_input, s.estop_latched) != self._last_estop:
+            self._last_estop = (s.estop_input, s.estop_latched)
+            self.publish_diagnostics()
 
     def _on_tick(self) -> None:
         self.driver.on_tick(self._now_ns())
@@ -218,10 +274,10 @@ class StimulatorDriverNode(LifecycleNode):
     def _on_control(self, msg) -> None:
         self.control(*auth.parse_control(msg.data))
 
-    def control(self, op: str, tag: str) -> None:
+    def control(self, op: str, nonce: str, tag: str) -> None:
         """An operation from fes/stimulator_control: authorised by the driver core, then the
         lifecycle transition of an activate / deactivate; every outcome is logged and reported."""
-        authorised, _ = self.driver.on_control(op, tag)
+        authorised, _ = self.driver.on_control(op, nonce, tag)
         if authorised and op == "activate" and not self.driver.active:
             if self._state_machine.current_state[1] == "unconfigured":
                 self.trigger_configure()

@@ -27,6 +27,9 @@ Nothing unsafe leaves the gate, whatever the controller sends:
   command until :meth:`reset_estop` - which succeeds only once the estop input is released
   (the last :meth:`set_estop` was False).  A False estop input alone never resumes output.
   The stop is immediate (no ramp); the resume ramps up.
+* **Controlled stop** (:meth:`begin_stop`: the node is told to stop, SIGINT / SIGTERM): the
+  output ramps to zero over ``ramp_down_s`` from where it is, on the stop's own clock, and no
+  command is taken any more; only the emergency stop is faster (immediate zero).
 * **Update period.**  A valid command arriving less than ``limits.min_update_period_s`` after
   the last device update is *deferred*: counted, feeds the watchdog, but the output holds the
   previous update (the device could not take it).  Default period 0 (simulation).
@@ -42,6 +45,7 @@ import math
 from typing import Callable
 
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems, zero_command
+from fes_msgs_py.validate import bounded
 from .limits import DeviceLimits
 from .ramps import RampParams, ramped_down, rise_limited, with_pulse_widths
 
@@ -108,6 +112,7 @@ class GateStatus:
     watchdog_trips: int = 0
     watchdog_tripped: bool = False
     ramping_down: bool = False
+    stopping: bool = False
     rise_limited: int = 0
     estop_latched: bool = False
     estop_input: bool = False
@@ -153,6 +158,7 @@ class SafetyGate:
         self._resume_stamp: int | None = None
         self._shaped_stamp = 0                       # stamp of the last rise-limited output
         self._trip: tuple[int, StimulationCommand] | None = None   # (t_trip, output then): ramping down
+        self._stopping = False                       # a controlled stop: ramping to zero for good
 
     # -- pure check -------------------------------------------------------------------------
     def check(self, cmd: StimulationCommand) -> Verdict:
@@ -176,6 +182,7 @@ class SafetyGate:
         s = self._status
         return GateStatus(**{**s.__dict__, "reasons_seen": dict(s.reasons_seen),
                              "output_is_zero": self._output.is_zero(), "ramping_down": self._trip is not None,
+                             "stopping": self._stopping,
                              "last_valid_ns": self._ref_ns if s.accepted else None})
 
     def reset(self, now_ns: int) -> StimulationCommand:
@@ -237,7 +244,7 @@ class SafetyGate:
     def _reject(self, reasons: list[str], stamp_ns: int) -> None:
         s = self._status
         s.rejected += 1
-        s.last_rejection = "; ".join(reasons)
+        s.last_rejection = bounded("; ".join(reasons))
         s.last_rejection_stamp_ns = stamp_ns
         for key in {r.split(":", 1)[0].split("[", 1)[0] for r in reasons}:  # per command, per field
             s.reasons_seen[key] = s.reasons_seen.get(key, 0) + 1
@@ -303,6 +310,29 @@ class SafetyGate:
         if self._trip_if_expired(now_ns) or self._trip is not None:
             return self._ramp_output(now_ns, now_ns)
         return None
+
+    # -- controlled stop ----------------------------------------------------------------------
+    @property
+    def stopping(self) -> bool:
+        """A controlled stop began (:meth:`begin_stop`): the output only falls, to zero."""
+        return self._stopping
+
+    def begin_stop(self, now_ns: int) -> None:
+        """A controlled stop at now_ns (the stop's own clock, e.g. steady: in lockstep the sim
+        clock stands still once a node is gone): from the output now, or from the level of a
+        ramp down in progress, every channel ramps linearly to zero over ``ramp_down_s``; no
+        command is taken any more (the caller stops submitting).  Idempotent."""
+        if self._stopping:
+            return
+        self._stopping = True
+        self._trip = (int(now_ns), self._output)
+
+    def stop_step(self, now_ns: int, stamp_ns: int) -> StimulationCommand:
+        """The stop ramp's output at now_ns (the clock of :meth:`begin_stop`), stamped stamp_ns;
+        all zeros once the ramp is over or an emergency stop zeroed it."""
+        if self._trip is None or self._status.estop_latched:
+            return self._zero(int(stamp_ns))
+        return self._ramp_output(int(now_ns), int(stamp_ns))
 
     def set_estop(self, asserted: bool, now_ns: int) -> StimulationCommand | None:
         """Emergency-stop input; True latches (returns the zero output when newly latched)."""

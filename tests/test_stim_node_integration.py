@@ -8,6 +8,7 @@ processes are stopped by PID at teardown, also on failure.
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 import signal
@@ -103,12 +104,20 @@ class Probe:
     def applied_with_stamp(self, t_ns):
         return [m for m in self.applied if c.time_to_ns(m.header.stamp) == t_ns]
 
-    def control(self, op: str, signer=None):
-        """Publish an operation on fes/stimulator_control; returns the driver's report of it."""
+    def nonce(self) -> str:
+        """The running driver instance's nonce (its latest /diagnostics)."""
+        assert self.spin_until(lambda: any(d.values.get("control_nonce") for d in self.diags), 3.0)
+        return [d.values["control_nonce"] for d in self.diags if d.values.get("control_nonce")][-1]
+
+    def control(self, op: str, signer=None, text: str | None = None):
+        """Publish an operation on fes/stimulator_control (signed for the driver's nonce, or `text`
+        as it is); returns the driver's report of it."""
         assert self.spin_until(lambda: self.control_pub.get_subscription_count() > 0, 3.0)
+        if text is None:
+            text = auth.control_text(signer or self.control_signer, op, self.nonce(), time.time_ns())
         n = len(self.diags)
-        text = auth.control_text(signer or self.control_signer, op, time.time_ns())
-        ref = f"{op} #{auth.parse_tag(auth.parse_control(text)[1])[0]}:"     # this message's answer
+        self.last_control_text = text
+        ref = f"{op} #{auth.parse_tag(auth.parse_control(text)[2])[0]}:"     # this message's answer
         self.control_pub.publish(c.control_msg(text))
         mine = lambda: [d for d in self.diags[n:] if d.values.get("last_control", "").startswith(ref)]  # noqa: E731
         assert self.spin_until(lambda: bool(mine()), 3.0)
@@ -327,7 +336,8 @@ def test_estop_latch_survives_a_driver_restart_and_only_the_key_resets_it(ros_do
         wrong = auth.Signer(b"\x02" * 32, auth.CONTROL)
         assert "refused: bad_mac" in probe.control("reset_estop", signer=wrong)
         assert "done" in probe.control("reset_estop")
-        assert not (ros_domain.log_dir / "driver.estop").exists()
+        state = json.loads((ros_domain.log_dir / "driver.estop").read_text())     # the replay state stays
+        assert state["latched"] is False and state["control_last_seq"] > 0, state
         for j in range(k + 1, k + 4):
             probe.send(good(j))
         last = (k + 3) * 10 * MS
