@@ -35,6 +35,10 @@ class StimulatorBackend(Protocol):
         """Backend key/values for diagnostics."""
         ...
 
+    def fault(self) -> str:
+        """Why the device can no longer be trusted to deliver (gone, refused), '' while it works."""
+        ...
+
     def problems(self, cmd: StimulationCommand) -> list[str]:
         """Device-specific reasons to reject cmd beyond DeviceLimits (empty = fine)."""
         ...
@@ -67,6 +71,9 @@ class SimBackend:
 
     def status(self) -> dict[str, str]:
         return {}
+
+    def fault(self) -> str:
+        return ""
 
     def problems(self, cmd: StimulationCommand) -> list[str]:
         return []

@@ -30,6 +30,10 @@ CONTROL_MAX_AGE_S = 1.0
 #: /diagnostics stays WARN this long after the last unauthorised command [s, driver's clock].
 UNAUTHORISED_WARN_S = 10.0
 
+class DeviceFault(RuntimeError):
+    """The backend's device failed (vanished, refused): output zero, the driver stops (exit 1)."""
+
+
 # diagnostic levels (same numbers as diagnostic_msgs/DiagnosticStatus)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
@@ -82,6 +86,7 @@ class StimulatorDriver:
         self.authority = authority
         self.estop_store = estop_store
         self.active = False
+        self.device_fault = ""            # the backend's fault once seen: every later command ignored
         self.last_result: GateOutput | None = None
         self.last_control = ""
         if estop_store is not None and estop_store.latched():
@@ -104,7 +109,7 @@ class StimulatorDriver:
     def on_command(self, cmd: StimulationCommand, now_ns: int, tag: str = "") -> GateOutput | None:
         """A command arrived: check its authority, gate it and apply the result (one output per
         authorised command; None when inactive or unauthorised)."""
-        if not self.active or self.gate.stopping:
+        if not self.active or self.gate.stopping or self.device_fault:
             return None
         if self.authority is not None and self.authority.command_problem(cmd, tag, now_ns) is not None:
             return None
@@ -113,9 +118,16 @@ class StimulatorDriver:
         return self.last_result
 
     def on_tick(self, now_ns: int) -> StimulationCommand | None:
-        """Watchdog tick: applies and returns the zero output if the watchdog trips now."""
+        """Watchdog tick: applies and returns the zero output if the watchdog trips now.  A
+        backend fault (the device vanished) latches zero in the gate (not in the e-stop file: a
+        restart with a working device needs no reset), is delivered and raises DeviceFault."""
         if not self.active or self.gate.stopping:
             return None
+        fault = self.backend.fault()
+        if fault and not self.device_fault:      # fails closed: zero from now on, reported, the node stops
+            self.device_fault = fault
+            self._deliver(self.gate.reset(now_ns))       # the gate's output zero: nothing to ramp at the stop
+            raise DeviceFault(f"device fault: {fault}; output zero")
         out = self.gate.tick(now_ns)
         if out is not None:
             self._deliver(out)
@@ -217,6 +229,9 @@ class StimulatorDriver:
         values.update(self.backend.status())
         for key, n in sorted(s.reasons_seen.items()):
             values[f"rejected[{key}]"] = str(n)
+        values["device_fault"] = self.device_fault
+        if self.device_fault:
+            return Health(ERROR, f"device fault: {self.device_fault}; output zero", values)
         if s.estop_latched:
             return Health(ERROR, "emergency stop latched: output zero", values)
         if not self.active:

@@ -40,7 +40,7 @@ from fes_msgs_py import auth
 
 from .backend import BACKENDS, make_backend
 from fes_msgs_py.stimulation import StimulationCommand
-from .driver import Authority, StimulatorDriver
+from .driver import Authority, DeviceFault, StimulatorDriver
 from .estop_store import EstopStore, default_path
 from .limits import DeviceLimits
 from .ramps import RampParams
@@ -269,7 +269,11 @@ class StimulatorDriverNode(LifecycleNode):
             self.publish_diagnostics()
 
     def _on_tick(self) -> None:
-        self.driver.on_tick(self._now_ns())
+        try:
+            self.driver.on_tick(self._now_ns())
+        except DeviceFault:                 # reported as ERROR, then the spin ends (exit 1)
+            self.publish_diagnostics()
+            raise
 
     def _on_control(self, msg) -> None:
         self.control(*auth.parse_control(msg.data))

@@ -235,6 +235,11 @@ class Rehastim2Backend:
         if self._worker is not None:
             self._worker.join(2.0)
 
+    def fault(self) -> str:
+        """The latched device error ('' while the device works): the port vanished, or the device
+        refused an update."""
+        return f"rehastim2 on {self.settings.port}: {self.error}" if self.error else ""
+
     def status(self) -> dict[str, str]:
         with self._cv:
             values = {f"rehastim2_{k}": str(v) for k, v in self.counts.items()}

@@ -136,3 +136,44 @@ def test_the_documented_fake_device_command_serves_a_driver(ros_domain, rclpy_co
     assert summary, fake.output()
     outputs, bad, outside = map(int, summary.groups())
     assert outputs >= 2 and bad == 0 and outside == 0, fake.output()
+
+
+def test_a_device_that_vanishes_mid_run_is_a_fault_that_fails_closed(ros_domain, rclpy_context, tmp_path):
+    """The RehaStim 2 disappears while stimulating (its port closes): the driver reports ERROR
+    naming the device, its last stimulation/applied is zero, and it exits 1 with one error line
+    (under fes-launch: 'stimulator (pid N) died with exit code 1', graph stopped)."""
+    fake = FakeRehaStim2()
+    proc = start_driver(ros_domain, *rehastim2_params(fake.port, write_calibration(tmp_path / "cal.yaml"),
+                                                      "watchdog_s:=5.0"))
+    probe = Probe(rclpy_context, ros_domain.key)
+    try:
+        probe.wait_connected(proc, timeout_s=15.0)
+        k = 0
+        while not any(pw > 0 for u in fake.updates for pw, _ in u.channels.values()) and k < 100:
+            k += 1
+            probe.send(cmd([200.0] * len(CHANNELS)).with_stamp(k * 10_000_000))
+            probe.spin_until(lambda: False, 0.04)
+        assert any(pw > 0 for u in fake.updates for pw, _ in u.channels.values()), "the device never stimulated"
+        t_gone = time.monotonic()
+        fake.close()                                   # unplugged
+        j = k
+        while proc.running() and time.monotonic() - t_gone < 10.0:
+            j += 1
+            probe.send(cmd([200.0] * len(CHANNELS)).with_stamp(j * 10_000_000))
+            probe.spin_until(lambda: False, 0.04)
+        code = proc.wait(10)
+        detect_s = time.monotonic() - t_gone
+        probe.spin_until(lambda: False, 0.2)
+        out = proc.output()
+        errors = [ln for ln in out.splitlines() if ln.startswith("fes-stimulator-driver: error:")]
+        faults = [d for d in probe.diags if d.level == c.DIAG_ERROR and "device fault" in d.message]
+        print(f"\nrehastim2 vanished: driver exit {code} {detect_s:.2f} s after (commands kept coming: {j - k}); "
+              f"{errors[:1]}; last applied zero: {c.stim_command_from_msg(probe.applied[-1]).is_zero()}")
+        assert code == 1, out[-2000:]
+        assert len(errors) == 1 and "device fault: rehastim2 on" in errors[0], out[-2000:]
+        assert faults and faults[-1].values["device_fault"].startswith("rehastim2 on"), [d.message for d in probe.diags[-3:]]
+        assert c.stim_command_from_msg(probe.applied[-1]).is_zero()
+        assert "Traceback" not in out
+    finally:
+        probe.close()
+        fake.close()
