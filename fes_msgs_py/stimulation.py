@@ -9,6 +9,7 @@ limits.  Channel ``i`` is *off* when its pulse width, current or frequency is 0.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from collections import Counter
 import math
 from typing import Any, Iterable, Sequence
 
@@ -111,7 +112,7 @@ def structural_problems(cmd: StimulationCommand) -> list[str]:
     if chans != CHANNELS:
         unknown = [c for c in chans if c not in CHANNELS]
         missing = [c for c in CHANNELS if c not in chans]
-        dup = sorted({c for c in chans if chans.count(c) > 1})
+        dup = sorted(name for name, n in Counter(chans).items() if n > 1)    # linear: a message may be huge
         if unknown:
             problems.append(f"channels: unknown channel(s) {unknown}")
         if missing:

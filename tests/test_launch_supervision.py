@@ -153,7 +153,7 @@ def test_reused_log_dir_refused_then_cleaned_and_the_run_has_a_key(launch, tmp_p
         f"plant_ticks.npz); give --clean-log-dir to empty it, or another directory"], out
     assert (log_dir / "plant_ticks.npz").read_bytes() == b"old"      # refused: nothing touched
 
-    ok = _yaml(tmp_path, "ok.yaml", "/**:\n  ros__parameters:\n    use_sim_time: false\n"
+    ok = _yaml(tmp_path, "ok.yaml", "/**:\n  ros__parameters:\n"        # use_sim_time: fes-launch's (refused)
                "    start_type_description_service: true\n    diagnostics_period_s: 0.5\n"
                "stimulator_driver:\n  ros__parameters:\n    current_max_ma: 100\n    on_reject: hold\n")
     summary = tmp_path / "summary.json"
