@@ -20,7 +20,9 @@ with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discove
 ``--discovery subnet`` / ``--static-peer``); every child is killed if fes-launch dies, even by
 SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node reports on ``/diagnostics``, runs until
 the plant says it has simulated ``--duration`` seconds (without a plant: for ``--duration``
-wall seconds), stops everything (SIGINT, then SIGTERM, SIGKILL), and prints the metrics of
+wall seconds), stops everything - the stimulator driver first, waiting for its controlled stop
+(every channel ramps to zero over ``ramp_down_s``) while the plant and the recorder go on, then
+the others (SIGINT, then SIGTERM, SIGKILL) - and prints the metrics of
 ``fes_sim.metrics.compute_metrics`` computed from the plant's per-tick log, plus ticks,
 deadline misses and the publish -> applied latency.
 
@@ -31,8 +33,10 @@ no default strategy, random domain or simulated duration is taken for a real pat
 ``--mode lockstep`` is refused (the plant is the lockstep clock).
 
 Before anything starts: the ``--params-file`` is checked (``fes_launch.config``: every key
-declared by its node, every value of the right type and in range, no ``autostart: false`` for
-the driver), and a ``--log-dir`` holding an earlier run is refused unless ``--clean-log-dir``
+declared by its node, every value of the right type and in range, none of the parameters
+fes-launch sets itself (``LAUNCHER_OWNED``: ``use_sim_time``, ``auth_key_file``,
+``estop_state_file``, the rate ...), no ``autostart: false`` for the driver, no driver
+``watchdog_s`` above 0.5 s), and a ``--log-dir`` holding an earlier run is refused unless ``--clean-log-dir``
 (``fes_launch.rundir``).  Each run makes a key file ``<run dir>/auth.key`` (mode 0600) for the
 plant, controller and driver (``auth_key_file``); the driver's ``estop_state_file`` is
 ``<run dir>/stimulator_driver.estop``.

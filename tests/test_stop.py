@@ -265,3 +265,50 @@ def test_under_fes_launch_stimulation_ramps_down_after_a_fault_or_sigterm(launch
     assert never_rose, "stimulation rose during the stop"
     assert steps >= MIN_STEPS, f"a step to zero, not a ramp: {steps} steps"
     assert fall_s >= MIN_FALL_S, f"the fall took {fall_s:.3f} s"
+
+
+# ------------------------------------------------------------------------ fes-stim-control
+def test_stim_control_takes_only_the_drivers_own_answer_and_repeats_the_estop_until_acknowledged(
+        ros_domain, rclpy_context):
+    """A stranger subscribes to fes/estop and fes/stimulator_control: with no driver, `estop` is
+    not acknowledged (exit 3, after --timeout) and `reset-estop` finds no driver (exit 1) - the
+    old tool took the stranger's subscription for the driver and said the e-stop was published.
+    With the driver: `estop`, `release`, `reset-estop` each acknowledged by it (exit 0)."""
+    from fes_launch.processes import script_argv
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.qos import qos_for
+
+    stranger = Probe(rclpy_context, None)
+    heard: list = []
+    stranger.node.create_subscription(c.String, T.STIM_CONTROL, heard.append, qos_for(T.STIM_CONTROL))
+    stranger.node.create_subscription(c.Bool, T.ESTOP, heard.append, qos_for(T.ESTOP))
+
+    def ctl(op: str, timeout_s: float = 1.5):
+        argv = [op, "--domain-id", str(ros_domain.domain_id), "--timeout", str(timeout_s)]
+        if op == "reset-estop":
+            argv += ["--key-file", str(ros_domain.key_file)]
+        r = ros_domain.start(script_argv("fes-stim-control", "fes_launch.stim_control", *argv), name=f"ctl-{op}")
+        while r.running():
+            stranger.spin_until(lambda: False, 0.05)      # the stranger answers discovery meanwhile
+        return r.wait(1), r.output()
+
+    try:
+        code, out = ctl("estop")
+        assert code == 3 and "estop: no acknowledgement from stimulator_driver" in out, out
+        sends = int(out.split(" sent on")[0].rsplit("(", 1)[1])
+        assert heard and sends >= 5, (len(heard), out)                  # the stranger got them, repeated
+        code, out = ctl("reset-estop")
+        assert code == 1 and "no stimulator driver 'stimulator_driver'" in out, out
+        proc = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT)
+        stranger.wait_connected(proc)
+        results = {op: ctl(op, 10.0) for op in ("estop", "release", "reset-estop")}
+        sys.stderr.write("\nfes-stim-control with a stranger listening, no driver: estop exit 3 after "
+                         f"{sends} sends; with the driver: " + "; ".join(
+                             f"{op} exit {code_}: {out_.strip().splitlines()[-1]}"
+                             for op, (code_, out_) in results.items()) + "\n")
+        assert results["estop"][0] == 0 and "estop acknowledged by stimulator_driver" in results["estop"][1]
+        assert results["release"][0] == 0 and "release acknowledged" in results["release"][1]
+        assert results["reset-estop"][0] == 0 and "reset_estop #" in results["reset-estop"][1] \
+            and ": done: emergency stop reset" in results["reset-estop"][1], results["reset-estop"][1]
+    finally:
+        stranger.close()
