@@ -17,7 +17,7 @@ from fes_msgs_py.channels import CHANNELS
 from fes_stimulator.backend import make_backend
 from fes_stimulator.calibration import CalibrationError, load_calibration
 from fes_msgs_py.stimulation import StimulationCommand
-from fes_stimulator.driver import StimulatorDriver
+from fes_stimulator.driver import DeviceFault, StimulatorDriver
 from fes_stimulator.limits import DeviceLimits
 from fes_stimulator.rehastim2 import DeviceTimeout, Rehastim2Backend, Rehastim2Settings, parse_electrodes
 from fes_stimulator.ramps import RampParams
@@ -332,11 +332,12 @@ def test_refused_update_latches_and_the_output_goes_to_zero(fake, backend_for):
     fake.refuse_updates = False
     r = drv.on_command(cmd([240] * 5), now_ns())
     assert not r.accepted and any(x.startswith("device: DeviceError") for x in r.reasons)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.3:
+    # the driver's next check takes the latched error as a device fault: zero, reported, the node stops
+    with pytest.raises(DeviceFault, match=r"device fault: rehastim2 on .*parameter error; output zero"):
         drv.on_tick(now_ns())
-        time.sleep(0.02)
-    assert fake.output_at(-1) == {e: (0, 0) for e in fake.active}      # the watchdog zero went out
+    assert delivered[-1].is_zero() and drv.health().values["device_fault"].startswith("rehastim2 on")
+    assert drv.on_command(cmd([120] * 5), now_ns()) is None               # nothing taken any more
+    assert wait_for(lambda: fake.output_at(-1) == {e: (0, 0) for e in fake.active})   # the zero went out
     assert all(u.channels[1][0] in (0, 120) for u in fake.updates)      # 240 never reached an electrode
 
 
