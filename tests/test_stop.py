@@ -148,14 +148,14 @@ def test_sniffed_reset_estop_replayed_to_a_restarted_driver_is_refused_still_lat
         probe.wait_connected(proc2)
         assert probe.nonce() != first_nonce
         t_replay = time.monotonic()
-        answer = probe.control("reset_estop", text=sniffed)       # replayed within its old 1-s window
+        answer = probe.control("reset_estop", text=sniffed)       # the nonce is judged before the age
         replay_s = time.monotonic() - t_replay
         last = probe.diags[-1].values
         probe.applied.clear()
         for k in range(1, 4):
             probe.send(good(k))
         assert probe.spin_until(lambda: len(probe.applied) >= 3, 3.0, proc2)
-        sys.stderr.write(f"\nsniffed reset_estop replayed to the restarted driver {replay_s:.2f} s after sending: "
+        sys.stderr.write(f"\nsniffed reset_estop replayed to the restarted driver (answered in {replay_s:.2f} s): "
                          f"{answer}; control_rejected[replayed] {last['control_rejected[replayed]']}, "
                          f"estop_latched {last['estop_latched']}; {len(probe.applied)} commands applied as zero\n")
         assert "refused: replayed: signed for another instance" in answer, answer
