@@ -39,7 +39,13 @@ UNSIGNED = {"estop": True, "release": False}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1])
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+                                 epilog="signed operations are signed for the driver instance's nonce and resent "
+                                        "(signed anew) after 1 s without its answer; estop / release are repeated "
+                                        "every 0.1 s until the driver acknowledges them. Exit codes: 0 done / "
+                                        "acknowledged; 1 refused, or no answer within --timeout; 2 bad options or "
+                                        f"key file; {EXIT_NOT_ACKNOWLEDGED} estop / release not acknowledged "
+                                        "within --timeout.")
     ap.add_argument("operation", choices=sorted(SIGNED) + sorted(UNSIGNED))
     ap.add_argument("--key-file", default="", help="the run's key (fes-launch: <log dir>/auth.key); "
                     "required for reset-estop, activate, deactivate")
