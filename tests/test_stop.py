@@ -204,7 +204,7 @@ def _applied_from_bag(bag) -> tuple[np.ndarray, np.ndarray]:
     from bags.reader import open_bag
     from fes_msgs_py import topics as T
     rows = [(m.log_time_ns, float(sum(msg.position))) for m, msg in open_bag(bag).decoded(["/" + T.STIM_APPLIED])]
-    rows.sort()
+    rows.sort(key=lambda r: r[0])       # stable: messages of one log time stay in the bag's order
     return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
 
