@@ -7,8 +7,11 @@ the controller's tag (key file ``auth_key_file``, ``fes_msgs_py.auth``); anythin
 ignored and counted.  The lifecycle's own ROS services are switched off: configure/activate
 happen at start (``autostart``) or by an authorised ``activate`` / ``deactivate`` on
 ``fes/stimulator_control``, and ``reset_estop`` there clears a latched emergency stop once
-``fes/estop`` is false (``fes-stim-control``).  All logic is in ``fes_stimulator.driver`` /
-``safety``; callbacks are one line.
+``fes/estop`` is false (``fes-stim-control``); each operation must be signed for this
+instance's nonce, announced as ``control_nonce`` in /diagnostics.  SIGINT / SIGTERM: a
+controlled stop (every channel ramps to zero over ``ramp_down_s``, :meth:`StimulatorDriverNode.ramp_to_zero`),
+then exit.  A device fault (the RehaStim 2 gone) zeroes, reports ERROR and exits 1.  All logic
+is in ``fes_stimulator.driver`` / ``safety``; callbacks are one line.
 
 Run::
 
@@ -223,14 +226,14 @@ class StimulatorDriverNode(LifecycleNode):
         self.ramp_to_zero()
         self.stop_output()
 
-    def ramp_to_zero(self) -> int:
+    def ramp_to_zero(self) -> None:
         """The controlled stop: every channel ramps from its output to zero over ``ramp_down_s``
         on the steady clock (in lockstep the sim clock stands still once a node is gone), one
         signed ``stimulation/applied`` per step (:func:`stop_step_s`); the executor keeps
-        spinning, so an e-stop still zeroes at once.  Returns the number of steps delivered."""
+        spinning, so an e-stop still zeroes at once.  Nothing to do when inactive or at zero."""
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.executor is None or not self.driver.begin_stop(steady.now().nanoseconds):
-            return 0
+            return
         if self._watchdog_timer is not None:
             self._watchdog_timer.cancel()              # the stop times the ramp now
         self.get_logger().info(f"controlled stop: ramping to zero over {self.driver.gate.ramps.ramp_down_s:g} s")
@@ -249,7 +252,8 @@ class StimulatorDriverNode(LifecycleNode):
         step()
         self.executor.spin_until_future_complete(done, timeout_sec=ramp_s + STOP_SPIN_MARGIN_S)
         self.destroy_timer(timer)
-        return steps[0]
+        self.get_logger().info(f"controlled stop: {steps[0]} steps, output "
+                               f"{'zero' if self.driver.gate.output.is_zero() else 'not zero yet: the final zero follows'}")
 
     # -- callbacks (one line each) ----------------------------------------------------------
     def _on_command(self, msg) -> None:
