@@ -18,9 +18,13 @@ re-learned from each accepted one.  shoulder_state is subscribed best-effort in 
 (``fes_msgs_py.qos.subscription_qos``).  No valid
 shoulder_state for ``sensor_timeout_s`` (steady clock) is an ERROR.
 
+Trust (``fes_graph.trust``): handle_wrench is signed with the run's key (``auth_key_file``), and
+shoulder_state must be (``input_trust`` signed; or come from ``input_publishers``); an intrusion
+is ERROR and no handle_wrench is published from then on.
+
 Run alone::
 
-    fes-arm-model-node --ros-args -p velocity_input:=plain -p force_y_limit_n:=300.0
+    fes-arm-model-node --ros-args -p velocity_input:=plain -p force_y_limit_n:=300.0 -p auth_key_file:=RUN/auth.key
 
 Parameters: every field of ``ArmParams`` (limits and normalisers, > 0) and ``velocity_input``;
 ``max_stamp_skew_s`` (1.0 s) and ``sensor_timeout_s`` (0.5 s).
@@ -33,7 +37,7 @@ import sys
 from rclpy.node import Node
 
 from arm_model_node.arm import VELOCITY_INPUTS, ArmModel, ArmParams
-from fes_msgs_py import convert
+from fes_msgs_py import auth, convert, signed
 from fes_msgs_py import topics as T
 from fes_graph.counting import PublishCounts
 from fes_msgs_py.qos import qos_for, subscription_qos
@@ -45,7 +49,8 @@ from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ARM_NODE
-from fes_graph.params import RT_PRIORITY, Param, dataclass_from_params, declare_params
+from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line
+from fes_graph.trust import TRUST_PARAMS, InputTrust
 
 _DEFAULTS = ArmParams()
 PARAMETERS: tuple[Param, ...] = tuple(
@@ -62,6 +67,9 @@ PARAMETERS: tuple[Param, ...] = tuple(
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
     RT_PRIORITY,
     *INPUT_PARAMS,
+    Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600): handle_wrench is signed with "
+          "it, shoulder_state must be (input_trust signed); fes-launch makes one; required"),
+    *TRUST_PARAMS,
 )
 
 
@@ -74,7 +82,14 @@ class ArmModelNode(Node):
         pose = (patient_seated_pose(patient_from_param(self.params).params) if self.params["seated_pose_from_patient"]
                 else dataclass_from_params(SeatedPose, self.params, "seated_"))
         policy = input_policy(self, self.params)
+        try:
+            key = auth.load_key(str(self.params["auth_key_file"]))
+        except ValueError as exc:
+            raise ConfigError(one_line(exc)) from None
+        self._signer = auth.Signer(key, T.HANDLE_WRENCH)
         self.core = ArmCore(ArmModel(arm_params, reference_from_seated_pose(pose)), policy, steady_ns())
+        self.trust = InputTrust(self, self.params, (T.SHOULDER_STATE,), key, policy.sim_time,
+                                lambda: self.get_clock().now().nanoseconds)
         self._wrench_pub = self.publish_counts.counted(self, self.create_publisher(convert.WrenchStamped, T.HANDLE_WRENCH,
                                                                qos_for(T.HANDLE_WRENCH)))
         self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
@@ -84,14 +99,18 @@ class ArmModelNode(Node):
         self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")
 
     def _on_shoulder(self, msg) -> None:
-        self._send(self.core.on_shoulder_input(convert.decoded(convert.shoulder_state_from_msg, msg), *clocks(self)))
+        self._send(self.core.on_shoulder_input(self.trust.checked(T.SHOULDER_STATE, convert.shoulder_state_from_msg,
+                                                                  msg), *clocks(self)))
 
     def _send(self, answer) -> None:
-        if answer is not None:
-            self._wrench_pub.publish(convert.shoulder_load_msg(*answer))
+        if answer is not None and self.trust.intrusion is None:       # after an intrusion: no answer, ever
+            self._wrench_pub.publish(signed.sign(self._signer, convert.shoulder_load_msg(*answer),
+                                                 self.get_clock().now().nanoseconds))
 
     def _status(self) -> tuple[int, str, dict]:
-        return self.core.status(steady_ns())
+        level, message, values = self.trust.status()
+        core_level, core_message, core_values = self.core.status(steady_ns())
+        return max(level, core_level), "; ".join(m for m in (message, core_message) if m), {**values, **core_values}
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

@@ -7,6 +7,7 @@ from typing import Any
 
 from fes_controller_node.strategy import Measurement, Strategy
 from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
+from fes_msgs_py.plausible import HandleLoadPlausible, JointStatesPlausible, Plausibility
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
 from fes_msgs_py.timebase import RunStart
@@ -31,10 +32,13 @@ class ControllerCore:
     far-future stamp never becomes the last answered one.  Only a valid input is answered (a
     repeated stamp's cached answer too), so no command follows stale or invalid data;
     :meth:`status` is ERROR after ``policy.sensor_timeout_s`` without valid joint_states (or,
-    for a strategy reading the handle load, without a valid handle_wrench).
+    for a strategy reading the handle load, without a valid handle_wrench).  With
+    ``plausibility`` (the node always gives it) physically impossible inputs are refused too
+    (reason ``implausible``: rates that do not fit the angles, loads beyond the arms').
     """
 
-    def __init__(self, strategy: Strategy, policy: InputPolicy | None = None, start_steady_ns: int = 0) -> None:
+    def __init__(self, strategy: Strategy, policy: InputPolicy | None = None, start_steady_ns: int = 0,
+                 plausibility: Plausibility | None = None) -> None:
         self.strategy = strategy
         self.needs_load = bool(strategy.uses_handle_load)
         self._joints: dict[int, tuple[tuple[float, float, float], tuple[float, float, float]]] = {}
@@ -46,8 +50,10 @@ class ControllerCore:
         self.run = RunStart()           # the strategy's t_s counts from the first stamp it answers
         policy = policy or InputPolicy()
         stamps = StampCheck(policy.max_stamp_skew_s, policy.sim_time)   # one plant time base
-        self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns)
-        self.load_in = InputGuard("handle_wrench", _load_stamp, stamps, policy, start_steady_ns)
+        joints_ok = None if plausibility is None else JointStatesPlausible(plausibility)
+        load_ok = None if plausibility is None else HandleLoadPlausible(plausibility)
+        self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns, joints_ok)
+        self.load_in = InputGuard("handle_wrench", _load_stamp, stamps, policy, start_steady_ns, load_ok)
 
     def on_joints_input(self, item: Any, clock_ns: int, steady_ns: int) -> StimulationCommand | None:
         """item: a decoded joint_states (JointSample) or its InputError; clock_ns: the node

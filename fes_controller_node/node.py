@@ -24,6 +24,14 @@ from the first stamp answered (``fes_msgs_py.timebase.RunStart``).  QoS of the s
 clock) is an ERROR ("no valid joint_states for X s"); no command is published until valid
 input returns (the stimulator driver's watchdog ramps stimulation down meanwhile).
 
+Trust (``fes_graph.trust``, ``docs/SAFETY.md``): with ``input_trust`` signed (default) only
+inputs signed with the run's key are taken (the plant's joint_states, the arm model's
+handle_wrench); with ``publishers`` only those of the nodes in ``input_publishers``.  An intrusion
+(a stranger publishing an input in publishers trust, a second ``/clock`` publisher with sim time)
+is ERROR in /diagnostics and no command is published from then on.  Physically impossible
+inputs (``fes_msgs_py.plausible``: rates that do not fit the angles, loads beyond the arms') are
+refused and counted (``implausible``).
+
 Run alone::
 
     fes-controller-node --ros-args -p strategy:=pdmr -p rate_hz:=100 -p max_stamp_skew_s:=1.0 \
@@ -46,6 +54,7 @@ from fes_controller_node.core import ControllerCore
 from fes_msgs_py import auth
 from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
+from fes_graph.trust import LOAD_BOUND_PARAMS, RATE_BOUND_PARAMS, TRUST_PARAMS, InputTrust, plausibility
 from fes_graph.main import run_node
 from fes_graph.names import CONTROLLER_NODE
 from fes_graph.params import ConfigError, RT_PRIORITY, Param, declare_params, one_line, params_from_dataclass
@@ -61,6 +70,9 @@ PARAMETERS: tuple[Param, ...] = (
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
     *INPUT_PARAMS,
+    *TRUST_PARAMS,
+    *LOAD_BOUND_PARAMS,
+    *RATE_BOUND_PARAMS,
 ) + tuple(p for s in registry().values() if s.options is not None
           for p in params_from_dataclass(s.options, f"{s.name}_"))
 
@@ -84,11 +96,14 @@ class ControllerNode(Node):
         except (ValueError, ImportError) as exc:
             raise ConfigError(f"strategy {self.params['strategy']}: {one_line(exc)}") from None
         try:
-            self._signer = auth.Signer(auth.load_key(str(self.params["auth_key_file"])), auth.COMMAND)
+            key = auth.load_key(str(self.params["auth_key_file"]))
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
+        self._signer = auth.Signer(key, auth.COMMAND)
         policy = input_policy(self, self.params)
-        self.core = ControllerCore(strategy, policy, steady_ns())
+        self.core = ControllerCore(strategy, policy, steady_ns(), plausibility(self.params))
+        self.trust = InputTrust(self, self.params, (T.JOINT_STATES, T.HANDLE_WRENCH), key, policy.sim_time,
+                                lambda: self.get_clock().now().nanoseconds)
         self._cmd_pub = self.publish_counts.counted(self, self.create_publisher(convert.JointState, T.STIM_COMMAND,
                                                             qos_for(T.STIM_COMMAND)))
         self._ctl_subs = [
@@ -102,21 +117,25 @@ class ControllerNode(Node):
         self.get_logger().info(f"ready: strategy={strategy.name} rate_hz={self.params['rate_hz']:g}")
 
     def _on_joints(self, msg) -> None:
-        self._send(self.core.on_joints_input(convert.decoded(convert.joint_state_from_msg, msg), *clocks(self)))
+        self._send(self.core.on_joints_input(self.trust.checked(T.JOINT_STATES, convert.joint_state_from_msg, msg),
+                                             *clocks(self)))
 
     def _on_wrench(self, msg) -> None:
-        self._send(self.core.on_load_input(convert.decoded(convert.shoulder_load_from_msg, msg), *clocks(self)))
+        self._send(self.core.on_load_input(self.trust.checked(T.HANDLE_WRENCH, convert.shoulder_load_from_msg, msg),
+                                           *clocks(self)))
 
     def _send(self, cmd) -> None:
-        if cmd is not None:
+        if cmd is not None and self.trust.intrusion is None:      # after an intrusion: no command, ever
             tag = auth.sign_stimulation(self._signer, cmd, self.get_clock().now().nanoseconds)
             self._cmd_pub.publish(convert.stim_command_msg(cmd, tag))
 
     def _status(self) -> tuple[int, str, dict]:
         c = self.core
-        level, message, inputs = c.status(steady_ns())
-        return level, message, {"strategy": c.strategy.name, "answered": c.answered, "repeated": c.repeated,
-                                "ignored_old_stamps": c.ignored, **inputs}
+        level, message, inputs = self.trust.status()
+        core_level, core_message, core_values = c.status(steady_ns())
+        return max(level, core_level), "; ".join(m for m in (message, core_message) if m), {
+            "strategy": c.strategy.name, "answered": c.answered, "repeated": c.repeated,
+            "ignored_old_stamps": c.ignored, **inputs, **core_values}
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

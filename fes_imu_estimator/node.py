@@ -11,10 +11,14 @@ names and defaults as the plant's ``imu_*``).  In lockstep run it with ``use_sim
 
 Run alone::
 
-    fes-imu-estimator --ros-args -p use_sim_time:=true -p k_p_per_s:=2.0
+    fes-imu-estimator --ros-args -p use_sim_time:=true -p k_p_per_s:=2.0 -p auth_key_file:=RUN/auth.key
 
 Bad input is rejected and counted per topic and reason (``imu_<segment>_rejected_<reason>`` in
 /diagnostics), never answered; no valid IMU sample for ``sensor_timeout_s`` is an ERROR.
+
+Trust (``fes_graph.trust``): joint_states and shoulder_state are signed with the run's key
+(``auth_key_file``); imu/* must be signed (the plant signs them; ``input_trust`` signed) or come
+from the nodes in ``input_publishers`` (IMU drivers that cannot sign: ``input_trust`` publishers).
 """
 from __future__ import annotations
 
@@ -27,10 +31,12 @@ from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ESTIMATOR_NODE
-from fes_graph.params import RT_PRIORITY, Param, dataclass_from_params, declare_params, params_from_dataclass
+from fes_graph.params import (ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line,
+                              params_from_dataclass)
+from fes_graph.trust import TRUST_PARAMS, InputTrust
 from fes_imu_estimator.core import EstimatorCore
 from fes_imu_estimator.estimator import FilterParams, SegmentAngleEstimator
-from fes_msgs_py import convert
+from fes_msgs_py import auth, convert, signed
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
 from fes_plant_node.imu import ImuParams
@@ -44,6 +50,9 @@ PARAMETERS: tuple[Param, ...] = (
     Param("diagnostics_period_s", 1.0, "period of /diagnostics [s, steady clock]", 0.01, 60.0),
     RT_PRIORITY,
     *INPUT_PARAMS,
+    Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600): joint_states and shoulder_state "
+          "are signed with it, imu/* must be (input_trust signed); fes-launch makes one; required"),
+    *TRUST_PARAMS,
 )
 
 
@@ -57,7 +66,15 @@ class ImuEstimatorNode(Node):
         mount = tuple(self.params[m] * length for m, length in zip(_MOUNTS, chain))
         estimator = SegmentAngleEstimator(chain, mount, seg.gravity_m_s2,  # type: ignore[arg-type]
                                           dataclass_from_params(FilterParams, self.params))
-        self.core = EstimatorCore(estimator, input_policy(self, self.params), steady_ns())
+        policy = input_policy(self, self.params)
+        self.core = EstimatorCore(estimator, policy, steady_ns())
+        try:
+            key = auth.load_key(str(self.params["auth_key_file"]))
+        except ValueError as exc:
+            raise ConfigError(one_line(exc)) from None
+        self._signers = {topic: auth.Signer(key, topic) for topic in (T.JOINT_STATES, T.SHOULDER_STATE)}
+        self.trust = InputTrust(self, self.params, tuple(T.IMU_TOPICS.values()), key, policy.sim_time,
+                                lambda: self.get_clock().now().nanoseconds)
         self._pubs = {topic: self.publish_counts.counted(self, self.create_publisher(T.msg_type(topic), topic,
                                                                                      qos_for(topic)))
                       for topic in (T.JOINT_STATES, T.SHOULDER_STATE)}
@@ -70,18 +87,22 @@ class ImuEstimatorNode(Node):
 
     def _callback(self, segment: str):
         def on_imu(msg) -> None:
-            self._send(self.core.on_imu_input(segment, convert.decoded(lambda m: convert.imu_from_msg(m, segment), msg),
-                                              *clocks(self)))
+            item = self.trust.checked(T.IMU_TOPICS[segment], lambda m: convert.imu_from_msg(m, segment), msg)
+            self._send(self.core.on_imu_input(segment, item, *clocks(self)))
         return on_imu
 
     def _send(self, answer) -> None:
-        if answer is not None:
+        if answer is not None and self.trust.intrusion is None:       # after an intrusion: no estimate, ever
             est, stamp = answer
-            self._pubs[T.JOINT_STATES].publish(convert.joint_state_msg(est.joint_angle_rad, est.joint_rate_rad_s, stamp))
-            self._pubs[T.SHOULDER_STATE].publish(convert.shoulder_state_msg(est.shoulder, stamp))
+            now = self.get_clock().now().nanoseconds
+            for topic, msg in ((T.JOINT_STATES, convert.joint_state_msg(est.joint_angle_rad, est.joint_rate_rad_s, stamp)),
+                               (T.SHOULDER_STATE, convert.shoulder_state_msg(est.shoulder, stamp))):
+                self._pubs[topic].publish(signed.sign(self._signers[topic], msg, now))
 
     def _status(self) -> tuple[int, str, dict]:
-        return self.core.status(steady_ns())
+        level, message, values = self.trust.status()
+        core_level, core_message, core_values = self.core.status(steady_ns())
+        return max(level, core_level), "; ".join(m for m in (message, core_message) if m), {**values, **core_values}
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

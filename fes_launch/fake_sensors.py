@@ -7,7 +7,9 @@ stamped with ROS time (the wall clock when it samples; all three of one tick ali
 The patient (``fes_sim.fake_sensors``): an in-process run of ``trajectory_s`` seconds with
 ``trajectory_strategy``; seated until the node ``wait_for_node`` subscribes ``joint_states``
 ('' = at once), ``seated_s`` seconds more, then rising tick by tick, then standing until
-stopped (SIGINT / SIGTERM).  Run alone::
+stopped (SIGINT / SIGTERM).  With ``auth_key_file`` (the run's key) every message is signed
+(``fes_msgs_py.signed``, sent = the stamp); without it the driver is unsigned, like a third-party
+one (the controller then needs ``input_trust:=publishers``, ``docs/HARDWARE.md``).  Run alone::
 
     fes-fake-sensors --ros-args -p rate_hz:=100 -p trajectory_strategy:=pdmr -p seated_s:=1.0
 """
@@ -23,7 +25,7 @@ from fes_controller_node.strategies import strategy_names
 from fes_graph.counting import PublishCounts
 from fes_graph.main import run_node
 from fes_graph.params import ConfigError, Param, declare_params, one_line
-from fes_msgs_py import convert
+from fes_msgs_py import auth, convert, signed
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import SENSOR_DRIVER_QOS
 from fes_sim.fake_sensors import SampleSchedule, rising_trajectory
@@ -36,6 +38,9 @@ PARAMETERS: tuple[Param, ...] = (
     Param("seated_s", 1.0, "seated this long [s] after wait_for_node subscribed, then the rise", 0.0, 600.0),
     Param("wait_for_node", "controller", "the rise waits for this node among the joint_states subscribers "
           "('' = start at once)"),
+    Param("auth_key_file", "", "the run's key (fes_msgs_py.auth; fes-launch makes <run dir>/auth.key): every message "
+          "is signed with it (fes_msgs_py.signed), as the controller's default input_trust signed wants; '' = "
+          "unsigned, as a third-party driver that cannot sign (the controller then needs input_trust publishers)"),
 )
 
 
@@ -54,6 +59,11 @@ class FakeSensorsNode(Node):
         self._pubs = {topic: self.publish_counts.counted(self, self.create_publisher(
             T.msg_type(topic), topic, SENSOR_DRIVER_QOS)) for topic in (T.JOINT_STATES, T.SHOULDER_STATE,
                                                                        T.HANDLE_WRENCH)}
+        try:
+            key = auth.load_key(str(p["auth_key_file"])) if p["auth_key_file"] else None
+        except ValueError as exc:
+            raise ConfigError(one_line(exc)) from None
+        self._signers = {} if key is None else {topic: auth.Signer(key, topic) for topic in self._pubs}
         self._tick_ns = round(1e9 / float(p["rate_hz"]))
         self._start_ns = time.monotonic_ns()
         self._last_n = -1
@@ -70,9 +80,11 @@ class FakeSensorsNode(Node):
             self.schedule.rise(n)
             self.get_logger().info(f"{self.params['wait_for_node'] or 'start'}: rising in {self.params['seated_s']:g} s")
         s, stamp = self.schedule.sample(n), self.get_clock().now().nanoseconds
-        self._pubs[T.JOINT_STATES].publish(convert.joint_state_msg(s.joint_angle_rad, s.joint_rate_rad_s, stamp))
-        self._pubs[T.SHOULDER_STATE].publish(convert.shoulder_state_msg(s.shoulder, stamp))
-        self._pubs[T.HANDLE_WRENCH].publish(convert.shoulder_load_msg(s.load, stamp))
+        for topic, msg in ((T.JOINT_STATES, convert.joint_state_msg(s.joint_angle_rad, s.joint_rate_rad_s, stamp)),
+                           (T.SHOULDER_STATE, convert.shoulder_state_msg(s.shoulder, stamp)),
+                           (T.HANDLE_WRENCH, convert.shoulder_load_msg(s.load, stamp))):
+            signer = self._signers.get(topic)
+            self._pubs[topic].publish(msg if signer is None else signed.sign(signer, msg, stamp))
 
     def _subscribed(self) -> bool:
         name = self.params["wait_for_node"]

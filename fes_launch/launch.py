@@ -34,11 +34,14 @@ Before anything starts: the ``--params-file`` is checked (``fes_launch.config``:
 declared by its node, every value of the right type and in range, no ``autostart: false`` for
 the driver), and a ``--log-dir`` holding an earlier run is refused unless ``--clean-log-dir``
 (``fes_launch.rundir``).  Each run makes a key file ``<run dir>/auth.key`` (mode 0600) for the
-plant, controller and driver (``auth_key_file``); the driver's ``estop_state_file`` is
+plant, arm model, IMU estimator, controller and driver (``auth_key_file``: what they publish is
+signed, ``fes_msgs_py.auth`` / ``fes_msgs_py.signed``); the driver's ``estop_state_file`` is
 ``<run dir>/stimulator_driver.estop``.
 
 Supervision: a node that exits, is killed or hangs (no ``/diagnostics`` for ``--hang-timeout``
-wall seconds, default 3) is named with how (exit code, signal) and the graph stopped.  The run
+wall seconds, default 3) is named with how (exit code, signal) and the graph stopped; so is an
+intrusion a node reports (``fes_graph.trust``: a stranger publishing its input under
+``input_trust: publishers``, a second ``/clock`` publisher): the topic and the stranger's node, exit 1.  The run
 is finished only when the plant says so (its ``/diagnostics`` state, or exit code 0 with an exit
 record saying finished): a plant that crashed, was killed or stopped from outside is a fault.
 
@@ -401,7 +404,7 @@ class Launch:
             post += ["-p", f"use_sim_time:={sim}", "-p", "seated_pose_from_patient:=true"]
         if key in ("plant", "controller", "arm", "estimator"):
             post += ["-p", f"patient:={self.patient_file}"]
-        if key in ("plant", "controller", "stimulator"):
+        if key in ("plant", "controller", "stimulator", "arm", "estimator"):    # what they publish is signed
             post += ["-p", f"auth_key_file:={self.key_file}"]
         params = ["--params-file", str(Path(self.args.params_file).resolve())] if self.args.params_file else []
         return [*pre, *params, *post]
@@ -663,6 +666,16 @@ class Launch:
             raise LaunchError(f"{key} (pid {p.pid}) hung: no /diagnostics for {now - t:.1f} s "
                               f"(--hang-timeout {self.args.hang_timeout:g} s); killed")
 
+    def _check_intrusions(self) -> None:
+        """LaunchError (exit 1) naming the topic and the stranger's node of the first intrusion a
+        node reports in /diagnostics (``fes_graph.trust``: that node has stopped its output)."""
+        for name, values in self.diag.items():
+            text = values.get("intrusion", "-")
+            if text != "-":
+                self.failed = True
+                raise LaunchError(f"intrusion on {values.get('intrusion_topic', '?')} by node "
+                                  f"{values.get('intrusion_node', '?')}, reported by {name}: {text}")
+
     def _supervise(self, ctx, node, stop: StopSignals) -> int:
         """Spin fes-launch's node until the run is finished (0), a signal came (1) or a fault
         (LaunchError, raised by a pass).  A pass runs after every /diagnostics message and every
@@ -708,6 +721,7 @@ class Launch:
             self.diag_at = dict.fromkeys(self.diag_at, now)
         st["last_pass"] = now
         self._check_hangs(now)
+        self._check_intrusions()
         if st["gate"] is None and recording_connected(self.run_dir, self.diag, expected):
             from std_msgs.msg import Empty
 

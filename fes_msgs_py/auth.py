@@ -175,11 +175,16 @@ class Verifier:
         reason = self._judge(tag, stamp_ns, names, arrays, now_ns)
         if reason is None:
             self.counts.accepted += 1
-        else:
-            key = reason.split(":", 1)[0]
-            self.counts.rejected[key] += 1
-            self.counts.last_reason = reason
-            self.counts.last_rejected_ns = int(now_ns)
+            return None
+        return self.reject(reason, now_ns)
+
+    def reject(self, reason: str, now_ns: int) -> str:
+        """Count a rejection found outside the tag check (reason: one of REASONS, then ': '
+        and the detail, e.g. content that cannot be read); returns reason."""
+        key = reason.split(":", 1)[0]
+        self.counts.rejected[key] += 1
+        self.counts.last_reason = reason
+        self.counts.last_rejected_ns = int(now_ns)
         return reason
 
     def _judge(self, tag, stamp_ns, names, arrays, now_ns) -> str | None:

@@ -28,6 +28,7 @@ from fes_msgs_py.figure import FIGURE_FRAME_ID, Box, StickFigure
 from fes_msgs_py.imu import ImuSample, sensor_frame_id
 from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
+from fes_msgs_py.signed import split_frame
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems
 
 from . import validate as v
@@ -334,9 +335,9 @@ def imu_from_msg(msg: Imu, segment: str) -> tuple[ImuSample, int]:
     """Decode imu/<segment> -> (ImuSample, stamp_ns): frame_id must be ``imu_<segment>``, the
     orientation a unit quaternion, every value finite and within an IMU's full scale."""
     expected = sensor_frame_id(segment)
-    if msg.header.frame_id != expected:
-        raise v.InputError(f"imu/{segment}.header.frame_id must be {expected!r}, got {msg.header.frame_id!r}",
-                           "names")
+    frame = split_frame(msg.header.frame_id)[0]        # a signed IMU's frame_id ends with its tag
+    if frame != expected:
+        raise v.InputError(f"imu/{segment}.header.frame_id must be {expected!r}, got {frame!r}", "names")
     q = tuple(v.finite(f"imu/{segment}.orientation.{n}", getattr(msg.orientation, n)) for n in "xyzw")
     norm = math.sqrt(sum(x * x for x in q))
     if abs(norm - 1.0) > v.QUATERNION_TOL:

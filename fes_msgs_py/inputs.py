@@ -4,9 +4,10 @@ count the rejections, and time how long there has been no valid input.
 A callback decodes its message with ``fes_msgs_py.convert.decoded`` (the value, or the
 ``validate.InputError`` the decoder raised) and hands it to its core, which asks an
 :class:`InputGuard`; only an accepted value reaches the core's logic (the strategy, the arm
-model).  Rejected: every ``InputError`` under its reason (``validate.REASONS``), and a
-well-formed stamp too far from the receiving node's clock (:class:`StampCheck`, reason
-``stamp_far``).
+model).  Rejected: every ``InputError`` under its reason (``validate.REASONS``; the node shell
+turns an unauthenticated or untrusted message into one, ``fes_graph.trust``), a well-formed stamp
+too far from the receiving node's clock (:class:`StampCheck`, reason ``stamp_far``) and a
+physically impossible value (a :class:`PlausibleCheck`, reason ``implausible``).
 
 Stamps [int ns] are plant time since the start of the run in lockstep and ROS time (the
 wall clock) in realtime (``fes_msgs_py.timebase``).  Two clocks are used:
@@ -18,7 +19,7 @@ wall clock) in realtime (``fes_msgs_py.timebase``).  Two clocks are used:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Protocol
 
 from fes_msgs_py.validate import REASONS, InputError
 
@@ -94,6 +95,15 @@ class StampCheck:
             self._offset_ns = clock_ns - stamp_ns
 
 
+class PlausibleCheck(Protocol):
+    """A physical check of one input topic's decoded values (``fes_msgs_py.plausible``): a
+    reason to refuse an item, or None; told of every item accepted."""
+
+    def problem(self, item: Any) -> str | None: ...
+
+    def accepted(self, item: Any) -> None: ...
+
+
 class InputGuard:
     """One input topic of a node core: accept or reject, count per reason, time the silence.
 
@@ -103,9 +113,10 @@ class InputGuard:
     """
 
     def __init__(self, topic: str, stamp_of: Callable[[Any], int], stamps: StampCheck,
-                 policy: InputPolicy, start_steady_ns: int) -> None:
+                 policy: InputPolicy, start_steady_ns: int, plausible: "PlausibleCheck | None" = None) -> None:
         self.topic = topic
         self._stamp_of = stamp_of
+        self._plausible = plausible
         self.stamps = stamps
         self.timeout_ns = round(policy.sensor_timeout_s * NS_PER_S)
         self.recent_ns = round(policy.recent_s * NS_PER_S)
@@ -125,7 +136,13 @@ class InputGuard:
         if problem is not None:
             self._reject("stamp_far", problem, steady_ns)
             return False
+        problem = None if self._plausible is None else self._plausible.problem(item)
+        if problem is not None:
+            self._reject("implausible", problem, steady_ns)
+            return False
         self.stamps.accepted(stamp, clock_ns)
+        if self._plausible is not None:
+            self._plausible.accepted(item)
         self._last_valid_ns = steady_ns
         return True
 

@@ -27,9 +27,13 @@ TIME_SEC_MAX = 2**31 - 1               # builtin_interfaces/Time.sec is int32
 #: expected ones in order), lengths (wrong number of values), range (outside the plausibility range
 #: above), orientation (not a planar unit quaternion), stamp (malformed: sec < 0, nanosec >= 1e9),
 #: stamp_far (well formed but too far from the receiving node's clock), invalid (any other
-#: ValueError of a decoder).
+#: ValueError of a decoder); unauthenticated (signed trust: no valid tag of the run's key, or replayed,
+#: stale, future: ``fes_msgs_py.signed``), untrusted_publisher (publishers trust: the topic has a
+#: publisher not (yet) identified as expected), implausible (physically impossible:
+#: ``fes_msgs_py.plausible``).
 REASONS: tuple[str, ...] = ("not_a_number", "nan_or_inf", "names", "lengths", "range", "orientation",
-                            "stamp", "stamp_far", "invalid")
+                            "stamp", "stamp_far", "invalid",
+                            "unauthenticated", "untrusted_publisher", "implausible")
 
 
 class InputError(ValueError):

@@ -20,6 +20,8 @@ import numpy as np
 
 from fes_msgs_py import auth
 from fes_msgs_py.channels import N_CHANNELS
+from fes_msgs_py.plausible import Plausibility
+from fes_msgs_py.signed import HANDLE_WRENCH
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
@@ -96,6 +98,7 @@ class PlantLoop:
             raise ValueError(f"device_timeout_s must be > 0 s, got {device_timeout_s!r}")
         self.rate_hz = float(rate_hz)
         self.applied_verifier = applied_verifier
+        self.plausibility: Plausibility | None = None   # bounds of handle_wrench (fes_msgs_py.plausible)
         self.device_timeout_ns = round(device_timeout_s * 1e9)
         self._last_valid_applied_ns: int | None = None
         self._device_stopped = False
@@ -167,7 +170,12 @@ class PlantLoop:
 
     # ---------------------------------------------------------------------------- inputs
     def on_load(self, load: ShoulderLoad, stamp_ns: int, now_ns: int) -> bool:
-        """handle_wrench arrived; returns :meth:`ready`."""
+        """handle_wrench arrived; returns :meth:`ready`.  A load beyond :attr:`plausibility`'s
+        bounds is counted (:meth:`reject_input`) and changes nothing."""
+        problem = None if self.plausibility is None else self.plausibility.load_problem(load)
+        if problem is not None:
+            self.reject_input(HANDLE_WRENCH, f"implausible: {problem}")
+            return self.ready()
         if self._accept(stamp_ns):
             self._load.setdefault(stamp_ns, load)
         if self.mode == "realtime" and stamp_ns in self._published and stamp_ns >= self._held_load[0]:

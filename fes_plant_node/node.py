@@ -9,7 +9,11 @@ time, the wall clock when tick 0 was first published + plant time, ``PlantLoop.s
 With ``sensors:=imu`` the exact ``joint_states`` / ``shoulder_state`` go to ``plant/true_joint_states`` /
 ``plant/true_shoulder_state`` and the plant also publishes ``imu/shank``, ``imu/thigh``, ``imu/trunk``
 (``fes_plant_node.imu``, parameters ``imu_*``; best-effort sensor QoS) for ``fes-imu-estimator``.
-Subscribes ``handle_wrench`` and ``stimulation/applied``.  All tick logic is
+Subscribes ``handle_wrench`` and ``stimulation/applied``.  What the graph consumes
+(``joint_states``, ``shoulder_state``, ``imu/*``) is signed with the run's key
+(``fes_msgs_py.signed``); ``handle_wrench`` must be signed by the arm model (``input_trust``
+signed, ``fes_graph.trust``) and within the arms' bounds (``handle_*_max_*``), else it is
+counted and ignored.  All tick logic is
 ``fes_plant_node.loop.PlantLoop``; all conversion ``fes_msgs_py.convert``.
 
 Modes (parameter ``mode``):
@@ -42,7 +46,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from fes_msgs_py import auth, convert
+from fes_msgs_py import auth, convert, signed
 from fes_msgs_py import topics as T
 from fes_msgs_py.figure import stick_figure
 from fes_msgs_py.timebase import starts_period
@@ -54,6 +58,7 @@ from fes_graph.diagnostics import DiagnosticsReporter, fmt_ms
 from fes_graph.main import run_node
 from fes_graph.names import PLANT_NODE
 from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
+from fes_graph.trust import LOAD_BOUND_PARAMS, TRUST_PARAMS, InputTrust, plausibility
 from fes_plant_node.imu import ImuModel, ImuParams
 from fes_plant_node.loop import MODES, PlantLoop
 from fes_plant_node.numba_start import load_cpu_target_without_blas_probe
@@ -100,6 +105,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("min_imu_subscribers", 1, "sensors imu: start ticking once every imu/* topic has this many subscribers "
           "(the estimator, recorder)", 0, 100),
     *params_from_dataclass(ImuParams, "imu_"),
+    *(p for p in TRUST_PARAMS if p.name != "clock_publisher"),      # the plant is the clock
+    *LOAD_BOUND_PARAMS,
 )
 
 def _mono_ns() -> int:
@@ -119,8 +126,10 @@ class PlantNode(Node):
             self.loop = PlantLoop(p["mode"], p["rate_hz"], p["duration_s"], patient_from_param(p).params,
                                   dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"],
                                   log_dir=os.path.dirname(os.path.abspath(p["log_path"])) if p["log_path"] else None)
-            self.loop.applied_verifier = auth.Verifier(auth.load_key(str(p["auth_key_file"])), auth.APPLIED,
+            key = auth.load_key(str(p["auth_key_file"]))
+            self.loop.applied_verifier = auth.Verifier(key, auth.APPLIED,
                                                        float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))
+            self.loop.plausibility = plausibility(p)
             self._gate_topic = T.recording_ready_topic(p["recording_token"]) if p["wait_for_recorder"] else None
         except ValueError as exc:
             raise ConfigError(one_line(exc)) from None
@@ -135,6 +144,10 @@ class PlantNode(Node):
         self._state_topics = ((T.JOINT_STATES, T.SHOULDER_STATE) if self.imu is None
                               else (T.TRUTH_JOINT_STATES, T.TRUTH_SHOULDER_STATE))
         self._imu_topics = () if self.imu is None else tuple(T.IMU_TOPICS.values())
+        # what the graph consumes is signed (fes_msgs_py.signed); plant/true_* only go to the record
+        self._signers = {topic: auth.Signer(key, topic) for topic in (T.JOINT_STATES, T.SHOULDER_STATE,
+                                                                      *self._imu_topics)}
+        self.trust = InputTrust(self, p, (T.HANDLE_WRENCH,), key, False, self._signing_clock_ns)
         self._pubs = {topic: self.publish_counts.counted(self, self.create_publisher(T.msg_type(topic), topic, qos_for(topic))) for topic in (
             T.CLOCK, *self._state_topics, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
             T.STICK_FIGURE, *self._imu_topics)}
@@ -162,14 +175,19 @@ class PlantNode(Node):
             ip = self.imu.params
             for topic, sample in zip(self._imu_topics, self.imu.sample(o.theta_rad, o.theta_dot_rad_s,
                                                                        o.theta_ddot_rad_s2, t)):
-                pub[topic].publish(convert.imu_msg(sample, t, orientation_std_rad=ip.orientation_noise_std_rad,
-                                                   gyro_std_rad_s=ip.gyro_noise_std_rad_s,
-                                                   accel_std_m_s2=ip.accel_noise_std_m_s2))
+                pub[topic].publish(self._signed(topic, convert.imu_msg(
+                    sample, t, orientation_std_rad=ip.orientation_noise_std_rad, gyro_std_rad_s=ip.gyro_noise_std_rad_s,
+                    accel_std_m_s2=ip.accel_noise_std_m_s2)))
         js, sh = self._state_topics
-        pub[js].publish(convert.joint_state_msg(o.joint_angle_rad, o.joint_rate_rad_s, t))
-        pub[sh].publish(convert.shoulder_state_msg(o.shoulder_state, t))
+        pub[js].publish(self._signed(js, convert.joint_state_msg(o.joint_angle_rad, o.joint_rate_rad_s, t)))
+        pub[sh].publish(self._signed(sh, convert.shoulder_state_msg(o.shoulder_state, t)))
         self.loop.published(_mono_ns())
         self._publish_observables(o, t)
+
+    def _signed(self, topic: str, msg):
+        """msg signed for topic if the graph consumes it (a republished tick gets a new seq)."""
+        signer = self._signers.get(topic)
+        return msg if signer is None else signed.sign(signer, msg, self._signing_clock_ns())
 
     def _publish_observables(self, o, t: int) -> None:
         """plant/* for the recorder and viewers: built only while one is matched (``wanted``)."""
@@ -205,8 +223,8 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------------- callbacks
     def _on_wrench(self, msg) -> None:
-        got = convert.decoded(convert.shoulder_load_from_msg, msg)
-        if isinstance(got, ValueError):  # a bad packet is counted, never fatal
+        got = self.trust.checked(T.HANDLE_WRENCH, convert.shoulder_load_from_msg, msg)
+        if isinstance(got, ValueError):  # a bad or unauthorised packet is counted, never fatal
             return self.loop.reject_input(T.HANDLE_WRENCH, one_line(got))
         self._after_input(self.loop.on_load(*got, _mono_ns()))
 
@@ -278,11 +296,13 @@ class PlantNode(Node):
         values["state"] = state
         level = convert.DIAG_WARN if (s["deadline_misses"] or s["applied_rejected"] or s["inputs_rejected"]
                                       or s["device_timeouts"]) else convert.DIAG_OK
+        trust_level, trust_message, trust_values = self.trust.status()
+        values.update(trust_values)
         msg = (f"{state}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
                f"latency p50/p99/max {fmt_ms(s['latency_p50_ms'])}/{fmt_ms(s['latency_p99_ms'])}/"
                f"{fmt_ms(s['latency_max_ms'])} ms; rejected applied {s['applied_rejected']}, "
                f"other inputs {s['inputs_rejected']}; device timeouts {s['device_timeouts']}")
-        return level, msg, values
+        return max(level, trust_level), "; ".join(m for m in (trust_message, msg) if m), values
 
     def _on_finished(self) -> None:
         if self._plant_tick_timer is not None:

@@ -201,7 +201,10 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
     ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
                                    "-p", f"strategy:={rc['strategy']}", "-p",
                                    f"rate_hz:={float(rc['rate_hz'])!r}", "-p", "use_sim_time:=true",
-                                   "-p", f"auth_key_file:={ros_domain.key_file}"),
+                                   "-p", f"auth_key_file:={ros_domain.key_file}",
+                                   # the recipe (docs/GRAPH.md): the replayer is the expected publisher
+                                   "-p", "input_trust:=publishers", "-p", "input_publishers:=fes_player",
+                                   "-p", "clock_publisher:=fes_player"),
                            name="controller")
     node = rclpy.create_node("command_listener", context=rclpy_context)
     ex = SingleThreadedExecutor(context=rclpy_context)

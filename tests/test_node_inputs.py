@@ -423,8 +423,9 @@ def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_co
     from fes_msgs_py.qos import qos_for
     from fes_plant_node.node import PlantNode
 
+    key_file = new_key_file(tmp_path / "k")
     plant = PlantNode(context=rclpy_context, parameter_overrides=[
-        Parameter("auth_key_file", value=str(new_key_file(tmp_path / "k"))),
+        Parameter("auth_key_file", value=str(key_file)),
         Parameter("min_joint_states_subscribers", value=5)])          # never starts: inputs only
     sender = Node("stranger", context=rclpy_context)
     pub = sender.create_publisher(c.WrenchStamped, T.HANDLE_WRENCH, qos_for(T.HANDLE_WRENCH))
@@ -449,9 +450,14 @@ def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_co
         level, message, values = plant._status()
         assert level == c.DIAG_WARN and values["inputs_rejected"] == len(bad), message
         assert "handle_wrench" in values["last_input_rejection"]
-        pub.publish(_wrench(0))                                        # a valid one is decoded, not counted
+        from fes_msgs_py import auth, signed
+        signer = auth.Signer(auth.load_key(key_file), T.HANDLE_WRENCH)      # the arm model's signature
+        pub.publish(signed.sign(signer, _wrench(0), plant._signing_clock_ns()))   # valid: decoded, not counted
         spin_until(lambda: False, 0.3)
         assert plant.loop.inputs_rejected[T.HANDLE_WRENCH] == len(bad)
+        pub.publish(_wrench(0))                                        # valid but unsigned: refused, counted
+        assert spin_until(lambda: plant.loop.inputs_rejected[T.HANDLE_WRENCH] == len(bad) + 1, 5.0)
+        assert "unsigned" in plant.loop.last_input_rejection
     finally:
         ex.shutdown()
         sender.destroy_node()

@@ -1,0 +1,220 @@
+"""Node kit for trusting inputs: signed inputs, or known publishers; ``/clock`` from one node.
+
+Parameter ``input_trust`` (``docs/SAFETY.md``, "Signed inputs and publisher trust"):
+
+* ``signed`` (default; the emulated graph): every input message must carry a valid tag of the
+  run's key (``fes_msgs_py.signed``: the MAC, a strictly increasing seq per topic, the age of
+  its ``sent`` on this node's clock within ``max_input_age_s`` / ``max_input_future_s``).  Any
+  other message is refused (reason ``unauthenticated``), counted and never adopted: the run goes
+  on exactly as without it.
+* ``publishers`` (third-party sensor drivers that cannot sign; the bag-replay recipe): every
+  publisher of an input topic (``get_publishers_info_by_topic``, looked at before each message is
+  adopted and every ``WATCH_PERIOD_S``) must be a node named in ``input_publishers``.  A publisher
+  with another name is an **intrusion**; one the graph cannot name yet (``_NODE_NAME_UNKNOWN_``,
+  discovery in progress) makes its topic's messages refused (``untrusted_publisher``) and is an
+  intrusion once unnamed for ``IDENTIFY_GRACE_S``.
+
+In both modes, with ``use_sim_time``, ``/clock`` (which cannot be signed) must have exactly one
+publisher, the node ``clock_publisher``: a second one, or another node, is an intrusion.
+
+An intrusion is latched: from then on every input is refused, the node's ``/diagnostics`` is
+ERROR with the values ``intrusion`` (one line), ``intrusion_topic`` and ``intrusion_node``
+(``fes-launch`` names them and exits 1), and the node stops publishing what it derives from its
+inputs (the controller: no more commands, so the driver's watchdog ramps stimulation down).
+
+What this cannot stop: a stranger that takes an expected node's name passes the publisher check
+(the signature does not care about names); SROS2 would replace both (``docs/SAFETY.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import time
+from typing import Any, Callable, Iterable, Sequence
+
+from fes_graph.params import ConfigError, Param, params_from_dataclass
+from fes_msgs_py import auth, signed
+from fes_msgs_py.convert import decoded
+from fes_msgs_py.plausible import Plausibility
+from fes_msgs_py.validate import InputError
+
+TRUST_MODES = ("signed", "publishers")
+CLOCK = "/clock"
+#: The graph's name of a publisher whose participant has not told its node name yet.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+#: A publisher still unnamed after this long [s, steady] is an intrusion.
+IDENTIFY_GRACE_S = 2.0
+#: The publishers of the input topics and /clock are looked at this often [s, steady clock].
+WATCH_PERIOD_S = 0.1
+
+TRUST_PARAMS: tuple[Param, ...] = (
+    Param("input_trust", "signed", "signed: every input must carry a valid tag of the run's key (others are "
+          "refused, counted); publishers: for sensor drivers that cannot sign, every publisher of an input topic "
+          "must be a node in input_publishers (another is an intrusion: ERROR, no more output)", choices=TRUST_MODES),
+    Param("input_publishers", "", "input_trust publishers: the node names that may publish this node's inputs, "
+          "comma-separated (required then)"),
+    Param("clock_publisher", "plant", "use_sim_time: the one node that may publish /clock (a second publisher, or "
+          "another node, is an intrusion)"),
+    Param("max_input_age_s", 0.25, "input_trust signed: refuse an input signed longer ago than this [s, node "
+          "clock: sim time in lockstep, wall time in realtime]", 0.001, 10.0),
+    Param("max_input_future_s", 0.5, "input_trust signed: refuse an input signed further ahead of the node clock "
+          "than this [s]", 0.001, 10.0),
+)
+#: The physical bounds (``fes_msgs_py.plausible``) of handle_wrench and of joint_states.
+LOAD_BOUND_PARAMS: tuple[Param, ...] = tuple(p for p in params_from_dataclass(Plausibility)
+                                             if p.name.startswith("handle_"))
+RATE_BOUND_PARAMS: tuple[Param, ...] = tuple(p for p in params_from_dataclass(Plausibility)
+                                             if p.name.startswith("rate_"))
+
+
+def plausibility(params: dict) -> Plausibility:
+    """The node's bounds: its declared bound parameters, the defaults for the others."""
+    names = {p.name for p in LOAD_BOUND_PARAMS + RATE_BOUND_PARAMS}
+    try:
+        return Plausibility(**{k: v for k, v in params.items() if k in names})
+    except ValueError as exc:
+        raise ConfigError(" ".join(str(exc).split())) from None
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One publisher of a topic as the ROS graph lists it."""
+
+    node: str            # node name (UNKNOWN_NODE while discovery has not named it)
+    namespace: str
+    gid: tuple[int, ...]
+
+
+def endpoints(node, topic: str) -> list[Endpoint]:
+    """The publishers of topic (a resolved name) in node's view of the graph."""
+    return [Endpoint(i.node_name, i.node_namespace, tuple(i.endpoint_gid))
+            for i in node.get_publishers_info_by_topic(topic)]
+
+
+class PublisherWatch:
+    """Who publishes one topic, judged against the expected node names (no ROS: given the
+    endpoints).  ``single``: at most one publisher (``/clock``)."""
+
+    def __init__(self, topic: str, expected: Iterable[str], single: bool = False,
+                 grace_s: float = IDENTIFY_GRACE_S) -> None:
+        self.topic = topic
+        self.expected = frozenset(expected)
+        self.single = single
+        self.grace_ns = round(grace_s * 1e9)
+        self._unnamed_since: dict[tuple[int, ...], int] = {}
+
+    def judge(self, pubs: Sequence[Endpoint], steady_ns: int) -> tuple[tuple[str, str] | None, bool]:
+        """((intrusion text, stranger's node), or None; every publisher identified as expected)."""
+        unnamed = {p.gid for p in pubs if p.node == UNKNOWN_NODE}
+        self._unnamed_since = {g: self._unnamed_since.get(g, steady_ns) for g in unnamed}
+        want = ", ".join(sorted(self.expected))
+        for p in pubs:
+            if p.node != UNKNOWN_NODE and p.node not in self.expected:
+                name = f"{p.namespace.rstrip('/')}/{p.node}"
+                return (f"{self.topic}: published by node {name!r}, not an expected publisher ({want})", name), False
+        if self.single and len(pubs) > 1:
+            names = ", ".join(sorted(f"{p.namespace.rstrip('/')}/{p.node}" for p in pubs))
+            return (f"{self.topic}: {len(pubs)} publishers ({names}); only {want} may publish it", names), False
+        for g, since in self._unnamed_since.items():
+            if steady_ns - since > self.grace_ns:
+                return (f"{self.topic}: a publisher the graph cannot name ({UNKNOWN_NODE}) for "
+                        f"{(steady_ns - since) / 1e9:.1f} s", UNKNOWN_NODE), False
+        return None, not unnamed
+
+
+class InputTrust:
+    """One node's input trust (see the module docstring): ``refusal(topic, msg)`` before a
+    decoded input is handed to the core, ``intrusion`` once latched, ``status()`` for /diagnostics.
+
+    node: the rclpy node (graph queries, timer); topics: its input topics (resolved names are
+    looked up through ``node.resolve_topic_name``); key: the run's key (signed trust);
+    now_ns: the clock the tags' age is judged on (the node clock; the plant: its signing clock);
+    on_intrusion: called once, when the intrusion is latched.
+    """
+
+    def __init__(self, node, params: dict, topics: Sequence[str], key: bytes, sim_time: bool,
+                 now_ns: Callable[[], int], on_intrusion: Callable[[str], None] | None = None) -> None:
+        self.node = node
+        self.mode = str(params["input_trust"])
+        if self.mode not in TRUST_MODES:
+            raise ConfigError(f"input_trust must be one of {', '.join(TRUST_MODES)}, got {self.mode!r}")
+        expected = [n.strip() for n in str(params["input_publishers"]).split(",") if n.strip()]
+        if self.mode == "publishers" and not expected:
+            raise ConfigError("input_trust publishers needs input_publishers (the node names that may publish "
+                              f"{', '.join(topics)})")
+        self._now_ns = now_ns
+        self._on_intrusion = on_intrusion
+        self.verifiers = {t: auth.Verifier(key, t, float(params["max_input_age_s"]),
+                                           float(params["max_input_future_s"])) for t in topics}
+        resolved = {t: node.resolve_topic_name(t) for t in topics}
+        self.watches: dict[str, tuple[str, PublisherWatch]] = {}
+        if self.mode == "publishers":
+            self.watches = {t: (r, PublisherWatch(r, expected)) for t, r in resolved.items()}
+        if sim_time:
+            self.watches[CLOCK] = (CLOCK, PublisherWatch(CLOCK, [str(params["clock_publisher"])], single=True))
+        self.intrusion: str | None = None
+        self.intrusion_topic = ""
+        self.intrusion_node = ""
+        self.refused = 0
+        self._timer = node.create_timer(WATCH_PERIOD_S, self.look, clock=_steady_clock()) if self.watches else None
+
+    def look(self, only: str | None = None) -> bool:
+        """Look at the publishers (of every watched topic, or of `only` and /clock); latch the
+        first intrusion.  True when every publisher looked at is identified as expected."""
+        if self.intrusion is not None:
+            return False
+        ok = True
+        steady = time.monotonic_ns()
+        for topic, (resolved, watch) in self.watches.items():
+            if only is not None and topic not in (only, CLOCK):
+                continue
+            found, identified = watch.judge(endpoints(self.node, resolved), steady)
+            if found is not None:
+                self._latch(topic, *found)
+                return False
+            ok = ok and identified
+        return ok
+
+    def _latch(self, topic: str, text: str, stranger: str) -> None:
+        self.intrusion, self.intrusion_topic, self.intrusion_node = text, topic, stranger
+        self.node.get_logger().error(f"intrusion: {text}: no more output from this node")
+        if self._on_intrusion is not None:
+            self._on_intrusion(text)
+
+    def refusal(self, topic: str, msg: Any) -> InputError | None:
+        """Why msg on topic must not be adopted (an InputError for the core's guard), or None."""
+        err = None
+        if not self.look(topic):
+            err = InputError(f"{topic}: intrusion: {self.intrusion}" if self.intrusion is not None else
+                             f"{topic}: a publisher is not identified yet", "untrusted_publisher")
+        elif self.mode == "signed":
+            why = signed.problem(self.verifiers[topic], msg, self._now_ns())
+            if why is not None:
+                err = InputError(f"{topic}: {why}", "unauthenticated")
+        if err is not None:
+            self.refused += 1
+        return err
+
+    def checked(self, topic: str, decode: Callable[[Any], Any], msg: Any) -> Any:
+        """``fes_msgs_py.convert.decoded(decode, msg)``, then the trust: the decoded value, or the
+        InputError of the decoder or of :meth:`refusal`."""
+        item = decoded(decode, msg)
+        if isinstance(item, InputError):
+            return item
+        return self.refusal(topic, msg) or item
+
+    def status(self) -> tuple[int, str, dict[str, object]]:
+        """(level: 2 after an intrusion, else 0; message; /diagnostics values)."""
+        values: dict[str, object] = {"input_trust": self.mode, "inputs_refused": self.refused,
+                                     "intrusion": self.intrusion or "-", "intrusion_topic": self.intrusion_topic or "-",
+                                     "intrusion_node": self.intrusion_node or "-"}
+        for topic, v in self.verifiers.items():
+            if self.mode == "signed":
+                values.update(v.counts.as_values(f"{topic}_auth_"))
+        if self.intrusion is not None:
+            return 2, f"intrusion: {self.intrusion}", values
+        return 0, "", values
+
+
+def _steady_clock():
+    from rclpy.clock import Clock, ClockType
+    return Clock(clock_type=ClockType.STEADY_TIME)

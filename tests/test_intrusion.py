@@ -1,0 +1,220 @@
+"""Strangers on the graph's sensor side (issue 23, items 1 and 6), each injected into a live graph
+with the figure that shows the run was not steered: lockstep bit-identical to the in-process run
+(the stranger's messages refused and counted), or failed closed with the intrusion named, exit 1.
+
+* a stranger answering every ``shoulder_state`` with its own ``handle_wrench`` (F_y = 2000 N, the
+  tick's stamp): unsigned (signed trust), under an expected node's name (publishers trust: the
+  load is impossible), under its own name (publishers trust: an intrusion);
+* a stranger's ``joint_states`` stamped one tick ahead of every plant tick (fake angles);
+* a second ``/clock`` publisher 0.4 s ahead of the plant's;
+* the bag-replay regression recipe (publishers trust, the replayer expected) with a stranger on
+  ``joint_states``.
+
+Every graph runs in its own ``ros_domain`` (own ROS_DOMAIN_ID, localhost discovery); fes-launch
+and every process are stopped by their PID at teardown, also on failure; the stranger's thread is
+stopped in ``finally``.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fes_msgs_py import convert as c
+from fes_msgs_py import topics as T
+from fes_msgs_py.qos import qos_for
+from lockstep_compare import differences_from_runner
+from test_safety_faults import wait_for
+
+RATE_HZ = 50.0
+TICK_NS = round(1e9 / RATE_HZ)
+DURATION_S = 1.0
+
+
+class Stranger:
+    """A node of its own name on the graph's domain, spun in a thread: each message of ``listen``
+    answered by ``answer(msg)`` (a message or None) on ``topic``."""
+
+    def __init__(self, ctx, name: str, listen: str, topic: str, answer, pub_qos=None) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = rclpy.create_node(name, context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.pub = self.node.create_publisher(T.msg_type(topic), topic, pub_qos or qos_for(topic))
+        self.sent = 0
+        self._answer = answer
+        self.node.create_subscription(T.msg_type(listen), listen, self._on, qos_for(listen))
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+
+    def _on(self, msg) -> None:
+        out = self._answer(msg)
+        if out is not None:
+            self.pub.publish(out)
+            self.sent += 1
+
+    def _spin(self) -> None:
+        while not self.stop.is_set():
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def __enter__(self) -> "Stranger":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def _lockstep(launch, tmp_path: Path, strategy: str, *extra: str) -> tuple[int, str, Path]:
+    ticks = tmp_path / "ticks.npz"
+    proc = launch("--mode", "lockstep", "--strategy", strategy, "--rate-hz", str(RATE_HZ), "--duration",
+                  str(DURATION_S), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off", *extra)
+    try:
+        code = proc.wait(120)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"fes-launch did not finish within 120 s:\n{proc.output()[-3000:]}")
+    return code, proc.output(), ticks
+
+
+def _final(tmp_path: Path, prog: str) -> dict:
+    return json.loads((tmp_path / "run" / f"{prog}.exit.json").read_text())["final"]
+
+
+def _heavy_wrench(msg):
+    """The issue's stranger: 2000 N up at the shoulder, stamped with the tick it answers."""
+    from fes_msgs_py.shoulder import ShoulderLoad
+    _, stamp = c.shoulder_state_from_msg(msg)
+    return c.shoulder_load_msg(ShoulderLoad(0.0, 2000.0, 0.0), stamp)
+
+
+def _params(tmp_path: Path, node: str, **values: str) -> str:
+    path = tmp_path / f"{node}.yaml"
+    path.write_text(f"{node}:\n  ros__parameters:\n" + "".join(f"    {k}: {v}\n" for k, v in values.items()))
+    return str(path)
+
+
+@pytest.mark.parametrize("trust, name", [("signed", "rogue"), ("publishers", "arm_model")],
+                         ids=["signed-unsigned-stranger", "publishers-stranger-named-arm_model"])
+def test_stranger_handle_wrench_2000_n_changes_nothing(launch, rclpy_context, tmp_path, trust, name):
+    """Lockstep PDMR with a stranger answering every shoulder_state with F_y = 2000 N: signed trust
+    refuses it (unauthenticated), publishers trust under the arm model's own name refuses it as
+    impossible; either way the run is bit-identical to the in-process run."""
+    extra = () if trust == "signed" else ("--params-file", _params(tmp_path, "plant", input_trust="publishers",
+                                                                   input_publishers="arm_model"))
+    with Stranger(rclpy_context, name, T.SHOULDER_STATE, T.HANDLE_WRENCH, _heavy_wrench) as rogue:
+        code, out, ticks = _lockstep(launch, tmp_path, "pdmr", *extra)
+    assert code == 0, out[-3000:]
+    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
+    plant = _final(tmp_path, "fes-plant-node")
+    sys.stderr.write(f"\n[{trust}, stranger {name!r}] {rogue.sent} handle_wrench of 2000 N sent, plant refused "
+                     f"{stats['inputs_rejected']} ({stats['last_input_rejection'][:90]}); largest difference to "
+                     f"the in-process run {max(worst.values())}\n")
+    assert rogue.sent > 0 and stats["inputs_rejected"] > 0 and stats["ticks"] == n
+    reason = "unauthenticated" if trust == "signed" else "implausible"
+    assert reason in stats["last_input_rejection"] or (trust == "signed" and "unsigned" in
+                                                         stats["last_input_rejection"]), stats
+    assert plant["intrusion"] == "-"
+    assert all(d == 0.0 for d in worst.values()), worst
+    assert np.any(applied > 0)
+
+
+def test_stranger_publisher_under_its_own_name_is_an_intrusion(launch, rclpy_context, tmp_path):
+    """Publishers trust at the plant (input_publishers arm_model): the stranger 'rogue' on
+    handle_wrench is an intrusion: fes-launch names the topic and the node, exit 1."""
+    params = _params(tmp_path, "plant", input_trust="publishers", input_publishers="arm_model")
+    with Stranger(rclpy_context, "rogue", T.SHOULDER_STATE, T.HANDLE_WRENCH, _heavy_wrench) as rogue:
+        code, out, ticks = _lockstep(launch, tmp_path, "pdmr", "--params-file", params)
+    line = next((ln for ln in out.splitlines() if "intrusion on" in ln), "")
+    sys.stderr.write(f"\n[publishers, stranger 'rogue'] exit {code}, {rogue.sent} sent: {line[:200]}\n")
+    assert code == 1, out[-3000:]
+    assert "intrusion on handle_wrench by node /rogue, reported by plant" in line, out[-3000:]
+
+
+def test_stranger_joint_states_one_tick_ahead_are_refused(launch, rclpy_context, tmp_path):
+    """A stranger's joint_states stamped one tick ahead of each plant tick (the knee 0.1 rad off):
+    40 of 100 ticks were built from such data before; signed trust refuses every one."""
+    def ahead(msg):
+        s = c.joint_state_from_msg(msg)
+        return c.joint_state_msg(s.angles_rad + np.array([0.0, 0.1, 0.0]), s.rates_rad_s, s.stamp_ns + TICK_NS)
+
+    with Stranger(rclpy_context, "rogue", T.JOINT_STATES, T.JOINT_STATES, ahead) as rogue:
+        code, out, ticks = _lockstep(launch, tmp_path, "pdmr")
+    assert code == 0, out[-3000:]
+    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
+    ctl = _final(tmp_path, "fes-controller-node")
+    refused = int(ctl["joint_states_rejected_unauthenticated"])
+    sys.stderr.write(f"\n[joint_states one tick ahead] {rogue.sent} sent, controller refused {refused} "
+                     f"(last: {ctl['joint_states_last_rejection'][:80]}); largest difference {max(worst.values())}\n")
+    assert rogue.sent > 0 and refused > 0 and stats["ticks"] == n
+    assert all(d == 0.0 for d in worst.values()), worst
+
+
+def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
+    """A stranger publishing /clock 0.4 s ahead of every plant /clock: the controller (and the arm
+    model) report the intrusion, stop their output; fes-launch names /clock and the node, exit 1."""
+    def ahead(msg):
+        return c.clock_msg(c.clock_from_msg(msg) + 400_000_000)
+
+    with Stranger(rclpy_context, "rogue", T.CLOCK, T.CLOCK, ahead) as rogue:
+        code, out, ticks = _lockstep(launch, tmp_path, "pdmr")
+    line = next((ln for ln in out.splitlines() if "intrusion on" in ln), "")
+    stats_line = ""
+    if ticks.exists():
+        from fes_plant_node.tick_log import read_plant_log
+        cols, stats = read_plant_log(str(ticks))
+        stats_line = f"the plant ran {stats['ticks']} of {round(DURATION_S * RATE_HZ)} ticks"
+    sys.stderr.write(f"\n[second /clock] exit {code}, {rogue.sent} sent; {stats_line}: {line[:200]}\n")
+    assert code == 1, out[-3000:]
+    assert "intrusion on /clock by node" in line and "rogue" in line, out[-3000:]
+
+
+def test_replay_recipe_with_a_stranger_on_joint_states(ros_domain, rclpy_context):
+    """The regression recipe's controller (publishers trust, fes_player expected, docs/GRAPH.md):
+    a stranger's joint_states publisher is an intrusion (ERROR, named) and no command follows."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fes_launch.processes import script_argv
+    ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
+                                       "-p", "strategy:=pdmr", "-p", "use_sim_time:=true", "-p", "input_trust:=publishers",
+                                       "-p", "input_publishers:=fes_player", "-p", "clock_publisher:=fes_player",
+                                       "-p", "diagnostics_period_s:=0.2", "-p", f"auth_key_file:={ros_domain.key_file}"),
+                           name="controller")
+    node = rclpy.create_node("rogue", context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    diags: list = []
+    commands: list = []
+    node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.extend(
+        d for d in c.diagnostics_from_msg(m) if d.name.startswith("controller")), qos_for(T.DIAGNOSTICS))
+    node.create_subscription(c.JointState, T.STIM_COMMAND, commands.append, qos_for(T.STIM_COMMAND))
+    pub = node.create_publisher(c.JointState, T.JOINT_STATES, qos_for(T.JOINT_STATES))
+    try:
+        t0 = time.monotonic()
+
+        def intrusion_reported() -> bool:
+            ex.spin_once(timeout_sec=0.05)
+            if pub.get_subscription_count() > 0:
+                pub.publish(c.joint_state_msg((0.1, 1.5, 1.5), (0.0, 0.0, 0.0), 0))
+            return bool(diags) and diags[-1].values.get("intrusion", "-") != "-"
+
+        wait_for(intrusion_reported, 120.0, "the controller's intrusion report", {"controller": ctl})
+        d = diags[-1]
+        sys.stderr.write(f"\n[replay recipe, stranger on joint_states] reported {time.monotonic() - t0:.1f} s after "
+                         f"the start: {d.message[:160]}; commands {len(commands)}\n")
+        assert d.level == c.DIAG_ERROR and d.values["intrusion_topic"] == T.JOINT_STATES
+        assert d.values["intrusion_node"] == "/rogue" and commands == []
+    finally:
+        ex.shutdown()
+        node.destroy_node()
