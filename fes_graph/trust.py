@@ -184,12 +184,12 @@ class InputTrust:
         """Why msg on topic must not be adopted (an InputError for the core's guard), or None."""
         err = None
         if not self.look(topic):
-            err = InputError(f"{topic}: intrusion: {self.intrusion}" if self.intrusion is not None else
-                             f"{topic}: a publisher is not identified yet", "untrusted_publisher")
+            err = InputError(f"intrusion: {self.intrusion}" if self.intrusion is not None else
+                             f"a publisher of {topic} is not identified yet", "untrusted_publisher")
         elif self.mode == "signed":
             why = signed.problem(self.verifiers[topic], msg, self._now_ns())
             if why is not None:
-                err = InputError(f"{topic}: {why}", "unauthenticated")
+                err = InputError(why, "unauthenticated")
         if err is not None:
             self.refused += 1
         return err

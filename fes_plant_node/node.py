@@ -320,8 +320,8 @@ class PlantNode(Node):
         self.get_logger().info(self._status()[1])
 
     def final_state(self) -> dict:
-        """The exit record's final state: PlantLoop's statistics."""
-        return self.loop.stats()
+        """The exit record's final state: PlantLoop's statistics and the input trust's values."""
+        return {**self.loop.stats(), **self.trust.status()[2]}
 
     def close(self) -> None:
         """At exit: the per-tick log and the statistics (if not written at the end of the run)."""

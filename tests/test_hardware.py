@@ -134,6 +134,7 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
     from rclpy.executors import SingleThreadedExecutor
 
     from fes_launch.processes import script_argv
+    from fes_msgs_py import auth, signed
     from fes_msgs_py import topics as T
     from fes_msgs_py.qos import SENSOR_DRIVER_QOS, subscription_qos
 
@@ -144,6 +145,7 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
     ex = SingleThreadedExecutor(context=rclpy_context)
     ex.add_node(node)
     pub = node.create_publisher(c.JointState, T.JOINT_STATES, SENSOR_DRIVER_QOS)
+    signer = auth.Signer(ros_domain.key, T.JOINT_STATES)      # a driver that signs (input_trust signed)
     commands: list = []
     node.create_subscription(c.JointState, T.STIM_COMMAND, lambda m: commands.append(c.stim_command_from_msg(m)),
                              subscription_qos(T.STIM_COMMAND, False, depth=1000))    # the test reads late
@@ -156,7 +158,7 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
         sent = []
         for _ in range(150):     # 1.5 s at 100 Hz, stamped with the wall clock
             sent.append(time.time_ns())
-            pub.publish(c.joint_state_msg(POS, VEL, sent[-1]))
+            pub.publish(signed.sign(signer, c.joint_state_msg(POS, VEL, sent[-1]), sent[-1]))
             ex.spin_once(timeout_sec=0.0)
             time.sleep(0.01)
         end = time.monotonic() + 2.0

@@ -78,9 +78,10 @@ def test_lockstep_pdmr_on_estimated_states(launch, tmp_path):
     assert max(err["rms_deg"].values()) < 0.8, err      # measured over 5 s: 0.17 / 0.28 / 0.27 deg
 
 
-def test_without_plant_the_estimator_turns_best_effort_imu_drivers_into_joint_states(launch, rclpy_context):
+def test_without_plant_the_estimator_turns_best_effort_imu_drivers_into_joint_states(launch, rclpy_context, tmp_path):
     """Real IMU drivers instead of the plant: best-effort Imu with wall-clock stamps in, the
-    estimator's joint_states out (same stamps, the driven pose), the controller answering them."""
+    estimator's joint_states out (same stamps, the driven pose), the controller answering them.
+    The drivers cannot sign: the estimator trusts them by name (input_trust publishers)."""
     import time
 
     import numpy as np
@@ -92,8 +93,11 @@ def test_without_plant_the_estimator_turns_best_effort_imu_drivers_into_joint_st
     from fes_msgs_py.qos import qos_for
     from fes_plant_node.imu import IDEAL_IMU, ImuModel
 
+    params = tmp_path / "trust.yaml"
+    params.write_text("imu_estimator:\n  ros__parameters:\n    input_trust: publishers\n"
+                      "    input_publishers: fake_imu_drivers\n")
     proc = launch("--mode", "realtime", "--strategy", "pdmr", "--duration", "30", "--sensors", "imu",
-                  "--without", "plant", "--without", "arm")
+                  "--without", "plant", "--without", "arm", "--params-file", str(params))
     node = rclpy.create_node("fake_imu_drivers", context=rclpy_context)
     pubs = {seg: node.create_publisher(convert.Imu, topic, qos_for(topic)) for seg, topic in T.IMU_TOPICS.items()}
     states: dict[int, np.ndarray] = {}

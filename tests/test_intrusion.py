@@ -121,9 +121,8 @@ def test_stranger_handle_wrench_2000_n_changes_nothing(launch, rclpy_context, tm
                      f"{stats['inputs_rejected']} ({stats['last_input_rejection'][:90]}); largest difference to "
                      f"the in-process run {max(worst.values())}\n")
     assert rogue.sent > 0 and stats["inputs_rejected"] > 0 and stats["ticks"] == n
-    reason = "unauthenticated" if trust == "signed" else "implausible"
-    assert reason in stats["last_input_rejection"] or (trust == "signed" and "unsigned" in
-                                                         stats["last_input_rejection"]), stats
+    why = "handle_wrench: unsigned" if trust == "signed" else "handle_wrench: implausible: handle load |F_y| = 2000 N"
+    assert stats["last_input_rejection"].startswith(why), stats["last_input_rejection"]
     assert plant["intrusion"] == "-"
     assert all(d == 0.0 for d in worst.values()), worst
     assert np.any(applied > 0)

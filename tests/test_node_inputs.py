@@ -26,6 +26,7 @@ from arm_model_node.core import ArmCore
 from arm_model_node.reference import MinJerkReference
 from fes_controller_node.core import ControllerCore
 from fes_controller_node.strategy import Stimulation
+from fes_msgs_py import auth, signed
 from fes_msgs_py import convert as c
 from fes_msgs_py.inputs import InputPolicy
 from fes_msgs_py.joints import JOINTS
@@ -298,7 +299,8 @@ class _Probe:
     """Test-side rclpy node: publishes one input topic of a node process, records its answers
     (by stamp) and its /diagnostics."""
 
-    def __init__(self, ctx, proc, in_topic: str, in_type, out_topic: str, out_type, diag_prefix: str) -> None:
+    def __init__(self, ctx, proc, in_topic: str, in_type, out_topic: str, out_type, diag_prefix: str,
+                 key: bytes) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -308,7 +310,8 @@ class _Probe:
         self.node = rclpy.create_node(f"probe_{diag_prefix}", context=ctx)
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
-        self.pub = self.node.create_publisher(in_type, in_topic, qos_for(in_topic))
+        self._pub = self.node.create_publisher(in_type, in_topic, qos_for(in_topic))
+        self._signer = auth.Signer(key, in_topic)        # signed as the plant signs it (input_trust signed)
         self.out_topic = out_topic
         self.answers: list[int] = []
         self.diags: list = []
@@ -327,8 +330,12 @@ class _Probe:
             self.ex.spin_once(timeout_sec=0.02)
         return pred()
 
+    def publish(self, msg) -> None:
+        """msg signed with the run's key (wall clock: realtime), then published."""
+        self._pub.publish(signed.sign(self._signer, msg, time.time_ns()))
+
     def up(self) -> bool:
-        return (self.pub.get_subscription_count() > 0 and self.node.count_publishers(self.out_topic) > 0
+        return (self._pub.get_subscription_count() > 0 and self.node.count_publishers(self.out_topic) > 0
                 and bool(self.diags))
 
 
@@ -342,18 +349,18 @@ def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
         return (100 * S + round((time.monotonic() - t0) * 1e9)) // (20 * MS) * (20 * MS)
 
     first = now_stamp()
-    probe.pub.publish(valid_msg(first))
+    probe.publish(valid_msg(first))
     assert probe.spin_until(lambda: first in probe.answers, 5.0), probe.proc.output()[-3000:]
     sent: dict[str, int] = {}
     for k, (make, reason) in enumerate(cases):
-        probe.pub.publish(make(now_stamp() + 1 + k))            # + k ns: never a valid tick's stamp
+        probe.publish(make(now_stamp() + 1 + k))            # + k ns: never a valid tick's stamp
         sent[reason] = sent.get(reason, 0) + 1
         probe.spin_until(lambda: False, 0.03)
     valid = []
     for _ in range(5):
         probe.spin_until(lambda: False, 0.04)
         valid.append(now_stamp())
-        probe.pub.publish(valid_msg(valid[-1]))
+        probe.publish(valid_msg(valid[-1]))
     assert probe.spin_until(lambda: set(valid) <= set(probe.answers), 5.0), probe.proc.output()[-3000:]
     assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values.get(f"{topic}_rejected") == str(len(cases)),
                             5.0), probe.diags[-1] if probe.diags else "no diagnostics"
@@ -381,19 +388,21 @@ def test_controller_and_arm_model_processes_survive_malformed_input(ros_domain, 
     every malformed joint_states / shoulder_state case (started together: one startup time)."""
     from fes_launch.processes import script_argv
     from fes_msgs_py import topics as T
-    from fes_msgs_py.auth import new_key_file
+    from fes_msgs_py.auth import load_key, new_key_file
 
     common = ["-p", "use_sim_time:=false", "-p", "diagnostics_period_s:=0.2",
               "-p", "sensor_timeout_s:=30.0"]                     # the level shows rejections, not silence
     key = new_key_file(tmp_path / "k")
+    common += ["-p", f"auth_key_file:={key}"]
     ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
-                                       "-p", "strategy:=pdmr", "-p", "rate_hz:=50", "-p", f"auth_key_file:={key}",
-                                       *common), name="controller")
+                                       "-p", "strategy:=pdmr", "-p", "rate_hz:=50", *common), name="controller")
     arm = ros_domain.start(script_argv("fes-arm-model-node", "arm_model_node.node", "--ros-args", *common),
                            name="arm_model")
     t0 = time.monotonic()
-    probes = [_Probe(rclpy_context, ctl, T.JOINT_STATES, c.JointState, T.STIM_COMMAND, c.JointState, "controller"),
-              _Probe(rclpy_context, arm, T.SHOULDER_STATE, c.Odometry, T.HANDLE_WRENCH, c.WrenchStamped, "arm_model")]
+    probes = [_Probe(rclpy_context, ctl, T.JOINT_STATES, c.JointState, T.STIM_COMMAND, c.JointState, "controller",
+                     load_key(key)),
+              _Probe(rclpy_context, arm, T.SHOULDER_STATE, c.Odometry, T.HANDLE_WRENCH, c.WrenchStamped, "arm_model",
+                     load_key(key))]
     try:
         for p in probes:
             # start-up: waited while the process lives (spin_until fails at once if it dies); a
@@ -450,7 +459,6 @@ def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_co
         level, message, values = plant._status()
         assert level == c.DIAG_WARN and values["inputs_rejected"] == len(bad), message
         assert "handle_wrench" in values["last_input_rejection"]
-        from fes_msgs_py import auth, signed
         signer = auth.Signer(auth.load_key(key_file), T.HANDLE_WRENCH)      # the arm model's signature
         pub.publish(signed.sign(signer, _wrench(0), plant._signing_clock_ns()))   # valid: decoded, not counted
         spin_until(lambda: False, 0.3)
