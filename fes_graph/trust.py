@@ -92,7 +92,9 @@ def endpoints(node, topic: str) -> list[Endpoint]:
 
 class PublisherWatch:
     """Who publishes one topic, judged against the expected node names (no ROS: given the
-    endpoints).  ``single``: at most one publisher (``/clock``)."""
+    endpoints).  ``single``: at most one publisher (``/clock``).  A publisher the graph has not
+    named yet is waited for (its topic not identified: inputs refused) for ``grace_s``, so the
+    intrusion names the stranger's node."""
 
     def __init__(self, topic: str, expected: Iterable[str], single: bool = False,
                  grace_s: float = IDENTIFY_GRACE_S) -> None:
@@ -111,9 +113,10 @@ class PublisherWatch:
             if p.node != UNKNOWN_NODE and p.node not in self.expected:
                 name = f"{p.namespace.rstrip('/')}/{p.node}"
                 return (f"{self.topic}: published by node {name!r}, not an expected publisher ({want})", name), False
-        if self.single and len(pubs) > 1:
-            names = ", ".join(sorted(f"{p.namespace.rstrip('/')}/{p.node}" for p in pubs))
-            return (f"{self.topic}: {len(pubs)} publishers ({names}); only {want} may publish it", names), False
+        named = [p for p in pubs if p.node != UNKNOWN_NODE]
+        if self.single and len(named) > 1:        # even under the expected name: one may publish it
+            names = ", ".join(sorted(f"{p.namespace.rstrip('/')}/{p.node}" for p in named))
+            return (f"{self.topic}: {len(named)} publishers ({names}); only {want} may publish it", names), False
         for g, since in self._unnamed_since.items():
             if steady_ns - since > self.grace_ns:
                 return (f"{self.topic}: a publisher the graph cannot name ({UNKNOWN_NODE}) for "

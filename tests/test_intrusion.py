@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from fes_msgs_py import convert as c
+from fes_msgs_py import signed
 from fes_msgs_py import topics as T
 from fes_msgs_py.qos import qos_for
 from lockstep_compare import differences_from_runner
@@ -41,7 +42,8 @@ class Stranger:
     """A node of its own name on the graph's domain, spun in a thread: each message of ``listen``
     answered by ``answer(msg)`` (a message or None) on ``topic``."""
 
-    def __init__(self, ctx, name: str, listen: str, topic: str, answer, pub_qos=None) -> None:
+    def __init__(self, ctx, name: str, listen: str, topic: str, answer, pub_qos=None,
+                 every_s: float | None = None) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -52,10 +54,14 @@ class Stranger:
         self.sent = 0
         self._answer = answer
         self.node.create_subscription(T.msg_type(listen), listen, self._on, qos_for(listen))
+        self.last = None                    # the last message heard (every_s: answered again on a timer)
+        if every_s is not None:
+            self.node.create_timer(every_s, lambda: self.last is not None and self._on(self.last))
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
 
     def _on(self, msg) -> None:
+        self.last = msg
         out = self._answer(msg)
         if out is not None:
             self.pub.publish(out)
@@ -144,10 +150,14 @@ def test_stranger_joint_states_one_tick_ahead_are_refused(launch, rclpy_context,
     """A stranger's joint_states stamped one tick ahead of each plant tick (the knee 0.1 rad off):
     40 of 100 ticks were built from such data before; signed trust refuses every one."""
     def ahead(msg):
+        if not signed.split_frame(msg.header.frame_id)[1]:
+            return None                     # its own message (unsigned), heard back
         s = c.joint_state_from_msg(msg)
         return c.joint_state_msg(s.angles_rad + np.array([0.0, 0.1, 0.0]), s.rates_rad_s, s.stamp_ns + TICK_NS)
 
-    with Stranger(rclpy_context, "rogue", T.JOINT_STATES, T.JOINT_STATES, ahead) as rogue:
+    # every plant tick answered at once and again every 5 ms (so that it also reaches a controller
+    # whose subscription matched the stranger after the plant's first ticks)
+    with Stranger(rclpy_context, "rogue", T.JOINT_STATES, T.JOINT_STATES, ahead, every_s=0.005) as rogue:
         code, out, ticks = _lockstep(launch, tmp_path, "pdmr")
     assert code == 0, out[-3000:]
     stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
@@ -160,22 +170,54 @@ def test_stranger_joint_states_one_tick_ahead_are_refused(launch, rclpy_context,
 
 
 def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
-    """A stranger publishing /clock 0.4 s ahead of every plant /clock: the controller (and the arm
-    model) report the intrusion, stop their output; fes-launch names /clock and the node, exit 1."""
-    def ahead(msg):
-        return c.clock_msg(c.clock_from_msg(msg) + 400_000_000)
+    """A stranger joining a running lockstep PDMR graph and publishing /clock 0.4 s ahead of every
+    plant /clock: the controller and the arm model report the intrusion and stop their output;
+    fes-launch names /clock and the node, exit 1; every tick the plant integrated is the
+    in-process run's."""
+    from fes_controller_node.strategies import make_strategy
+    from fes_plant_node.tick_log import read_plant_log
+    from fes_sim.runner import RunConfig, run
 
+    mine: set[int] = set()
+
+    def ahead(msg):
+        t_ns = c.clock_from_msg(msg)
+        if t_ns in mine:
+            return None                     # its own /clock, heard back
+        mine.add(t_ns + 400_000_000)
+        if first_sent[0] is None:
+            first_sent[0] = time.monotonic()
+        return c.clock_msg(t_ns + 400_000_000)
+
+    first_sent: list[float | None] = [None]
+    duration = 6.0
+    ticks = tmp_path / "ticks.npz"
+    proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration),
+                  "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")
+    wait_for(lambda: "running: t = " in proc.output(), 120.0, "the lockstep ticks", {"fes-launch": proc})
     with Stranger(rclpy_context, "rogue", T.CLOCK, T.CLOCK, ahead) as rogue:
-        code, out, ticks = _lockstep(launch, tmp_path, "pdmr")
+        wait_for(lambda: "intrusion on" in proc.output() or not proc.running(), 60.0, "fes-launch's intrusion report",
+                 {"fes-launch": proc})
+        t_named = time.monotonic()
+        try:
+            code = proc.wait(120)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"fes-launch did not stop within 120 s:\n{proc.output()[-3000:]}")
+    out = proc.output()
     line = next((ln for ln in out.splitlines() if "intrusion on" in ln), "")
-    stats_line = ""
-    if ticks.exists():
-        from fes_plant_node.tick_log import read_plant_log
-        cols, stats = read_plant_log(str(ticks))
-        stats_line = f"the plant ran {stats['ticks']} of {round(DURATION_S * RATE_HZ)} ticks"
-    sys.stderr.write(f"\n[second /clock] exit {code}, {rogue.sent} sent; {stats_line}: {line[:200]}\n")
+    cols, stats = read_plant_log(str(ticks))
+    k = stats["ticks"]
+    trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
+    same = (np.array_equal(cols["applied_pw_us"], np.array(trace.applied_pw_us)[:k])
+            and np.array_equal(cols["joint_angle_rad"], np.array([o.joint_angle_rad for o in trace.outputs])[:k]))
+    named_ms = (t_named - first_sent[0]) * 1e3 if first_sent[0] is not None else float("nan")
+    sys.stderr.write(f"\n[second /clock] joined a running graph, {rogue.sent} sent; fes-launch named it {named_ms:.0f} "
+                     f"ms after its first /clock (seen by this test), exit {code}; the plant ran {k} of "
+                     f"{round(duration * RATE_HZ)} ticks, "
+                     f"{'all' if same else 'NOT all'} as in-process: {line[:220]}\n")
     assert code == 1, out[-3000:]
     assert "intrusion on /clock by node" in line and "rogue" in line, out[-3000:]
+    assert not stats["finished"] and same
 
 
 def test_replay_recipe_with_a_stranger_on_joint_states(ros_domain, rclpy_context):

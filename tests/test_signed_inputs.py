@@ -217,3 +217,6 @@ def test_publisher_watch_names_strangers_and_waits_for_unnamed_ones():
     assert clock.judge([Endpoint("plant", "/", (4,))], 0) == (None, True)
     found, _ = clock.judge([Endpoint("plant", "/", (4,)), Endpoint("plant", "/", (5,))], 0)
     assert found is not None and found[0].startswith("/clock: 2 publishers")    # even under the plant's name
+    assert clock.judge([Endpoint("plant", "/", (4,)), Endpoint(UNKNOWN_NODE, "/", (6,))], 0) == (None, False)
+    found, _ = clock.judge([Endpoint("plant", "/", (4,)), Endpoint("rogue", "/", (6,))], S)
+    assert found == ("/clock: published by node '/rogue', not an expected publisher (plant)", "/rogue")
