@@ -158,22 +158,33 @@ class InputTrust:
         self.intrusion_topic = ""
         self.intrusion_node = ""
         self.refused = 0
+        self._clean: dict[str, int] = {}       # topic -> its number of publishers, all expected, at the last look
         self._timer = node.create_timer(WATCH_PERIOD_S, self.look, clock=_steady_clock()) if self.watches else None
 
     def look(self, only: str | None = None) -> bool:
-        """Look at the publishers (of every watched topic, or of `only` and /clock); latch the
-        first intrusion.  True when every publisher looked at is identified as expected."""
+        """Look at the publishers (of every watched topic: the timer; or of `only` and /clock:
+        before a message of `only` is adopted, the full list only when the number of publishers
+        differs from the last look that found them all expected); latch the first intrusion.
+        True when every publisher looked at is identified as expected."""
         if self.intrusion is not None:
             return False
         ok = True
         steady = time.monotonic_ns()
         for topic, (resolved, watch) in self.watches.items():
-            if only is not None and topic not in (only, CLOCK):
-                continue
-            found, identified = watch.judge(endpoints(self.node, resolved), steady)
+            if only is not None:
+                if topic not in (only, CLOCK):
+                    continue
+                if self.node.count_publishers(resolved) == self._clean.get(topic):
+                    continue                 # as at the last clean look (36 us here instead of 240 us)
+            pubs = endpoints(self.node, resolved)
+            found, identified = watch.judge(pubs, steady)
             if found is not None:
                 self._latch(topic, *found)
                 return False
+            if identified:
+                self._clean[topic] = len(pubs)
+            else:
+                self._clean.pop(topic, None)
             ok = ok and identified
         return ok
 

@@ -163,9 +163,8 @@ def test_reused_log_dir_refused_then_cleaned_and_the_run_has_a_key(launch, tmp_p
     children = launched_children(proc.output())
     argv = {k: _argv_of(pid) for k, pid in children.items()}   # the graph is not up yet: all alive
     key = log_dir / "auth.key"
-    for k in ("plant", "controller", "stimulator"):
+    for k in ("plant", "arm", "controller", "stimulator"):      # the arm model signs handle_wrench
         assert f"auth_key_file:={key.resolve()}" in argv[k], argv[k]
-    assert not any(a.startswith("auth_key_file") for a in argv["arm"])
     assert f"estop_state_file:={(log_dir / 'stimulator_driver.estop').resolve()}" in argv["stimulator"]
     assert _wait(proc, 90.0) == 0, proc.output()[-3000:]
     assert stat.S_IMODE(key.stat().st_mode) == 0o600

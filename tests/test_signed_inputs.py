@@ -220,3 +220,51 @@ def test_publisher_watch_names_strangers_and_waits_for_unnamed_ones():
     assert clock.judge([Endpoint("plant", "/", (4,)), Endpoint(UNKNOWN_NODE, "/", (6,))], 0) == (None, False)
     found, _ = clock.judge([Endpoint("plant", "/", (4,)), Endpoint("rogue", "/", (6,))], S)
     assert found == ("/clock: published by node '/rogue', not an expected publisher (plant)", "/rogue")
+
+
+# ----------------------------------------------------------------------------- fake sensors
+
+
+@pytest.mark.parametrize("with_key", [True, False], ids=["signed", "unsigned"])
+def test_fake_sensor_driver_signs_with_the_run_key_or_not_at_all(rclpy_context, tmp_path, with_key):
+    """fes-fake-sensors with auth_key_file: every joint_states, shoulder_state and handle_wrench
+    verifies with the run's key; without: unsigned (a third-party driver, publishers trust)."""
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from fes_launch.fake_sensors import FakeSensorsNode
+    from fes_msgs_py import topics as T
+    from fes_msgs_py.qos import SENSOR_DRIVER_QOS
+
+    key_file = auth.new_key_file(tmp_path / "k")
+    overrides = [Parameter("wait_for_node", value=""), Parameter("trajectory_s", value=0.5)]
+    if with_key:
+        overrides.append(Parameter("auth_key_file", value=str(key_file)))
+    driver = FakeSensorsNode(context=rclpy_context, parameter_overrides=overrides)
+    listener = Node("listener", context=rclpy_context)
+    topics = (T.JOINT_STATES, T.SHOULDER_STATE, T.HANDLE_WRENCH)
+    verifiers = {t: auth.Verifier(auth.load_key(key_file), t, 0.25, 0.5) for t in topics}
+    results: dict[str, list] = {t: [] for t in topics}
+    for t in topics:
+        listener.create_subscription(T.msg_type(t), t, lambda m, t=t: results[t].append(
+            signed.problem(verifiers[t], m, time.time_ns())), SENSOR_DRIVER_QOS)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    for n in (driver, listener):
+        ex.add_node(n)
+    try:
+        end = time.monotonic() + 20.0
+        while min(len(r) for r in results.values()) < 10 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.shutdown()
+        listener.destroy_node()
+        driver.destroy_node()
+    for t, got in results.items():
+        assert len(got) >= 10, (t, len(got))
+        if with_key:
+            assert got == [None] * len(got), (t, [g for g in got if g][:3])
+        else:
+            assert all(g is not None and g.startswith("unsigned") for g in got), (t, got[:3])
