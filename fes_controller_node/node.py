@@ -131,11 +131,10 @@ class ControllerNode(Node):
 
     def _status(self) -> tuple[int, str, dict]:
         c = self.core
-        level, message, inputs = self.trust.status()
-        core_level, core_message, core_values = c.status(steady_ns())
-        return max(level, core_level), "; ".join(m for m in (message, core_message) if m), {
-            "strategy": c.strategy.name, "answered": c.answered, "repeated": c.repeated,
-            "ignored_old_stamps": c.ignored, **inputs, **core_values}
+        level, message, inputs = c.status(steady_ns())
+        return self.trust.with_status((level, message, {"strategy": c.strategy.name, "answered": c.answered,
+                                                        "repeated": c.repeated, "ignored_old_stamps": c.ignored,
+                                                        **inputs}))
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

@@ -130,12 +130,11 @@ class InputTrust:
 
     node: the rclpy node (graph queries, timer); topics: its input topics (resolved names are
     looked up through ``node.resolve_topic_name``); key: the run's key (signed trust);
-    now_ns: the clock the tags' age is judged on (the node clock; the plant: its signing clock);
-    on_intrusion: called once, when the intrusion is latched.
+    now_ns: the clock the tags' age is judged on (the node clock; the plant: its signing clock).
     """
 
     def __init__(self, node, params: dict, topics: Sequence[str], key: bytes, sim_time: bool,
-                 now_ns: Callable[[], int], on_intrusion: Callable[[str], None] | None = None) -> None:
+                 now_ns: Callable[[], int]) -> None:
         self.node = node
         self.mode = str(params["input_trust"])
         if self.mode not in TRUST_MODES:
@@ -145,7 +144,6 @@ class InputTrust:
             raise ConfigError("input_trust publishers needs input_publishers (the node names that may publish "
                               f"{', '.join(topics)})")
         self._now_ns = now_ns
-        self._on_intrusion = on_intrusion
         self.verifiers = {t: auth.Verifier(key, t, float(params["max_input_age_s"]),
                                            float(params["max_input_future_s"])) for t in topics}
         resolved = {t: node.resolve_topic_name(t) for t in topics}
@@ -191,8 +189,6 @@ class InputTrust:
     def _latch(self, topic: str, text: str, stranger: str) -> None:
         self.intrusion, self.intrusion_topic, self.intrusion_node = text, topic, stranger
         self.node.get_logger().error(f"intrusion: {text}: no more output from this node")
-        if self._on_intrusion is not None:
-            self._on_intrusion(text)
 
     def refusal(self, topic: str, msg: Any) -> InputError | None:
         """Why msg on topic must not be adopted (an InputError for the core's guard), or None."""
@@ -215,6 +211,12 @@ class InputTrust:
         if isinstance(item, InputError):
             return item
         return self.refusal(topic, msg) or item
+
+    def with_status(self, status: tuple[int, str, dict[str, object]]) -> tuple[int, str, dict[str, object]]:
+        """A node's (level, message, values) with the trust's: the worse level, the trust's message
+        first, every value."""
+        level, message, values = self.status()
+        return (max(level, status[0]), "; ".join(m for m in (message, status[1]) if m), {**values, **status[2]})
 
     def status(self) -> tuple[int, str, dict[str, object]]:
         """(level: 2 after an intrusion, else 0; message; /diagnostics values)."""

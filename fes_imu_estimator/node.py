@@ -100,9 +100,7 @@ class ImuEstimatorNode(Node):
                 self._pubs[topic].publish(signed.sign(self._signers[topic], msg, now))
 
     def _status(self) -> tuple[int, str, dict]:
-        level, message, values = self.trust.status()
-        core_level, core_message, core_values = self.core.status(steady_ns())
-        return max(level, core_level), "; ".join(m for m in (message, core_message) if m), {**values, **core_values}
+        return self.trust.with_status(self.core.status(steady_ns()))
 
     def final_state(self) -> dict:
         """The exit record's final state: the diagnostics values."""

@@ -296,13 +296,11 @@ class PlantNode(Node):
         values["state"] = state
         level = convert.DIAG_WARN if (s["deadline_misses"] or s["applied_rejected"] or s["inputs_rejected"]
                                       or s["device_timeouts"]) else convert.DIAG_OK
-        trust_level, trust_message, trust_values = self.trust.status()
-        values.update(trust_values)
         msg = (f"{state}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
                f"latency p50/p99/max {fmt_ms(s['latency_p50_ms'])}/{fmt_ms(s['latency_p99_ms'])}/"
                f"{fmt_ms(s['latency_max_ms'])} ms; rejected applied {s['applied_rejected']}, "
                f"other inputs {s['inputs_rejected']}; device timeouts {s['device_timeouts']}")
-        return max(level, trust_level), "; ".join(m for m in (trust_message, msg) if m), values
+        return self.trust.with_status((level, msg, values))
 
     def _on_finished(self) -> None:
         if self._plant_tick_timer is not None:
