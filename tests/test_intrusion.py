@@ -17,6 +17,7 @@ stopped in ``finally``.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -259,3 +260,41 @@ def test_replay_recipe_with_a_stranger_on_joint_states(ros_domain, rclpy_context
     finally:
         ex.shutdown()
         node.destroy_node()
+
+
+def test_intrusion_at_the_controller_ramps_stimulation_down(ros_domain, rclpy_context, tmp_path):
+    """Realtime PDMR (nodes started apart from the launcher: what follows is the nodes' own
+    doing), controller in publishers trust (input_publishers plant, arm_model): a stranger's joint_states
+    publisher appears mid-run.  The controller latches the intrusion and commands nothing more;
+    the driver's watchdog (0.1 s) ramps every channel down over ramp_down_s (0.5 s), never rising."""
+    from fes_plant_node.tick_log import read_plant_log
+    from test_safety_faults import TICK_MS, start_graph, tick_of
+
+    params = _params(tmp_path, "controller", input_trust="publishers", input_publishers="plant,arm_model")
+    launch, procs = start_graph(ros_domain, tmp_path, "pdmr", 4.0, launch_args=("--params-file", params))
+    wait_for(lambda: "realtime ticks from now" in procs["plant"].output(), 120.0, "the plant's realtime ticks", procs)
+    time.sleep(1.2)
+    t_join, t_join_wall = time.monotonic_ns(), time.time()
+    with Stranger(rclpy_context, "rogue", T.SHOULDER_STATE, T.JOINT_STATES, lambda msg: None):
+        wait_for(launch.plant_log.exists, 60.0, "the plant's log (written when the run ends)", procs)
+    cols, stats = read_plant_log(str(launch.plant_log))
+    k_join = int(tick_of(stats, t_join))
+    total = cols["applied_pw_us"].sum(axis=1)
+    assert total[:k_join].any(), "no stimulation before the stranger came: the test saw nothing"
+    zero_from = next(k for k in range(k_join, len(total)) if not total[k:].any())
+    peak = zero_from                     # the start of the fall that ends at zero, never rising
+    while peak > 0 and total[peak - 1] >= total[peak]:
+        peak -= 1
+    falling = total[peak:zero_from + 1]
+    steps = int(np.count_nonzero(np.diff(falling) < 0))
+    procs["controller"].stop()
+    ctl = _final(tmp_path, "fes-controller-node")
+    latched = re.search(r"\[(\d+\.\d+)\] \[controller\]: intrusion", procs["controller"].output())
+    detect_ms = (float(latched.group(1)) - t_join_wall) * 1e3 if latched else float("nan")
+    sys.stderr.write(f"\n[intrusion at the controller, realtime] stranger at tick {k_join}, latched {detect_ms:.0f} ms "
+                     f"later (the controller's log); stimulation falls from tick {peak} in {steps} steps to zero at "
+                     f"tick {zero_from} ({(zero_from - peak) * TICK_MS:.0f} ms); {ctl['intrusion'][:110]}\n")
+    assert ctl["intrusion_topic"] == T.JOINT_STATES and ctl["intrusion_node"] == "/rogue", ctl["intrusion"]
+    assert peak >= k_join - 1, "stimulation fell before the stranger came"
+    assert steps >= 20, f"a step to zero, not a ramp: {falling}"
+    assert (zero_from - peak) * TICK_MS >= 400.0                        # ramp_down_s 0.5 s, in ticks

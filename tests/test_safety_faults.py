@@ -30,11 +30,12 @@ TICK_MS = 1000.0 / RATE_HZ
 
 
 def start_graph(ros_domain, tmp_path, strategy: str, duration_s: float, mode: str = "realtime",
-                without: tuple[str, ...] = ()):
-    """The four nodes as fes-launch would start them (same parameters), each by the test."""
+                without: tuple[str, ...] = (), launch_args: tuple[str, ...] = ()):
+    """The four nodes as fes-launch would start them (same parameters, plus fes-launch's
+    launch_args, e.g. a --params-file), each by the test."""
     args = build_parser().parse_args(["--mode", mode, "--strategy", strategy, "--rate-hz", str(RATE_HZ),
                                       "--duration", str(duration_s), "--log-dir", str(tmp_path / "run"),
-                                      "--domain-id", str(ros_domain.domain_id)])
+                                      "--domain-id", str(ros_domain.domain_id), *launch_args])
     launch = Launch(args)
     launch.nodes = [n for n in launch.nodes if n not in without]
     env = {RUN_DIR_ENV: str(launch.run_dir)}        # the nodes' exit records go there
