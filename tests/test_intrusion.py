@@ -41,10 +41,12 @@ DURATION_S = 1.0
 
 class Stranger:
     """A node of its own name on the graph's domain, spun in a thread: each message of ``listen``
-    answered by ``answer(msg)`` (a message or None) on ``topic``."""
+    answered by ``answer(msg)`` (a message or None) on ``topic``; ``every_s``: the last one
+    answered again at that period; ``flood``: (period [s], make(i)) publishes make(0), make(1), ...
+    blind, from the start (so that something reaches a node that discovery matched late)."""
 
     def __init__(self, ctx, name: str, listen: str, topic: str, answer, pub_qos=None,
-                 every_s: float | None = None) -> None:
+                 every_s: float | None = None, flood=None) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -58,6 +60,9 @@ class Stranger:
         self.last = None                    # the last message heard (every_s: answered again on a timer)
         if every_s is not None:
             self.node.create_timer(every_s, lambda: self.last is not None and self._on(self.last))
+        if flood is not None:               # (period [s], make(i) -> message): the i-th blind message
+            self._flood_i = 0
+            self.node.create_timer(flood[0], lambda: self._flood(flood[1]))
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
 
@@ -67,6 +72,11 @@ class Stranger:
         if out is not None:
             self.pub.publish(out)
             self.sent += 1
+
+    def _flood(self, make) -> None:
+        self.pub.publish(make(self._flood_i))
+        self._flood_i += 1
+        self.sent += 1
 
     def _spin(self) -> None:
         while not self.stop.is_set():
@@ -105,6 +115,12 @@ def _heavy_wrench(msg):
     return c.shoulder_load_msg(ShoulderLoad(0.0, 2000.0, 0.0), stamp)
 
 
+def _heavy_wrench_blind(i: int):
+    """The same load at every plant tick in turn, without hearing the plant."""
+    from fes_msgs_py.shoulder import ShoulderLoad
+    return c.shoulder_load_msg(ShoulderLoad(0.0, 2000.0, 0.0), (i % round(DURATION_S * RATE_HZ)) * TICK_NS)
+
+
 def _params(tmp_path: Path, node: str, **values: str) -> str:
     path = tmp_path / f"{node}.yaml"
     path.write_text(f"{node}:\n  ros__parameters:\n" + "".join(f"    {k}: {v}\n" for k, v in values.items()))
@@ -119,7 +135,8 @@ def test_stranger_handle_wrench_2000_n_changes_nothing(launch, rclpy_context, tm
     impossible; either way the run is bit-identical to the in-process run."""
     extra = () if trust == "signed" else ("--params-file", _params(tmp_path, "plant", input_trust="publishers",
                                                                    input_publishers="arm_model"))
-    with Stranger(rclpy_context, name, T.SHOULDER_STATE, T.HANDLE_WRENCH, _heavy_wrench) as rogue:
+    with Stranger(rclpy_context, name, T.SHOULDER_STATE, T.HANDLE_WRENCH, _heavy_wrench,
+                  flood=(0.005, _heavy_wrench_blind)) as rogue:
         code, out, ticks = _lockstep(launch, tmp_path, "pdmr", *extra)
     assert code == 0, out[-3000:]
     stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
@@ -271,7 +288,7 @@ def test_intrusion_at_the_controller_ramps_stimulation_down(ros_domain, rclpy_co
     from test_safety_faults import TICK_MS, start_graph, tick_of
 
     params = _params(tmp_path, "controller", input_trust="publishers", input_publishers="plant,arm_model")
-    launch, procs = start_graph(ros_domain, tmp_path, "pdmr", 4.0, launch_args=("--params-file", params))
+    launch, procs = start_graph(ros_domain, tmp_path, "pdmr", 6.0, launch_args=("--params-file", params))
     wait_for(lambda: "realtime ticks from now" in procs["plant"].output(), 120.0, "the plant's realtime ticks", procs)
     time.sleep(1.2)
     t_join, t_join_wall = time.monotonic_ns(), time.time()
