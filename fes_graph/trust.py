@@ -8,8 +8,9 @@ Parameter ``input_trust`` (``docs/SAFETY.md``, "Signed inputs and publisher trus
   other message is refused (reason ``unauthenticated``), counted and never adopted: the run goes
   on exactly as without it.
 * ``publishers`` (third-party sensor drivers that cannot sign; the bag-replay recipe): every
-  publisher of an input topic (``get_publishers_info_by_topic``, looked at before each message is
-  adopted and every ``WATCH_PERIOD_S``) must be a node named in ``input_publishers``.  A publisher
+  publisher of an input topic (``get_publishers_info_by_topic``: looked at every
+  ``WATCH_PERIOD_S``, and before a message is adopted whenever the number of publishers differs
+  from the last look that found them all expected) must be a node named in ``input_publishers``.  A publisher
   with another name is an **intrusion**; one the graph cannot name yet (``_NODE_NAME_UNKNOWN_``,
   discovery in progress) makes its topic's messages refused (``untrusted_publisher``) and is an
   intrusion once unnamed for ``IDENTIFY_GRACE_S``.
