@@ -228,9 +228,10 @@ def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
     trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
     same = (np.array_equal(cols["applied_pw_us"], np.array(trace.applied_pw_us)[:k])
             and np.array_equal(cols["joint_angle_rad"], np.array([o.joint_angle_rad for o in trace.outputs])[:k]))
-    named_ms = (t_named - first_sent[0]) * 1e3 if first_sent[0] is not None else float("nan")
-    sys.stderr.write(f"\n[second /clock] joined a running graph, {rogue.sent} sent; fes-launch named it {named_ms:.0f} "
-                     f"ms after its first /clock (seen by this test), exit {code}; the plant ran {k} of "
+    when = ("before its first /clock (its publisher alone)" if first_sent[0] is None else
+            f"{(t_named - first_sent[0]) * 1e3:.0f} ms after its first /clock (seen by this test)")
+    sys.stderr.write(f"\n[second /clock] joined a running graph, {rogue.sent} sent; fes-launch named it {when}, "
+                     f"exit {code}; the plant ran {k} of "
                      f"{round(duration * RATE_HZ)} ticks, "
                      f"{'all' if same else 'NOT all'} as in-process: {line[:220]}\n")
     assert code == 1, out[-3000:]
