@@ -13,11 +13,11 @@
   <exec_depend>fes_msgs_py</exec_depend>
   <exec_depend>fes_plant_node</exec_depend>
   <exec_depend>fes_sim</exec_depend>
+  <exec_depend>fes_stimulator</exec_depend>
   <!-- processes it starts (not imports) -->
   <exec_depend>arm_model_node</exec_depend>
   <exec_depend>bags</exec_depend>
   <exec_depend>fes_imu_estimator</exec_depend>
-  <exec_depend>fes_stimulator</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
