@@ -128,10 +128,10 @@ LAUNCHER_OWNED: dict[str, tuple[str, ...]] = {
     "plant": ("use_sim_time", "sensors", "min_imu_subscribers", "mode", "rate_hz", "duration_s", "log_path",
               "min_joint_states_subscribers", "min_shoulder_state_subscribers", "wait_for_recorder",
               "recorder_node", "recording_token", "patient", "auth_key_file"),
-    "arm": ("use_sim_time", "seated_pose_from_patient", "patient"),
+    "arm": ("use_sim_time", "seated_pose_from_patient", "patient", "auth_key_file"),
     "controller": ("use_sim_time", "strategy", "rate_hz", "patient", "auth_key_file"),
     "stimulator": ("use_sim_time", "estop_state_file", "auth_key_file"),
-    "estimator": ("use_sim_time", "patient"),
+    "estimator": ("use_sim_time", "patient", "auth_key_file"),
 }
 #: How much longer than its ramp_down_s the driver may take to exit on SIGINT [s] (its records).
 DRIVER_STOP_MARGIN_S = 5.0

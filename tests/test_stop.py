@@ -293,7 +293,7 @@ def test_stim_control_takes_only_the_drivers_own_answer_and_repeats_the_estop_un
         return r.wait(1), r.output()
 
     try:
-        code, out = ctl("estop")
+        code, out = ctl("estop", 6.0)      # long enough for the stranger to discover it (1.5 s at load 6)
         assert code == 3 and "estop: no acknowledgement from stimulator_driver" in out, out
         sends = int(out.split(" sent on")[0].rsplit("(", 1)[1])
         assert heard and sends >= 5, (len(heard), out)                  # the stranger got them, repeated
