@@ -226,14 +226,21 @@ def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
     cols, stats = read_plant_log(str(ticks))
     k = stats["ticks"]
     trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
-    same = (np.array_equal(cols["applied_pw_us"], np.array(trace.applied_pw_us)[:k])
-            and np.array_equal(cols["joint_angle_rad"], np.array([o.joint_angle_rad for o in trace.outputs])[:k]))
+    # the ticks up to the intrusion are the in-process run's; after it the launcher stops the
+    # driver first, and a plant still ticking integrates its controlled stop: never rising
+    pw, ref_pw = cols["applied_pw_us"], np.array(trace.applied_pw_us)[:k]
+    equal = np.all(pw == ref_pw, axis=1) & np.all(cols["joint_angle_rad"] == np.array(
+        [o.joint_angle_rad for o in trace.outputs])[:k], axis=1)
+    n_same = k if equal.all() else int(np.argmin(equal))
+    ramp = pw[max(n_same - 1, 0):].sum(axis=1)
+    same = n_same > 0 and bool(np.all(np.diff(ramp) <= 0.0))
     when = ("before its first /clock (its publisher alone)" if first_sent[0] is None else
             f"{(t_named - first_sent[0]) * 1e3:.0f} ms after its first /clock (seen by this test)")
     sys.stderr.write(f"\n[second /clock] joined a running graph, {rogue.sent} sent; fes-launch named it {when}, "
                      f"exit {code}; the plant ran {k} of "
                      f"{round(duration * RATE_HZ)} ticks, "
-                     f"{'all' if same else 'NOT all'} as in-process: {line[:220]}\n")
+                     f"{n_same} as in-process, then {k - n_same} of the driver's stop "
+                     f"({'never rising' if same else 'NOT falling'}): {line[:220]}\n")
     assert code == 1, out[-3000:]
     assert "intrusion on /clock by node" in line and "rogue" in line, out[-3000:]
     assert not stats["finished"] and same
