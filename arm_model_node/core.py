@@ -27,7 +27,8 @@ class ArmCore:
     """The arm node's logic: ShoulderState stamped t -> ShoulderLoad stamped t.
 
     Messages come through :meth:`on_shoulder_input`: a malformed or implausible shoulder_state
-    (also a stamp more than ``policy.max_stamp_skew_s`` from the node clock) is counted per
+    (also a stamp more than ``policy.max_stamp_skew_s`` behind the node clock or ahead of it:
+    ``fes_msgs_py.inputs``; in lockstep one just ahead is held, :meth:`on_clock`) is counted per
     reason and never reaches the arm model, so no handle_wrench answers it; :meth:`status` is
     ERROR after ``policy.sensor_timeout_s`` without a valid one.  The arm model's time is the
     run time of the stamp (``fes_msgs_py.timebase.RunStart``: from the first stamp answered).
@@ -39,13 +40,18 @@ class ArmCore:
         self.last_stamp_ns: int | None = None
         self.run = RunStart()           # the reference's time counts from the first stamp answered
         policy = policy or InputPolicy()
-        self.shoulder_in = InputGuard("shoulder_state", _stamp, StampCheck(policy.max_stamp_skew_s, policy.sim_time),
+        self.shoulder_in = InputGuard("shoulder_state", _stamp, StampCheck.of(policy),
                                       policy, start_steady_ns)
 
     def on_shoulder_input(self, item: Any, clock_ns: int, steady_ns: int) -> tuple[ShoulderLoad, int] | None:
         """item: a decoded shoulder_state ((ShoulderState, stamp_ns)) or its InputError; clock_ns:
         the node clock [ns], steady_ns: the steady clock [ns].  The load to publish, or None."""
         return self.on_shoulder(*item) if self.shoulder_in.admit(item, clock_ns, steady_ns) else None
+
+    def on_clock(self, clock_ns: int, steady_ns: int) -> list[tuple[ShoulderLoad, int]]:
+        """The sim clock reached clock_ns [ns] (lockstep ``/clock``): the shoulder states held
+        ahead of it (``InputGuard.release``) answered; the loads to publish."""
+        return [self.on_shoulder(*item) for item in self.shoulder_in.release(clock_ns, steady_ns)]
 
     def status(self, steady_ns: int) -> tuple[int, str, dict[str, object]]:
         """/diagnostics (level, message, values): the input guard's and the answer counts."""

@@ -42,7 +42,7 @@ from fes_msgs_py.seated import SeatedPose
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_plant_node.seated_pose import patient_seated_pose
 from fes_graph.diagnostics import DiagnosticsReporter
-from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
+from fes_graph.inputs import INPUT_PARAMS, clocks, follow_sim_clock, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ARM_NODE
 from fes_graph.params import RT_PRIORITY, Param, dataclass_from_params, declare_params
@@ -79,12 +79,17 @@ class ArmModelNode(Node):
                                                                qos_for(T.HANDLE_WRENCH)))
         self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
                                                       subscription_qos(T.SHOULDER_STATE, policy.sim_time))
+        self._clock_sub = follow_sim_clock(self, self._on_clock)
         self.diagnostics = DiagnosticsReporter(self, "arm model", self._status,
                                                self.params["diagnostics_period_s"])
         self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")
 
     def _on_shoulder(self, msg) -> None:
         self._send(self.core.on_shoulder_input(convert.decoded(convert.shoulder_state_from_msg, msg), *clocks(self)))
+
+    def _on_clock(self, clock_ns: int, steady: int) -> None:
+        for answer in self.core.on_clock(clock_ns, steady):
+            self._send(answer)
 
     def _send(self, answer) -> None:
         if answer is not None:

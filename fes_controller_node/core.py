@@ -27,8 +27,10 @@ class ControllerCore:
     Inputs from messages come through :meth:`on_joints_input` / :meth:`on_load_input`: a
     decoded value or the ``InputError`` of its decoder.  A malformed or implausible one (also a
     stamp more than ``policy.max_stamp_skew_s`` from the node clock: ``StampCheck``) is counted
-    per reason and dropped before it reaches the pairing, the cache or the strategy, so a
-    far-future stamp never becomes the last answered one.  Only a valid input is answered (a
+    per reason and dropped before it reaches the pairing, the cache or the strategy; a stamp ahead
+    of the newest the plant can have sent is refused (``stamp_ahead``), or in lockstep held until
+    the sim clock reaches it (:meth:`on_clock`), so a stamp from the future never becomes the last
+    answered one and the plant's next tick is always answered.  Only a valid input is answered (a
     repeated stamp's cached answer too), so no command follows stale or invalid data;
     :meth:`status` is ERROR after ``policy.sensor_timeout_s`` without valid joint_states (or,
     for a strategy reading the handle load, without a valid handle_wrench).
@@ -45,7 +47,7 @@ class ControllerCore:
         self.ignored = 0
         self.run = RunStart()           # the strategy's t_s counts from the first stamp it answers
         policy = policy or InputPolicy()
-        stamps = StampCheck(policy.max_stamp_skew_s, policy.sim_time)   # one plant time base
+        stamps = StampCheck.of(policy)   # one plant time base
         self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns)
         self.load_in = InputGuard("handle_wrench", _load_stamp, stamps, policy, start_steady_ns)
 
@@ -57,6 +59,13 @@ class ControllerCore:
     def on_load_input(self, item: Any, clock_ns: int, steady_ns: int) -> StimulationCommand | None:
         """item: a decoded handle_wrench ((ShoulderLoad, stamp_ns)) or its InputError."""
         return self.on_load(*item) if self.load_in.admit(item, clock_ns, steady_ns) else None
+
+    def on_clock(self, clock_ns: int, steady_ns: int) -> list[StimulationCommand]:
+        """The sim clock reached clock_ns [ns] (lockstep ``/clock``): the inputs held ahead of it
+        (``InputGuard.release``) go through as if they came now; the commands to publish."""
+        out = [self.on_joints(sample) for sample in self.joints_in.release(clock_ns, steady_ns)]
+        out += [self.on_load(*item) for item in self.load_in.release(clock_ns, steady_ns)]
+        return [cmd for cmd in out if cmd is not None]
 
     def status(self, steady_ns: int) -> tuple[int, str, dict[str, object]]:
         """/diagnostics (level, message, values): the input guards' and the answer counts."""

@@ -10,7 +10,8 @@ is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_cont
 Bad input is rejected, never answered (``docs/SAFETY.md``): a joint_states or
 handle_wrench that does not decode (NaN/inf, names not exactly ankle/knee/hip in order, wrong
 lengths, |phi| > pi, rates or loads out of range, sec < 0 or nanosec >= 1e9) or whose stamp is
-more than ``max_stamp_skew_s`` from the node clock is counted per reason in /diagnostics
+more than ``max_stamp_skew_s`` behind the node clock or ``max_stamp_ahead_s`` ahead of it (in
+lockstep one less ahead of the sim clock is held until ``/clock`` reaches it) is counted per reason in /diagnostics
 (``joint_states_rejected_<reason>``, WARN while recent) and never reaches the strategy.  The
 node clock: in lockstep (use_sim_time true) sim time from the plant's /clock, against which
 the stamps (plant time) are compared directly; in realtime (use_sim_time false) the stamps
@@ -45,7 +46,7 @@ from fes_msgs_py.qos import qos_for, subscription_qos
 from fes_controller_node.core import ControllerCore
 from fes_msgs_py import auth
 from fes_graph.diagnostics import DiagnosticsReporter
-from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
+from fes_graph.inputs import INPUT_PARAMS, clocks, follow_sim_clock, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import CONTROLLER_NODE
 from fes_graph.params import ConfigError, RT_PRIORITY, Param, declare_params, one_line, params_from_dataclass
@@ -97,6 +98,7 @@ class ControllerNode(Node):
             self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
                                      subscription_qos(T.HANDLE_WRENCH, policy.sim_time)),
         ]
+        self._clock_sub = follow_sim_clock(self, self._on_clock)
         self.diagnostics = DiagnosticsReporter(self, "controller", self._status,
                                                self.params["diagnostics_period_s"])
         self.get_logger().info(f"ready: strategy={strategy.name} rate_hz={self.params['rate_hz']:g}")
@@ -106,6 +108,10 @@ class ControllerNode(Node):
 
     def _on_wrench(self, msg) -> None:
         self._send(self.core.on_load_input(convert.decoded(convert.shoulder_load_from_msg, msg), *clocks(self)))
+
+    def _on_clock(self, clock_ns: int, steady: int) -> None:
+        for cmd in self.core.on_clock(clock_ns, steady):
+            self._send(cmd)
 
     def _send(self, cmd) -> None:
         if cmd is not None:

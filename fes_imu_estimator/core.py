@@ -24,7 +24,7 @@ class EstimatorCore:
                  start_steady_ns: int = 0) -> None:
         self.estimator = estimator
         policy = policy or InputPolicy()
-        stamps = StampCheck(policy.max_stamp_skew_s, policy.sim_time)     # one sender, one time base
+        stamps = StampCheck.of(policy)     # one sender, one time base
         self.inputs = {seg: InputGuard(f"imu_{seg}", _stamp, stamps, policy, start_steady_ns) for seg in SEGMENTS}
         self._pending: dict[int, dict[str, ImuSample]] = {}
         self._last: tuple[int, Estimate] | None = None
@@ -38,7 +38,16 @@ class EstimatorCore:
         clock [ns], steady_ns: steady clock [ns].  The estimate to publish (with its stamp), or None."""
         if not self.inputs[segment].admit(item, clock_ns, steady_ns):
             return None
-        sample, stamp = item
+        return self._on_sample(segment, *item)
+
+    def on_clock(self, clock_ns: int, steady_ns: int) -> list[tuple[Estimate, int]]:
+        """The sim clock reached clock_ns [ns] (lockstep ``/clock``): the samples held ahead of it
+        (``InputGuard.release``) go through; the estimates to publish."""
+        out = [self._on_sample(seg, *item) for seg, guard in self.inputs.items()
+               for item in guard.release(clock_ns, steady_ns)]
+        return [answer for answer in out if answer is not None]
+
+    def _on_sample(self, segment: str, sample: ImuSample, stamp: int) -> tuple[Estimate, int] | None:
         if self._last is not None and stamp < self._last[0]:
             self.stale += 1
             return None

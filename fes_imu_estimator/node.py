@@ -24,7 +24,7 @@ from rclpy.node import Node
 
 from fes_graph.counting import PublishCounts
 from fes_graph.diagnostics import DiagnosticsReporter
-from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
+from fes_graph.inputs import INPUT_PARAMS, clocks, follow_sim_clock, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ESTIMATOR_NODE
 from fes_graph.params import RT_PRIORITY, Param, dataclass_from_params, declare_params, params_from_dataclass
@@ -63,6 +63,7 @@ class ImuEstimatorNode(Node):
                       for topic in (T.JOINT_STATES, T.SHOULDER_STATE)}
         self._subs = [self.create_subscription(convert.Imu, topic, self._callback(segment), qos_for(topic))
                       for segment, topic in T.IMU_TOPICS.items()]
+        self._clock_sub = follow_sim_clock(self, self._on_clock)
         self.diagnostics = DiagnosticsReporter(self, "imu estimator", self._status,
                                                self.params["diagnostics_period_s"])
         self.get_logger().info(f"ready: k_p {estimator.params.k_p_per_s:g} /s, k_i {estimator.params.k_i_per_s2:g} "
@@ -73,6 +74,10 @@ class ImuEstimatorNode(Node):
             self._send(self.core.on_imu_input(segment, convert.decoded(lambda m: convert.imu_from_msg(m, segment), msg),
                                               *clocks(self)))
         return on_imu
+
+    def _on_clock(self, clock_ns: int, steady: int) -> None:
+        for answer in self.core.on_clock(clock_ns, steady):
+            self._send(answer)
 
     def _send(self, answer) -> None:
         if answer is not None:

@@ -5,8 +5,8 @@ A callback decodes its message with ``fes_msgs_py.convert.decoded`` (the value, 
 ``validate.InputError`` the decoder raised) and hands it to its core, which asks an
 :class:`InputGuard`; only an accepted value reaches the core's logic (the strategy, the arm
 model).  Rejected: every ``InputError`` under its reason (``validate.REASONS``), and a
-well-formed stamp too far from the receiving node's clock (:class:`StampCheck`, reason
-``stamp_far``).
+well-formed stamp too far behind the receiving node's clock (:class:`StampCheck`, reason
+``stamp_far``) or ahead of it (reason ``stamp_ahead``).
 
 Stamps [int ns] are plant time since the start of the run in lockstep and ROS time (the
 wall clock) in realtime (``fes_msgs_py.timebase``).  Two clocks are used:
@@ -14,6 +14,11 @@ wall clock) in realtime (``fes_msgs_py.timebase``).  Two clocks are used:
 * the node clock [ns] (``clock_ns``): sim time from ``/clock`` in lockstep (use_sim_time true),
   the wall clock in realtime;
 * the steady clock [ns] (``steady_ns``, monotonic): rejection recency and the sensor timeout.
+
+A stamp ahead of what its sender can have sent (``stamp_ahead``) is refused before anything
+else, and in lockstep one slightly ahead of the sim clock is held until ``/clock`` reaches it
+(:class:`InputGuard`): a stamp from the future is never answered, so it never becomes a core's
+last answered stamp (``docs/SAFETY.md``, "Stamps ahead").
 """
 from __future__ import annotations
 
@@ -29,20 +34,28 @@ NS_PER_S = 1_000_000_000
 class InputPolicy:
     """How strict a node is with its inputs.
 
-    max_stamp_skew_s [s]: largest |stamp - expected stamp| accepted (:class:`StampCheck`); in
-    realtime it must exceed the plant's ``republish_s`` (0.5 s: the start handshake repeats
-    tick 0 that often).  sensor_timeout_s [s, steady clock]: no valid input for longer is an
-    ERROR.  sim_time: the node clock is sim time (lockstep) rather than the wall clock
-    (realtime).  recent_s [s, steady clock]: /diagnostics stays WARN this long after a rejection.
+    max_stamp_skew_s [s]: largest distance a stamp may lie *behind* the expected stamp
+    (:class:`StampCheck`); in realtime it must exceed the plant's ``republish_s`` (0.5 s: the
+    start handshake repeats tick 0 that often).  A stamp behind is never harmful (older than the
+    last answer, it is not answered), so this bound is loose.  max_stamp_ahead_s [s]: largest
+    distance a stamp may lie *ahead* of the newest stamp its sender can have sent by now; 0.05 s
+    = 5 ticks at 100 Hz, half the stimulator driver's 0.1 s watchdog, so a stamp that is
+    accepted ahead can hold the controller's answers back for less than the watchdog (realtime)
+    and a lockstep stamp ahead of the sim clock is held until ``/clock`` reaches it, never
+    answered early (the plant's next tick is then still answered: no stall).
+    sensor_timeout_s [s, steady clock]: no valid input for longer is an ERROR.  sim_time: the
+    node clock is sim time (lockstep) rather than the wall clock (realtime).  recent_s [s,
+    steady clock]: /diagnostics stays WARN this long after a rejection.
     """
 
     max_stamp_skew_s: float = 1.0
+    max_stamp_ahead_s: float = 0.05
     sensor_timeout_s: float = 0.5
     sim_time: bool = True
     recent_s: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("max_stamp_skew_s", "sensor_timeout_s", "recent_s"):
+        for name in ("max_stamp_skew_s", "max_stamp_ahead_s", "sensor_timeout_s", "recent_s"):
             value = getattr(self, name)
             if not value > 0.0:
                 raise ValueError(f"InputPolicy.{name} must be > 0 s, got {value!r}")
@@ -51,47 +64,88 @@ class InputPolicy:
 class StampCheck:
     """Is a well-formed stamp [ns] plausible against the node clock [ns]?
 
-    * sim time (lockstep): the node clock *is* plant time (``/clock`` from the plant), so the
-      expected stamp is ``clock_ns``.
-    * wall clock (realtime): stamps are ROS time, but the sender's clock may be offset from
-      ours (another machine) and the plant's stamps trail the wall clock by its start
-      handshake (plant time stands still while tick 0 is republished), so an offset
-      ``clock_ns - stamp_ns`` is learned from the first accepted stamp and re-learned from
-      every accepted one; the expected stamp is ``clock_ns - offset``.  Re-learning follows the
-      plant through its start handshake (tick 0 republished until the graph answers, after
-      which its stamps advance with the wall clock); a jump of more than the skew ahead or
-      behind is still rejected.  Before the first accepted stamp every stamp is accepted.
+    Two references, one per side:
 
+    * behind (:meth:`behind_problem`, ``max_stamp_skew_s``): the expected stamp.  Sim time
+      (lockstep): ``clock_ns`` (``/clock`` from the plant *is* plant time).  Wall clock
+      (realtime): stamps are ROS time, but the sender's clock may be offset from ours (another
+      machine) and the plant's stamps trail the wall clock by its start handshake (plant time
+      stands still while tick 0 is republished), so an offset ``clock_ns - stamp_ns`` is learned
+      from the first accepted stamp and re-learned from every accepted one; the expected stamp
+      is ``clock_ns - offset``.  This follows the plant through its handshake.
+    * ahead (:meth:`ahead_ns`, ``max_stamp_ahead_s``): the newest stamp the sender can have sent
+      by now.  Sim time: ``clock_ns`` (the plant publishes ``/clock`` before a tick's data).  Wall
+      clock: ``clock_ns - smallest offset accepted`` - an offset is transport latency plus the
+      sender's lag, so the smallest one seen is the least delayed message: a delayed message
+      never moves this reference, and the plant's stamps, whose lag only grows (the handshake),
+      are never ahead of it.  An accepted stamp ahead of it lowers it (a sender's clock running
+      fast is followed), by at most ``max_stamp_ahead_s`` per accepted message.
+
+    Before the first accepted stamp every stamp is accepted (realtime: nothing to compare with).
     One check may serve several topics of the same sender's time base (the controller's
     joint_states and handle_wrench).
     """
 
-    def __init__(self, max_skew_s: float, sim_time: bool) -> None:
+    def __init__(self, max_skew_s: float, sim_time: bool, max_ahead_s: float) -> None:
         self.max_skew_ns = round(max_skew_s * NS_PER_S)
+        self.max_ahead_ns = round(max_ahead_s * NS_PER_S)
         self.sim_time = sim_time
-        self._offset_ns: int | None = None    # realtime: clock_ns - stamp_ns of the last accepted
+        self._offset_ns: int | None = None        # realtime: clock_ns - stamp_ns of the last accepted
+        self._min_offset_ns: int | None = None    # realtime: the smallest clock_ns - stamp_ns accepted
+
+    @classmethod
+    def of(cls, policy: InputPolicy) -> "StampCheck":
+        """The check a policy asks for."""
+        return cls(policy.max_stamp_skew_s, policy.sim_time, policy.max_stamp_ahead_s)
 
     def expected_ns(self, clock_ns: int) -> int | None:
-        """The stamp [ns] expected now; None while realtime has no offset yet."""
+        """The stamp [ns] expected now (the behind reference); None while realtime has no offset yet."""
         if self.sim_time:
             return clock_ns
         return None if self._offset_ns is None else clock_ns - self._offset_ns
 
-    def problem(self, stamp_ns: int, clock_ns: int) -> str | None:
-        """One-line reason why stamp_ns is too far from the expected stamp, or None."""
-        expected = self.expected_ns(clock_ns)
-        if expected is None or abs(stamp_ns - expected) <= self.max_skew_ns:
+    def latest_ns(self, clock_ns: int) -> int | None:
+        """The newest stamp [ns] the sender can have sent by now (the ahead reference); None while
+        realtime has no offset yet."""
+        if self.sim_time:
+            return clock_ns
+        return None if self._min_offset_ns is None else clock_ns - self._min_offset_ns
+
+    def ahead_ns(self, stamp_ns: int, clock_ns: int) -> int:
+        """[ns] stamp_ns lies ahead of :meth:`latest_ns` (<= 0: not ahead; 0 without a reference)."""
+        latest = self.latest_ns(clock_ns)
+        return 0 if latest is None else stamp_ns - latest
+
+    def ahead_problem(self, stamp_ns: int, clock_ns: int) -> str | None:
+        """One-line reason why stamp_ns is further ahead than ``max_stamp_ahead_s``, or None."""
+        ahead = self.ahead_ns(stamp_ns, clock_ns)
+        if ahead <= self.max_ahead_ns:
             return None
-        ahead = stamp_ns - expected
+        latest = stamp_ns - ahead
+        basis = "the sim clock" if self.sim_time else "wall clock - smallest accepted offset"
+        return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {ahead / NS_PER_S:.6g} s ahead of the newest possible "
+                f"{latest / NS_PER_S:.9f} s ({basis}; max_stamp_ahead_s {self.max_ahead_ns / NS_PER_S:g})")
+
+    def behind_problem(self, stamp_ns: int, clock_ns: int) -> str | None:
+        """One-line reason why stamp_ns is further behind the expected stamp than the skew, or None."""
+        expected = self.expected_ns(clock_ns)
+        if expected is None or expected - stamp_ns <= self.max_skew_ns:
+            return None
         basis = "the sim clock" if self.sim_time else "wall clock - learned offset"
-        return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {abs(ahead) / NS_PER_S:.6g} s "
-                f"{'ahead of' if ahead > 0 else 'behind'} the expected {expected / NS_PER_S:.9f} s "
-                f"({basis}; max_stamp_skew_s {self.max_skew_ns / NS_PER_S:g})")
+        return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {(expected - stamp_ns) / NS_PER_S:.6g} s behind the "
+                f"expected {expected / NS_PER_S:.9f} s ({basis}; max_stamp_skew_s {self.max_skew_ns / NS_PER_S:g})")
 
     def accepted(self, stamp_ns: int, clock_ns: int) -> None:
-        """Record an accepted stamp (realtime: it re-learns the offset)."""
+        """Record an accepted stamp (realtime: it re-learns the offset, and lowers the smallest one)."""
         if not self.sim_time:
             self._offset_ns = clock_ns - stamp_ns
+            if self._min_offset_ns is None or self._offset_ns < self._min_offset_ns:
+                self._min_offset_ns = self._offset_ns
+
+
+#: Most inputs an :class:`InputGuard` holds ahead of the sim clock (5 ticks at 100 Hz fit in
+#: max_stamp_ahead_s; more is a flood of distinct future stamps: refused, counted).
+MAX_HELD = 64
 
 
 class InputGuard:
@@ -100,6 +154,12 @@ class InputGuard:
     topic: name in messages and /diagnostics keys; stamp_of: the stamp [ns] of an accepted
     decoded value; start_steady_ns: the node's start [steady ns] (the sensor timeout runs from
     it until the first valid input).
+
+    Sim time (lockstep): a well-formed input stamped ahead of the sim clock, but by no more than
+    ``max_stamp_ahead_s``, is *held* (:attr:`held`, at most :data:`MAX_HELD`), not admitted:
+    :meth:`release` admits it once ``/clock`` has reached its stamp (a tick's data that overtook
+    its ``/clock``, a replayed bag's periodic clock).  So nothing stamped ahead of the clock is
+    ever answered, and a core's last answered stamp never passes the plant's current tick.
     """
 
     def __init__(self, topic: str, stamp_of: Callable[[Any], int], stamps: StampCheck,
@@ -114,20 +174,46 @@ class InputGuard:
         self._last_rejected_ns: int | None = None
         self._last_valid_ns: int | None = None
         self._start_ns = start_steady_ns
+        self._held: dict[int, Any] = {}                   # stamp -> the newest item of that stamp
+        self.held = 0                                     # items held ahead of the clock, ever
 
     def admit(self, item: Any, clock_ns: int, steady_ns: int) -> bool:
-        """True if item (a decoded value or an InputError) is accepted; a rejection is counted."""
+        """True if item (a decoded value or an InputError) is accepted; a rejection is counted,
+        an item held ahead of the sim clock returns False (see :meth:`release`)."""
         if isinstance(item, InputError):
             self._reject(item.reason, str(item), steady_ns)
             return False
         stamp = self._stamp_of(item)
-        problem = self.stamps.problem(stamp, clock_ns)
+        problem = self.stamps.ahead_problem(stamp, clock_ns)
+        if problem is not None:
+            self._reject("stamp_ahead", problem, steady_ns)
+            return False
+        if self.stamps.sim_time and self.stamps.ahead_ns(stamp, clock_ns) > 0:
+            if stamp not in self._held and len(self._held) >= MAX_HELD:
+                self._reject("stamp_ahead", f"stamp {stamp / NS_PER_S:.9f} s ahead of the sim clock and "
+                             f"{MAX_HELD} inputs held already", steady_ns)
+                return False
+            self._held[stamp] = item
+            self.held += 1
+            return False
+        problem = self.stamps.behind_problem(stamp, clock_ns)
         if problem is not None:
             self._reject("stamp_far", problem, steady_ns)
             return False
+        self._accept(stamp, clock_ns, steady_ns)
+        return True
+
+    def release(self, clock_ns: int, steady_ns: int) -> list[Any]:
+        """The held items the sim clock [ns] has reached, oldest stamp first, now accepted
+        (call it on every ``/clock``)."""
+        due = sorted(s for s in self._held if s <= clock_ns)
+        for s in due:
+            self._accept(s, clock_ns, steady_ns)
+        return [self._held.pop(s) for s in due]
+
+    def _accept(self, stamp: int, clock_ns: int, steady_ns: int) -> None:
         self.stamps.accepted(stamp, clock_ns)
         self._last_valid_ns = steady_ns
-        return True
 
     def _reject(self, reason: str, message: str, steady_ns: int) -> None:
         self.rejected[reason] += 1
@@ -154,6 +240,7 @@ class InputGuard:
         values: dict[str, object] = {f"{t}_rejected": total,
                                      **{f"{t}_rejected_{r}": n for r, n in self.rejected.items()},
                                      f"{t}_last_rejection": self.last_rejection or "-",
+                                     f"{t}_held_ahead": self.held,
                                      f"{t}_valid_age_s": "-" if self._last_valid_ns is None
                                      else f"{self.silence_s(steady_ns):.3f}"}
         if required and self.timed_out(steady_ns):

@@ -26,10 +26,11 @@ TIME_SEC_MAX = 2**31 - 1               # builtin_interfaces/Time.sec is int32
 #: not_a_number (not convertible to float), nan_or_inf, names (joint/channel names not exactly the
 #: expected ones in order), lengths (wrong number of values), range (outside the plausibility range
 #: above), orientation (not a planar unit quaternion), stamp (malformed: sec < 0, nanosec >= 1e9),
-#: stamp_far (well formed but too far from the receiving node's clock), invalid (any other
-#: ValueError of a decoder).
+#: stamp_far (well formed but too far behind the receiving node's clock), stamp_ahead (well formed
+#: but ahead of the newest stamp the sender can have sent: ``fes_msgs_py.inputs.StampCheck``),
+#: invalid (any other ValueError of a decoder).
 REASONS: tuple[str, ...] = ("not_a_number", "nan_or_inf", "names", "lengths", "range", "orientation",
-                            "stamp", "stamp_far", "invalid")
+                            "stamp", "stamp_far", "stamp_ahead", "invalid")
 
 
 class InputError(ValueError):

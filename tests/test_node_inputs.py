@@ -91,7 +91,7 @@ MALFORMED_JOINTS = [
     ("effort_too_large", dict(eff=(0.0, 1e5, 0.0)), "range"),
     ("nanosec_1e9", dict(sec=5, nanosec=1_000_000_000), "stamp"),
     ("negative_sec", dict(sec=-1, nanosec=0), "stamp"),
-    ("far_future_stamp", dict(stamp_ns=BAD + 1_000 * S), "stamp_far"),
+    ("far_future_stamp", dict(stamp_ns=BAD + 1_000 * S), "stamp_ahead"),
     ("far_past_stamp", dict(stamp_ns=BAD - 3 * S), "stamp_far"),
 ]
 
@@ -133,20 +133,24 @@ def test_a_far_future_stamp_does_not_silence_the_controller(sim_time):
         t = T1 + k * 20 * MS
         cmd = _feed(core, joints_msg(t), _clock(t, sim_time))
         assert cmd is not None and cmd.stamp_ns == t
-    assert core.joints_in.rejected["stamp_far"] == 1 and core.ignored == 0 and len(spy.calls) == 4
+    assert core.joints_in.rejected["stamp_ahead"] == 1 and core.ignored == 0 and len(spy.calls) == 4
 
 
 def test_stamp_skew_limits_in_lockstep_and_realtime():
     core, _ = _controller(True)
-    assert _feed(core, joints_msg(T1 + S), T1) is not None              # exactly max skew ahead
-    assert _feed(core, joints_msg(T1 + S + 40 * MS), T1) is None        # beyond it
+    assert _feed(core, joints_msg(T1 - S), T1) is not None              # exactly max skew behind
+    assert _feed(core, joints_msg(T1 - S - 40 * MS), T1) is None        # beyond it
+    assert core.joints_in.rejected["stamp_far"] == 1
+    assert _feed(core, joints_msg(T1 + 50 * MS), T1) is None            # ahead, within max_stamp_ahead_s: held
+    assert _feed(core, joints_msg(T1 + 90 * MS), T1) is None            # beyond it: refused
+    assert core.joints_in.rejected["stamp_ahead"] == 1 and core.joints_in.held == 1
     rt, _ = _controller(False)
     assert _feed(rt, joints_msg(T1), 123 * S) is not None               # the first stamp sets the offset
     # the start handshake: tick T1 again 0.5 s later (accepted: re-learns the offset), then T2
     assert _feed(rt, joints_msg(T1), 123 * S + 500 * MS) is not None
     assert _feed(rt, joints_msg(T2), 123 * S + 520 * MS) is not None
     assert _feed(rt, joints_msg(T2 + 1_500 * MS), 123 * S + 540 * MS) is None   # 1.5 s ahead
-    assert "ahead of" in rt.joints_in.last_rejection and "learned offset" in rt.joints_in.last_rejection
+    assert "ahead of" in rt.joints_in.last_rejection and "smallest accepted offset" in rt.joints_in.last_rejection
 
 
 def test_a_repeated_stamp_gets_the_cached_answer_only_when_valid():
@@ -196,7 +200,7 @@ def _wrench(stamp_ns: int, fy: float = 100.0, tz: float = 0.0) -> c.WrenchStampe
     (_wrench(T1, fy=NAN), "nan_or_inf"),
     (_wrench(T1, fy=-INF), "nan_or_inf"),
     (_wrench(T1, fy=2e4), "range"),
-    (_wrench(T1 + 100 * S), "stamp_far"),
+    (_wrench(T1 + 100 * S), "stamp_ahead"),
 ], ids=["nan", "minus_inf", "force_range", "far_stamp"])
 def test_malformed_handle_wrench_is_rejected_before_the_pairing(msg, reason):
     core, spy = _controller(True, uses_handle_load=True)
@@ -235,7 +239,7 @@ MALFORMED_SHOULDER = [
     ("tilted", dict(**{"pose.pose.orientation.x": 0.3}), "orientation"),
     ("not_unit", dict(**{"pose.pose.orientation.w": 2.0}), "orientation"),
     ("nanosec", dict(**{"header.stamp.nanosec": 1_000_000_000}), "stamp"),
-    ("far_future", dict(**{"header.stamp.sec": 5 + 1_000}), "stamp_far"),
+    ("far_future", dict(**{"header.stamp.sec": 5 + 1_000}), "stamp_ahead"),
 ]
 
 
@@ -365,9 +369,9 @@ def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
 
 
 def _bad_joints(kwargs: dict, reason: str):
-    """A malformed joint_states at stamp s (stamp_far cases: 1000 s ahead or 3 s behind)."""
+    """A malformed joint_states at stamp s (stamp_ahead: 1000 s ahead; stamp_far: 3 s behind)."""
     def make(s: int):
-        shift = (1_000 * S if kwargs["stamp_ns"] > BAD else -3 * S) if reason == "stamp_far" else 0
+        shift = {"stamp_ahead": 1_000 * S, "stamp_far": -3 * S}.get(reason, 0)
         return joints_msg(**{**kwargs, "stamp_ns": s + shift})
     return make
 
