@@ -8,12 +8,17 @@ a stranger's stamps or floods do.
 """
 from __future__ import annotations
 
+import json
+import sys
+import threading
+
 import numpy as np
 
 from fes_controller_node.core import ControllerCore
 from fes_controller_node.strategy import Stimulation
 from fes_msgs_py import convert as c
 from fes_msgs_py.inputs import MAX_HELD, InputPolicy
+from fes_plant_node.tick_log import read_plant_log
 
 MS = 1_000_000
 S = 1_000 * MS
@@ -138,3 +143,100 @@ def test_realtime_the_start_handshake_and_a_caught_up_burst_pass():
     for k in range(30, 35):
         assert _feed(core, k * TICK, burst_wall) is not None
     assert sum(core.joints_in.rejected.values()) == 0 and core.repeated == 4
+
+
+# ------------------------------------------------------------------ live graphs (fes-launch)
+RATE_HZ = 50.0
+
+
+class Stranger:
+    """A node on the graph's domain that watches joint_states and, once a stamp reaches at_s of
+    run time, publishes one joint_states of its own stamped ahead_s after it (knee 0: a patient
+    standing straight, which would change PDMR's answer)."""
+
+    def __init__(self, ctx, at_s: float, ahead_s: float, sim_time: bool) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from fes_msgs_py import topics as T
+        from fes_msgs_py.qos import qos_for, subscription_qos
+
+        self.node = rclpy.create_node("stranger", context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+        self.pub = self.node.create_publisher(c.JointState, T.JOINT_STATES, qos_for(T.JOINT_STATES))
+        self.node.create_subscription(c.JointState, T.JOINT_STATES, self._on_joints,
+                                      subscription_qos(T.JOINT_STATES, sim_time, depth=1))    # the newest
+        self.at_ns, self.ahead_ns = round(at_s * 1e9), round(ahead_s * 1e9)
+        self.first_ns: int | None = None
+        self.sent: list[int] = []                       # the stamps sent
+        self.stop = threading.Event()
+
+    def _on_joints(self, msg) -> None:
+        stamp = c.time_to_ns(msg.header.stamp)
+        if self.first_ns is None:
+            self.first_ns = stamp
+        if self.sent or stamp - self.first_ns < self.at_ns:         # once (its own message comes back too)
+            return
+        if self.pub.get_subscription_count() < 2:                     # the controller's reader and its own
+            return                                                    # (discovery not done: the next tick)
+        fake = stamp + self.ahead_ns
+        self.pub.publish(_joints(fake, knee=0.0))
+        self.sent.append(fake)
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            self.ex.spin_once(timeout_sec=0.05)
+
+
+def _with_stranger(launch, rclpy_context, tmp_path, mode: str, ahead_s: float, duration_s: float):
+    stranger = Stranger(rclpy_context, at_s=0.3, ahead_s=ahead_s, sim_time=mode == "lockstep")
+    thread = threading.Thread(target=stranger.run, daemon=True)
+    thread.start()
+    ticks = tmp_path / "ticks.npz"
+    try:
+        proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration_s),
+                      "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"))
+        code = proc.wait(120)
+    finally:
+        stranger.stop.set()
+        thread.join(5)
+    ctl = json.loads((tmp_path / "run" / "fes-controller-node.exit.json").read_text())["final"]
+    return proc, code, stranger, ticks, ctl
+
+
+def test_lockstep_one_joint_states_0p9_s_ahead_changes_nothing(launch, rclpy_context, tmp_path):
+    """Issue 23 item 2: one joint_states stamped 0.9 s ahead into a lockstep PDMR run used to become
+    the controller's last answered stamp and stall the graph for good; now it is refused and the
+    run is bit-identical to the in-process run."""
+    from fes_controller_node.strategies import make_strategy
+    from fes_sim.runner import RunConfig, run
+
+    duration = 2.0
+    proc, code, stranger, ticks, ctl = _with_stranger(launch, rclpy_context, tmp_path, "lockstep", 0.9, duration)
+    assert code == 0, proc.output()[-3000:]
+    assert len(stranger.sent) == 1, "the stranger never saw the controller's reader matched"
+    cols, stats = read_plant_log(str(ticks))
+    trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
+    worst = float(np.max(np.abs(cols["applied_pw_us"] - np.array(trace.applied_pw_us))))
+    sys.stderr.write(f"\nlockstep, joint_states 0.9 s ahead at t = 0.3 s: controller stamp_ahead "
+                     f"{ctl['joint_states_rejected_stamp_ahead']} (held {ctl['joint_states_held_ahead']}), ignored {ctl['ignored_old_stamps']}, "
+                     f"{stats['ticks']} ticks, republished {stats['republished']}, largest difference {worst} us\n")
+    assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1 and int(ctl["ignored_old_stamps"]) == 0
+    assert stats["finished"] and stats["ticks"] == round(duration * RATE_HZ)
+    assert worst == 0.0
+
+
+def test_realtime_one_joint_states_0p9_s_ahead_is_refused_and_no_tick_goes_unanswered(launch, rclpy_context,
+                                                                                        tmp_path):
+    """Realtime: it used to silence the controller for 0.9 s (11 ticks at zero stimulation: every
+    plant tick older than it ignored); now it is refused and no plant tick is ignored."""
+    proc, code, stranger, ticks, ctl = _with_stranger(launch, rclpy_context, tmp_path, "realtime", 0.9, 2.0)
+    assert code == 0, proc.output()[-3000:]
+    assert len(stranger.sent) == 1, "the stranger never saw the controller's reader matched"
+    _, stats = read_plant_log(str(ticks))
+    sys.stderr.write(f"\nrealtime, joint_states 0.9 s ahead at t = 0.3 s: controller stamp_ahead "
+                     f"{ctl['joint_states_rejected_stamp_ahead']}, ignored {ctl['ignored_old_stamps']}, "
+                     f"answered {ctl['answered']} of {stats['ticks']} plant ticks\n")
+    assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
+    assert int(ctl["ignored_old_stamps"]) == 0          # no plant tick was older than an adopted stamp
