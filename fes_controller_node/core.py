@@ -68,10 +68,13 @@ class ControllerCore:
         return [cmd for cmd in out if cmd is not None]
 
     def status(self, steady_ns: int) -> tuple[int, str, dict[str, object]]:
-        """/diagnostics (level, message, values): the input guards' and the answer counts."""
-        return combined_status([self.joints_in.status(steady_ns),
-                                self.load_in.status(steady_ns, required=self.needs_load)],
-                               f"strategy {self.strategy.name}, {self.answered} ticks answered")
+        """/diagnostics (level, message, values): the input guards' and the answer counts, and the
+        last answered stamp [ns] (``last_answered_stamp_ns``, ``-`` before the first)."""
+        level, message, values = combined_status([self.joints_in.status(steady_ns),
+                                                  self.load_in.status(steady_ns, required=self.needs_load)],
+                                                 f"strategy {self.strategy.name}, {self.answered} ticks answered")
+        values["last_answered_stamp_ns"] = "-" if self._cache is None else self._cache[0]
+        return level, message, values
 
     def on_joints(self, sample: Any) -> StimulationCommand | None:
         """sample: fes_msgs_py.convert.JointSample."""

@@ -6,6 +6,7 @@
                [--discovery {localhost,subnet}] [--static-peer HOST ...]
                [--record PATH.mcap [--record-compression none|lz4|zstd]]
                [--tick-log PATH.npz] [--log-dir DIR [--clean-log-dir]] [--hang-timeout S]
+               [--stall-timeout S]
                [--foxglove [PORT]] [--rt {auto,off,required}] [--cpu-affinity CPUS]
                [--keep-awake {off,dma-latency,idle-spinners}]
 
@@ -38,7 +39,10 @@ plant, controller and driver (``auth_key_file``); the driver's ``estop_state_fil
 ``<run dir>/stimulator_driver.estop``.
 
 Supervision: a node that exits, is killed or hangs (no ``/diagnostics`` for ``--hang-timeout``
-wall seconds, default 3) is named with how (exit code, signal) and the graph stopped.  The run
+wall seconds, default 3) is named with how (exit code, signal) and the graph stopped.  In
+lockstep a running plant without a new tick for ``--stall-timeout`` wall seconds (default 5) is a
+stall: the input the plant waits for and the node that did not answer it are named
+(``fes_launch.stall``), the graph stopped, exit 1.  The run
 is finished only when the plant says so (its ``/diagnostics`` state, or exit code 0 with an exit
 record saying finished): a plant that crashed, was killed or stopped from outside is a fault.
 
@@ -59,7 +63,8 @@ Parameters: ``--params-file`` goes to every node (``/**:`` or per node name: ``p
 
 Exit codes: 0 done (whatever the patient did: a run in which the patient did not stand up is a
 result, printed in the summary as "did NOT stand up", not a fault of the graph); 1 a fault (a
-node died, was killed, hung or stopped before the plant finished, the graph did not come up;
+node died, was killed, hung or stopped before the plant finished, a lockstep graph stalled, the
+graph did not come up;
 named on stderr) or another error; 2 bad options or configuration (nothing started); 3 with
 ``--expect-standing``: the run ended and the patient did not stand up; 130/143 interrupted by
 SIGINT/SIGTERM (the graph is still stopped cleanly, a partial summary printed).
@@ -95,6 +100,7 @@ from fes_launch.executables import package_of, program_argv, ros_executable
 from fes_launch.keep_awake import KEEP_AWAKE, KeepAwake
 from fes_launch.processes import DomainLease, ManagedProcess, ProcessGroup, ros_env
 from fes_launch.rundir import prepare_log_dir
+from fes_launch.stall import STALL_TIMEOUT_S, StallWatch, stalled_input
 from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected, recording_gaps,
                                  recording_summary)
 
@@ -236,6 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--hang-timeout", type=positive_float, default=HANG_TIMEOUT_S, metavar="S",
                     help=f"a node that was up and sends no /diagnostics for S wall seconds is hung: the graph "
                          f"is stopped, exit 1 (default {HANG_TIMEOUT_S:g})")
+    ap.add_argument("--stall-timeout", type=positive_float, default=STALL_TIMEOUT_S, metavar="S",
+                    help=f"lockstep: a running plant without a new tick for S wall seconds is a stalled graph: "
+                         f"the input it waits for and the node that did not answer are named, the graph is "
+                         f"stopped, exit 1 (default {STALL_TIMEOUT_S:g}: ten unanswered republishes)")
     ap.add_argument("--foxglove", type=port_number, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
                     help=f"also start fes-foxglove: every graph topic live in Foxglove on ws://127.0.0.1:PORT "
                          f"(default {FOXGLOVE_PORT}; layout docs/foxglove/fes_layout.json)")
@@ -307,6 +317,9 @@ class Launch:
         if args.hang_timeout < 2 * DIAGNOSTICS_PERIOD_S:
             raise LaunchError(f"--hang-timeout must be at least {2 * DIAGNOSTICS_PERIOD_S:g} s (two /diagnostics "
                               f"periods), got {args.hang_timeout:g}", 2)
+        if args.stall_timeout < 2 * DIAGNOSTICS_PERIOD_S:
+            raise LaunchError(f"--stall-timeout must be at least {2 * DIAGNOSTICS_PERIOD_S:g} s (two of the plant's "
+                              f"/diagnostics periods), got {args.stall_timeout:g}", 2)
         if args.domain_id is not None and not 0 <= args.domain_id <= 232:
             raise LaunchError(f"--domain-id must be in 0..232, got {args.domain_id}", 2)
         if args.foxglove:
@@ -355,6 +368,7 @@ class Launch:
         self.diag_msg: dict[str, str] = {}
         self.diag_at: dict[str, float] = {}      # ROS node name -> when its last /diagnostics came [s, monotonic]
         self.failed = False
+        self.stall = StallWatch(args.stall_timeout)
         self._after_diag: Callable[[], None] | None = None     # the supervision pass, once it runs
         self.t_start = time.monotonic()
         self.keep_awake = KeepAwake(args.keep_awake, self.cpus)
@@ -663,6 +677,18 @@ class Launch:
             raise LaunchError(f"{key} (pid {p.pid}) hung: no /diagnostics for {now - t:.1f} s "
                               f"(--hang-timeout {self.args.hang_timeout:g} s); killed")
 
+    def _check_stall(self, now: float, running: set[str]) -> None:
+        """Lockstep: LaunchError naming the input the plant waits for when no tick came for
+        --stall-timeout seconds (``fes_launch.stall``)."""
+        plant = self.diag.get("plant")
+        if not self.lockstep or plant is None:
+            return
+        silent = self.stall.stalled_s(plant, now)
+        if silent is not None:
+            self.failed = True
+            raise LaunchError(f"lockstep stalled: no tick for {silent:.1f} s (--stall-timeout "
+                              f"{self.args.stall_timeout:g} s): {stalled_input(plant, self.diag, running)}")
+
     def _supervise(self, ctx, node, stop: StopSignals) -> int:
         """Spin fes-launch's node until the run is finished (0), a signal came (1) or a fault
         (LaunchError, raised by a pass).  A pass runs after every /diagnostics message and every
@@ -706,6 +732,7 @@ class Launch:
         now = time.monotonic()
         if now - st["last_pass"] > LAUNCHER_STALL_S:      # we were not scheduled: not the nodes' silence
             self.diag_at = dict.fromkeys(self.diag_at, now)
+            self.stall.restart(now)
         st["last_pass"] = now
         self._check_hangs(now)
         if st["gate"] is None and recording_connected(self.run_dir, self.diag, expected):
@@ -730,6 +757,7 @@ class Launch:
             gaps = recording_gaps(self.run_dir, self.diag, expected)
             raise LaunchError(f"recording not connected within {a.graph_timeout:g} s of graph up (nothing was "
                               f"run): {'; '.join(gaps[:4])}{'; ...' if len(gaps) > 4 else ''}")
+        self._check_stall(now, expected)       # from graph up: tick 0 waits for the graph's matching before
         if "plant" in self.nodes:
             plant = self.diag.get("plant", {})
             if plant.get("state") == "finished":

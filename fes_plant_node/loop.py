@@ -312,6 +312,15 @@ class PlantLoop:
                          applied.frequency_hz, miss_l, miss_a, latency, applied.stamp_ns - self.stamp_epoch_ns))
 
     # ------------------------------------------------------------------------- reporting
+    def waiting_for(self) -> list[str]:
+        """The inputs of the current tick not there yet (``handle_wrench``, ``stimulation/applied``):
+        what a lockstep plant waits for (empty once finished or before tick 0 is published)."""
+        t = self.stamp_ns
+        if self.finished or t not in self._published:
+            return []
+        return [name for name, got in (("handle_wrench", self._load), ("stimulation/applied", self._applied))
+                if t not in got]
+
     def stats(self) -> dict:
         lat = self.latency
         wall = None
@@ -336,7 +345,8 @@ class PlantLoop:
                 "last_input_rejection": self.last_input_rejection,
                 "device_timeouts": self.device_timeouts, "device_timeout_ticks": self.device_timeout_ticks,
                 "device_stopped": self._device_stopped, "started_monotonic_ns": self.started_wall_ns,
-                "stamp_epoch_ns": self.stamp_epoch_ns}
+                "stamp_epoch_ns": self.stamp_epoch_ns, "stamp_ns": self.stamp_ns,
+                "waiting_for": ", ".join(self.waiting_for()) or "-"}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         """The per-tick log read back whole (tests, short runs)."""

@@ -9,14 +9,22 @@ a stranger's stamps or floods do.
 from __future__ import annotations
 
 import json
+import os
+import re
+import signal
 import sys
 import threading
+import time
 
 import numpy as np
+import pytest
 
 from fes_controller_node.core import ControllerCore
 from fes_controller_node.strategy import Stimulation
 from fes_msgs_py import convert as c
+from fes_launch.launch import launched_children
+from fes_launch.processes import pid_alive
+from fes_launch.stall import StallWatch, stalled_input
 from fes_msgs_py.inputs import MAX_HELD, InputPolicy
 from fes_plant_node.tick_log import read_plant_log
 
@@ -240,3 +248,83 @@ def test_realtime_one_joint_states_0p9_s_ahead_is_refused_and_no_tick_goes_unans
                      f"answered {ctl['answered']} of {stats['ticks']} plant ticks\n")
     assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
     assert int(ctl["ignored_old_stamps"]) == 0          # no plant tick was older than an adopted stamp
+
+
+# ------------------------------------------------------------------ the stall watchdog (item 7)
+def test_stall_watch_counts_only_a_running_plant_without_new_ticks():
+    watch = StallWatch(2.0)
+    assert watch.stalled_s({"state": "waiting for the graph", "ticks": 0}, 0.0) is None
+    assert watch.stalled_s({"state": "waiting for the graph", "ticks": 0}, 10.0) is None   # not started
+    assert watch.stalled_s({"state": "running", "ticks": 0}, 10.0) is None
+    assert watch.stalled_s({"state": "running", "ticks": 0}, 12.0) is None                  # exactly 2 s
+    assert watch.stalled_s({"state": "running", "ticks": 0}, 12.5) == 2.5
+    assert watch.stalled_s({"state": "running", "ticks": 7}, 13.0) is None                  # a tick came
+    watch.restart(20.0)                                # fes-launch was not scheduled from 13 to 20 s
+    assert watch.stalled_s({"state": "running", "ticks": 7}, 21.0) is None
+    assert watch.stalled_s({"state": "running", "ticks": 7}, 22.5) == 2.5
+
+
+def test_stalled_input_names_the_node_that_did_not_answer():
+    graph = {"plant", "arm_model", "controller", "stimulator_driver"}
+    plant = {"ticks": 30, "stamp_ns": 600_000_000, "waiting_for": "handle_wrench, stimulation/applied"}
+    diag = {"arm_model": {"last_stamp_ns": 580_000_000}, "controller": {"last_answered_stamp_ns": 580_000_000}}
+    text = stalled_input(plant, diag, graph)
+    assert text == ("the plant waits at tick 30 (t = 0.600 s) for handle_wrench from arm_model (its last answer: "
+                    "0.580 s); stimulation/command from controller (its last answer: 0.580 s)")
+    plant["waiting_for"] = "stimulation/applied"
+    diag["controller"]["last_answered_stamp_ns"] = 600_000_000
+    assert stalled_input(plant, diag, graph).endswith("for stimulation/applied from stimulator_driver (the "
+                                                      "controller answered the tick)")
+    diag["controller"]["last_answered_stamp_ns"] = 1_500_000_000
+    assert "it answered 1.500 s, ahead of the plant's tick" in stalled_input(plant, diag, graph)
+    assert "no controller in the graph" in stalled_input(plant, {}, graph - {"controller"})
+
+
+def _stalled_run(launch, tmp_path, *args: str):
+    proc = launch("--mode", "lockstep", "--rate-hz", str(RATE_HZ), "--strategy", "pdmr", "--duration", "30",
+                  "--log-dir", str(tmp_path / "run"), *args)
+    return proc
+
+
+def _wait_line(proc, needle: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while needle not in proc.output():
+        assert proc.running() or needle in proc.output(), proc.output()[-3000:]
+        assert time.monotonic() < deadline, f"no {needle!r}:\n{proc.output()[-3000:]}"
+        time.sleep(0.05)
+
+
+def test_a_lockstep_graph_without_a_controller_stalls_and_is_named(launch, tmp_path):
+    """Nothing answers the plant's stimulation/applied: the stall is named after --stall-timeout,
+    exit 1 (it used to run until killed)."""
+    proc = _stalled_run(launch, tmp_path, "--without", "controller", "--stall-timeout", "1.5")
+    code = proc.wait(90)
+    out = proc.output()
+    m = re.search(r"lockstep stalled: no tick for ([\d.]+) s \(--stall-timeout 1.5 s\): the plant waits at tick 0 "
+                  r"\(t = 0.000 s\) for stimulation/applied: no controller in the graph", out)
+    assert code == 1 and m, out[-3000:]
+    assert float(m.group(1)) >= 1.5
+    sys.stderr.write(f"\nlockstep without a controller: {m.group(0)}; exit {code}\n")
+
+
+def test_a_stopped_arm_model_is_named_as_the_stalled_input(launch, tmp_path):
+    """The arm model SIGSTOPped mid-run (its hang would be seen only after --hang-timeout 30 s): the
+    stall names handle_wrench and the arm model after --stall-timeout 3 s, exit 1."""
+    proc = _stalled_run(launch, tmp_path, "--stall-timeout", "3", "--hang-timeout", "30")
+    _wait_line(proc, "graph up", 90.0)
+    pid = launched_children(proc.output())["arm"]
+    _wait_line(proc, "running: t = ", 60.0)            # the plant ticks (its 1 s progress line)
+    os.killpg(pid, signal.SIGSTOP)
+    try:
+        code = proc.wait(60)
+    finally:
+        if pid_alive(pid):
+            os.killpg(pid, signal.SIGCONT)
+    out = proc.output()
+    m = re.search(r"lockstep stalled: no tick for ([\d.]+) s \(--stall-timeout 3 s\): the plant waits at tick "
+                  r"(\d+) \(t = ([\d.]+) s\) for handle_wrench from arm_model \(its last answer: (none yet|[\d.]+ s)\)"
+                  r"$", out, re.MULTILINE)
+    assert code == 1 and m, out[-3000:]
+    tick, t_s, last = int(m.group(2)), float(m.group(3)), m.group(4)     # last: its last /diagnostics' figure
+    assert t_s == pytest.approx(tick / RATE_HZ) and (last == "none yet" or float(last[:-2]) < t_s)
+    sys.stderr.write(f"\narm model SIGSTOP in lockstep: {m.group(0)}; exit {code}\n")
