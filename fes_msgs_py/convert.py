@@ -10,6 +10,7 @@ nanoseconds everywhere (``stamp_ns``); :func:`seconds_to_ns` is the one float ->
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
@@ -403,6 +404,30 @@ def auth_tag(msg) -> str:
     """The authentication tag a stimulation JointState carries (``header.frame_id``)."""
     tag = msg.header.frame_id
     return tag if isinstance(tag, str) else ""
+
+
+#: The CDR little-endian encapsulation header Fast DDS writes before a serialized message.
+_CDR_LE = b"\x00\x01"
+
+
+def raw_header(raw: bytes) -> tuple[int, bool] | None:
+    """(stamp [ns], whether ``header.frame_id`` is empty) of a serialized message that starts with a
+    ``std_msgs/Header`` (JointState, WrenchStamped), read from its CDR bytes without deserializing
+    it (a flood's messages are sorted out for a few microseconds each: ``docs/SAFETY.md``, "Floods").
+    None when the bytes are not little-endian CDR with a well-formed stamp (then deserialize it and
+    let the decoder say why)."""
+    if len(raw) < 17 or raw[:2] != _CDR_LE:
+        return None
+    sec, nanosec, frame_len = struct.unpack_from("<iII", raw, 4)
+    if sec < 0 or nanosec >= 1_000_000_000 or frame_len < 1 or 16 + frame_len > len(raw):
+        return None
+    return sec * 1_000_000_000 + nanosec, frame_len == 1
+
+
+def from_raw(raw: bytes, msg_type: Any) -> Any:
+    """The message of a raw subscription (``create_subscription(..., raw=True)``)."""
+    from rclpy.serialization import deserialize_message
+    return deserialize_message(raw, msg_type)
 
 
 def control_msg(text: str) -> String:

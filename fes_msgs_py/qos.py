@@ -65,6 +65,19 @@ SENSOR_DRIVER_QOS: QoSProfile = qos_profile_sensor_data
 SENSOR_TOPICS: tuple[str, ...] = (t.JOINT_STATES, t.SHOULDER_STATE, t.HANDLE_WRENCH)
 
 
+#: History depth of the inputs a stranger can flood (the plant's handle_wrench and
+#: stimulation/applied, the driver's stimulation/command): the reader keeps this many samples, so
+#: a genuine one is not pushed out by the flood while the node is not scheduled (at the ~20,000
+#: messages/s one Python publisher sends here, 1000 samples are 50 ms); a few hundred kB per reader.
+#: Depth is the reader's own choice (not part of QoS matching).  docs/SAFETY.md, "Floods".
+FLOOD_DEPTH = 1000
+
+
+def flood_qos(topic: str, sim_time: bool = True) -> QoSProfile:
+    """The subscription QoS of a floodable input: :func:`subscription_qos` at :data:`FLOOD_DEPTH`."""
+    return subscription_qos(topic, sim_time, FLOOD_DEPTH)
+
+
 def subscription_qos(topic: str, sim_time: bool, depth: int | None = None) -> QoSProfile:
     """QoS a subscriber of a graph topic requests: a sensor topic (``SENSOR_TOPICS``, relative or
     namespaced) BEST_EFFORT unless sim_time (lockstep: RELIABLE), every other topic ``qos_for``;

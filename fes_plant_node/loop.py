@@ -235,11 +235,30 @@ class PlantLoop:
         self.device_timeout_ticks += 1
         return zero_command(applied.stamp_ns)
 
-    def _accept(self, stamp_ns: int) -> bool:
+    def answers_tick(self, stamp_ns: int) -> bool:
         """Does an input stamped stamp_ns answer the current tick (after its publish)?"""
-        if not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published:
+        return not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published
+
+    def _accept(self, stamp_ns: int) -> bool:
+        if self.answers_tick(stamp_ns):
             return True
         self.stale += 1      # lockstep: ignored; realtime: too late for its tick (or unknown)
+        return False
+
+    def sorted_out(self, stamp_ns: int, unsigned_applied: bool = False) -> bool:
+        """A flood's message sorted out from its header alone (``convert.raw_header``), before it is
+        deserialized or its tag computed: True (counted) for a ``stimulation/applied`` without a
+        tag (unsigned, as :meth:`on_applied` would reject it) and, in lockstep once tick 0 is
+        published, for any input not stamped with the current tick (stale, as :meth:`_accept`
+        would count it, not decoded: a malformed one is then counted stale, not rejected; realtime
+        holds the newest applied whatever its stamp)."""
+        if unsigned_applied:
+            self.applied_rejected += 1
+            self.applied_last_rejection = "unsigned: no authentication tag"
+            return True
+        if self.mode == "lockstep" and self._published_any and not self.answers_tick(stamp_ns):
+            self.stale += 1
+            return True
         return False
 
     def ready(self) -> bool:

@@ -47,7 +47,7 @@ from fes_msgs_py import topics as T
 from fes_msgs_py.figure import stick_figure
 from fes_msgs_py.timebase import starts_period
 from fes_graph.counting import PublishCounts
-from fes_msgs_py.qos import qos_for, subscription_qos
+from fes_msgs_py.qos import flood_qos, qos_for
 from fes_msgs_py.channels import MUSCLE_GROUPS
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_graph.diagnostics import DiagnosticsReporter, fmt_ms
@@ -138,11 +138,11 @@ class PlantNode(Node):
         self._pubs = {topic: self.publish_counts.counted(self, self.create_publisher(T.msg_type(topic), topic, qos_for(topic))) for topic in (
             T.CLOCK, *self._state_topics, T.GROUND_REACTION, T.SEAT_REACTION, T.MUSCLES,
             T.STICK_FIGURE, *self._imu_topics)}
-        self._plant_subs = [
+        self._plant_subs = [     # raw: a flood is sorted out from the header (PlantLoop.sorted_out)
             self.create_subscription(convert.WrenchStamped, T.HANDLE_WRENCH, self._on_wrench,
-                                     subscription_qos(T.HANDLE_WRENCH, self.loop.mode == "lockstep")),
+                                     flood_qos(T.HANDLE_WRENCH, self.loop.mode == "lockstep"), raw=True),
             self.create_subscription(convert.JointState, T.STIM_APPLIED, self._on_applied,
-                                     qos_for(T.STIM_APPLIED)),
+                                     flood_qos(T.STIM_APPLIED), raw=True),
         ]
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._plant_poll = self.create_timer(0.02, self._on_poll, clock=steady)
@@ -204,13 +204,20 @@ class PlantNode(Node):
         self._advance_and_publish(self.loop.realtime_due(_mono_ns()))
 
     # ------------------------------------------------------------------------- callbacks
-    def _on_wrench(self, msg) -> None:
-        got = convert.decoded(convert.shoulder_load_from_msg, msg)
+    def _on_wrench(self, raw: bytes) -> None:
+        head = convert.raw_header(raw)
+        if head is not None and self.loop.sorted_out(head[0]):
+            return
+        got = convert.decoded(convert.shoulder_load_from_msg, convert.from_raw(raw, convert.WrenchStamped))
         if isinstance(got, ValueError):  # a bad packet is counted, never fatal
             return self.loop.reject_input(T.HANDLE_WRENCH, one_line(got))
         self._after_input(self.loop.on_load(*got, _mono_ns()))
 
-    def _on_applied(self, msg) -> None:
+    def _on_applied(self, raw: bytes) -> None:
+        head = convert.raw_header(raw)
+        if head is not None and self.loop.sorted_out(*head):
+            return
+        msg = convert.from_raw(raw, convert.JointState)
         self._after_input(self.loop.on_applied(convert.stim_command_from_msg(msg, check=False), _mono_ns(),
                                                convert.auth_tag(msg), self._signing_clock_ns()))
 

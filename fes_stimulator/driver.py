@@ -105,6 +105,12 @@ class StimulatorDriver:
         self._deliver(self.last_result.output)
         return self.last_result
 
+    def on_unsigned_command(self, now_ns: int) -> None:
+        """A command without a tag, sorted out from its header before it was deserialized (a
+        flood): counted as ``on_command`` would count it (``auth_rejected[unsigned]``), no output."""
+        if self.active and self.authority is not None:
+            self.authority.commands.problem("", 0, (), (), now_ns)
+
     def on_tick(self, now_ns: int) -> StimulationCommand | None:
         """Watchdog tick: applies and returns the zero output if the watchdog trips now."""
         if not self.active:

@@ -29,7 +29,7 @@ from rclpy.lifecycle import State, TransitionCallbackReturn
 
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
-from fes_msgs_py.qos import qos_for
+from fes_msgs_py.qos import flood_qos, qos_for
 from fes_graph.counting import PublishCounts
 
 from fes_graph.main import run_node
@@ -158,7 +158,8 @@ class StimulatorDriverNode(LifecycleNode):
         self._applied_pub = self.publish_counts.counted(self, self.create_lifecycle_publisher(
             convert.JointState, T.STIM_APPLIED, qos_for(T.STIM_APPLIED)))
         self._drv_subs = [
-            self.create_subscription(convert.JointState, T.STIM_COMMAND, self._on_command, qos_for(T.STIM_COMMAND)),
+            self.create_subscription(convert.JointState, T.STIM_COMMAND, self._on_command, flood_qos(T.STIM_COMMAND),
+                                     raw=True),      # an unsigned flood sorted out from the header
             self.create_subscription(convert.Bool, T.ESTOP, self._on_estop, qos_for(T.ESTOP)),
         ]
         # the watchdog's checks (and a ramp's steps): restarted by every accepted command, so the
@@ -204,7 +205,11 @@ class StimulatorDriverNode(LifecycleNode):
     close = stop_output        # what run_node calls on the way out
 
     # -- callbacks (one line each) ----------------------------------------------------------
-    def _on_command(self, msg) -> None:
+    def _on_command(self, raw: bytes) -> None:
+        head = convert.raw_header(raw)
+        if head is not None and head[1]:
+            return self.driver.on_unsigned_command(self._now_ns())
+        msg = convert.from_raw(raw, convert.JointState)
         fed = self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns(), convert.auth_tag(msg))
         if fed is not None and fed.accepted:
             self._watchdog_timer.reset()

@@ -328,3 +328,89 @@ def test_a_stopped_arm_model_is_named_as_the_stalled_input(launch, tmp_path):
     tick, t_s, last = int(m.group(2)), float(m.group(3)), m.group(4)     # last: its last /diagnostics' figure
     assert t_s == pytest.approx(tick / RATE_HZ) and (last == "none yet" or float(last[:-2]) < t_s)
     sys.stderr.write(f"\narm model SIGSTOP in lockstep: {m.group(0)}; exit {code}\n")
+
+
+# ------------------------------------------------------------------ floods (item 8)
+def test_raw_header_reads_stamp_and_tag_without_deserializing():
+    from rclpy.serialization import serialize_message
+
+    from fes_msgs_py.shoulder import ShoulderLoad
+    from fes_msgs_py.stimulation import StimulationCommand
+
+    cmd = StimulationCommand.from_arrays([500.0] * 5, [50.0] * 5, [130.0] * 5, 1_234_567_890_123)
+    assert c.raw_header(serialize_message(c.stim_command_msg(cmd, ""))) == (1_234_567_890_123, True)
+    signed = serialize_message(c.stim_command_msg(cmd, "fes-auth1 seq=1 sent=2 mac=ab"))
+    assert c.raw_header(signed) == (1_234_567_890_123, False)
+    assert c.from_raw(signed, c.JointState).header.frame_id == "fes-auth1 seq=1 sent=2 mac=ab"
+    assert c.raw_header(serialize_message(c.shoulder_load_msg(ShoulderLoad(1.0, 2.0, 3.0), 20 * MS))) == (20 * MS, False)
+    bad = c.JointState()
+    bad.header.stamp.nanosec = 1_000_000_000                         # malformed: left to the decoder
+    assert c.raw_header(serialize_message(bad)) is None
+    assert c.raw_header(b"\x00\x00" + signed[2:]) is None             # not little-endian CDR
+    assert c.raw_header(signed[:12]) is None
+
+
+def test_plant_sorts_out_a_flood_from_the_header_as_the_full_path_would_count_it():
+    from fes_plant_node.loop import PlantLoop
+
+    loop = PlantLoop("lockstep", 50.0, 1.0)
+    assert not loop.sorted_out(0)                       # nothing published yet: decoded, as before
+    loop.published(0)
+    assert loop.sorted_out(20 * MS) and loop.stale == 1              # not the current tick
+    assert not loop.sorted_out(0)                                    # the current tick: decoded
+    assert loop.sorted_out(0, unsigned_applied=True) and loop.applied_rejected == 1
+    assert loop.applied_last_rejection.startswith("unsigned")
+    rt = PlantLoop("realtime", 50.0, 1.0)
+    rt.published(0)
+    assert not rt.sorted_out(20 * MS) and rt.stale == 0              # realtime holds any applied
+
+
+def test_driver_counts_an_unsigned_command_sorted_out_from_its_header(tmp_path):
+    from fes_stimulator.node import PARAMETERS, build_driver
+    from fes_msgs_py.auth import new_key_file
+
+    values = {p.name: p.default for p in PARAMETERS}
+    values.update(auth_key_file=str(new_key_file(tmp_path / "k")), estop_state_file=str(tmp_path / "e.estop"))
+    driver = build_driver(values, lambda cmd: None)
+    driver.activate(0)
+    driver.on_unsigned_command(1_000)
+    values = driver.health(1_000).values
+    assert values["auth_rejected"] == "1" and values["auth_rejected[unsigned]"] == "1"
+
+
+def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_timeout(launch, ros_domain, tmp_path):
+    """A stranger process floods stimulation/command, stimulation/applied and handle_wrench (unsigned
+    maximum commands, a 2 kN load, stamped at the plant's ticks) for the whole of a lockstep PDMR run
+    under fes-launch's default --hang-timeout: exit 0 (no node's /diagnostics fell 3 s behind), the
+    driver's watchdog never fired, the flood reached both nodes, and the run is bit-identical to the
+    in-process run."""
+    from fes_controller_node.strategies import make_strategy
+    from fes_launch.flood import FLOOD_TOPICS
+    from fes_launch.processes import python_module_argv
+    from fes_sim.runner import RunConfig, run
+
+    duration = 2.0
+    flood = ros_domain.start(python_module_argv("fes_launch.flood", "publish", "--domain-id", str(ros_domain.domain_id),
+                                                "--seconds", "300"), name="flood")
+    ticks = tmp_path / "ticks.npz"
+    proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration),
+                  "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")
+    code = proc.wait(180)
+    flood.send_signal(signal.SIGINT)
+    flood.wait(30)
+    assert code == 0, proc.output()[-3000:]
+    sent = json.loads([ln for ln in flood.output().splitlines() if ln.startswith("{")][-1])["sent"]
+    cols, stats = read_plant_log(str(ticks))
+    trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
+    worst = float(np.max(np.abs(cols["applied_pw_us"] - np.array(trace.applied_pw_us))))
+    drv = json.loads((tmp_path / "run" / "fes-stimulator-driver.exit.json").read_text())
+    plant = json.loads((tmp_path / "run" / "fes-plant-node.exit.json").read_text())
+    diag = {k: r["published"].get("/diagnostics", 0) for k, r in (("driver", drv), ("plant", plant))}
+    sys.stderr.write(f"\nflood of {sum(sent.values())} messages on {', '.join(FLOOD_TOPICS)}: lockstep {stats['ticks']} "
+                     f"ticks in {stats['wall_s']:.2f} s wall, republished {stats['republished']}; driver rejected "
+                     f"{drv['final']['auth_rejected']}, watchdog trips {drv['final']['watchdog_trips']}; plant rejected "
+                     f"applied {stats['applied_rejected']}, stale {stats['stale_inputs']}; /diagnostics published "
+                     f"{diag}; largest difference {worst} us\n")
+    assert int(drv["final"]["auth_rejected[unsigned]"]) > 0 and stats["applied_rejected"] > 0
+    assert int(drv["final"]["watchdog_trips"]) == 0
+    assert stats["finished"] and worst == 0.0

@@ -208,16 +208,15 @@ def test_rogue_publisher_changes_nothing_the_plant_receives(launch, ros_domain, 
     thread.start()
     ticks = tmp_path / "ticks.npz"
     try:
-        # --hang-timeout 15: the flood starts before the driver is up; on EventsExecutor (FIFO events)
-        # a slow VM's driver can then fall > 3 s behind on its /diagnostics timer, and fes-launch
-        # stops the graph as hung (fails closed; seen 1 run in 4, docs/SAFETY.md). What is asserted
-        # here is that nothing of the stranger's reaches the plant. --rt off: under --rt auto the
-        # SCHED_FIFO graph starves this normal-priority stranger for the 0.2 s the run lasts, so its
-        # packets did not reach the plant at all (measured: 0 rejected) and the plant's check went
-        # untested; on the default scheduler the flood competes with the graph, as before.
+        # The default --hang-timeout (3 s): the flood starts before the driver is up, and the driver's
+        # and the plant's floodable inputs are sorted out from their headers into a deep history
+        # (docs/SAFETY.md, "Floods"), so their /diagnostics timers keep their period (it needed
+        # --hang-timeout 15 before: a slow VM's driver fell > 3 s behind, 1 run in 4). --rt off:
+        # under --rt auto the SCHED_FIFO graph starves this normal-priority stranger for the 0.2 s
+        # the run lasts, so its packets did not reach the plant at all (measured: 0 rejected) and the
+        # plant's check went untested; on the default scheduler the flood competes with the graph.
         proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration",
-                      str(duration), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"),
-                      "--hang-timeout", "15", "--rt", "off")
+                      str(duration), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")
         code = proc.wait(90)
     finally:
         rogue.stop.set()
