@@ -9,8 +9,9 @@ stamp gets the same answer.
 
 Bad input is rejected, never answered (``docs/SAFETY.md``): a shoulder_state that does
 not decode (NaN/inf, position/speed/rate out of range, not a planar unit quaternion, sec < 0 or
-nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` from the node clock is counted
-per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no
+nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` behind the node clock or
+``max_stamp_ahead_s`` ahead of it (in lockstep one less ahead is held until ``/clock`` reaches it)
+is counted per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no
 handle_wrench is published for it.  The node clock is sim time in lockstep (use_sim_time true:
 stamps compared directly) and the wall clock in realtime, where the stamps (ROS time) are
 compared against wall clock - offset, the offset learned from the first accepted stamp and
@@ -23,7 +24,7 @@ Run alone::
     fes-arm-model-node --ros-args -p velocity_input:=plain -p force_y_limit_n:=300.0
 
 Parameters: every field of ``ArmParams`` (limits and normalisers, > 0) and ``velocity_input``;
-``max_stamp_skew_s`` (1.0 s) and ``sensor_timeout_s`` (0.5 s).
+``max_stamp_skew_s`` (1.0 s), ``max_stamp_ahead_s`` (0.05 s) and ``sensor_timeout_s`` (0.5 s).
 """
 from __future__ import annotations
 

@@ -8,6 +8,8 @@
                     [--compare-rt [--repeat K]] [--keep-awake off|dma-latency|idle-spinners]
     fes-bench ring [--processes 4] [--laps 2000] [--clock] [--executor events|single_threaded]
                    [--rt auto|off|required]
+    fes-bench flood [--mode lockstep] [--rate-hz 50] [--duration 2] [--strategy pdmr] [--rt off|auto]
+                    [--repeat K]
     fes-bench soak [--lockstep-s 3600] [--realtime-s 600] [--rate-hz 100] [--strategy pdmr]
                    [--sample-s 1] [--target-mb 20]
 
@@ -47,6 +49,13 @@ on `use_sim_time`, member 0 publishing `/clock` every lap, as the plant does).  
 second, lap times [ms] (mean, p50, p99, p99.9, max), mean hop [µs] and member 0's CPU per lap
 [µs] (all its threads).  A realtime PDMR tick's deadline path is a lap of 3 (plant ->
 controller -> stimulator driver -> plant; the arm model answers beside it), without /clock.
+
+`flood`: ``python -m fes_launch.flood compare`` (``--repeat`` times): a ``fes-launch`` run quiet,
+then the same run beside a stranger process flooding ``stimulation/command``,
+``stimulation/applied`` and ``handle_wrench`` as fast as it can, back to back on one leased
+domain; one JSON line per pair: both wall seconds and ``flooded_over_quiet``, the flood's rate,
+the flooded run's republished ticks, the driver's and the plant's ``/diagnostics`` per second and
+the driver's watchdog trips, the load average before and after (docs/SAFETY.md, "Floods").
 
 `soak`: memory over a long run (fes_sim/soak.py): a lockstep `fes-launch` run of
 `--lockstep-s` simulated seconds, then a realtime one of `--realtime-s` wall seconds (0 leaves
@@ -271,6 +280,18 @@ def bench_ring(processes: int, laps: int, executor: str | None, clock: bool = Fa
     return subprocess.run(argv).returncode
 
 
+def bench_flood(mode: str, rate_hz: float, strategy: str, duration_s: float, rt: str, repeat: int) -> int:
+    """`python -m fes_launch.flood compare` `repeat` times (each: a quiet run, then a flooded one, back
+    to back, on one leased domain); its JSON lines on stdout; the first non-zero exit code or 0."""
+    argv = [sys.executable, "-m", "fes_launch.flood", "compare", "--mode", mode, "--rate-hz", repr(rate_hz),
+            "--strategy", strategy, "--duration", repr(duration_s), "--rt", rt]
+    for _ in range(repeat):
+        code = subprocess.run(argv).returncode
+        if code:
+            return code
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="fes-bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -316,6 +337,14 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--rt", choices=RT_CHOICES, default="off",
                    help="the members' real-time scheduling, as fes-launch --rt (default off: the floors as "
                         "first measured)")
+    f = sub.add_parser("flood", help="a lockstep run quiet, then under a stranger's flood: wall seconds, ratio")
+    f.add_argument("--mode", choices=GRAPH_MODES, default="lockstep", help="(default lockstep)")
+    f.add_argument("--rate-hz", type=positive_float, default=50.0, help="control tick rate (default 50)")
+    f.add_argument("--strategy", choices=strategy_names(), default="pdmr", help="(default pdmr)")
+    f.add_argument("--duration", type=positive_float, default=2.0, help="simulated seconds (default 2)")
+    f.add_argument("--rt", choices=("off", "auto"), default="off",
+                   help="fes-launch --rt (default off: under auto the FIFO graph starves the normal-priority flood)")
+    f.add_argument("--repeat", type=positive_int, default=1, metavar="K", help="pairs of runs (default 1)")
     k = sub.add_parser("soak", help="each node's RSS growth over a long lockstep and a long realtime run",
                        description="A lockstep fes-launch run, then a realtime one; each node's RSS when the graph "
                        "is up, at its end, the growth (and over the run's second half). Prints one JSON line, then "
@@ -342,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
         print(soak_table(result))
         return 0 if result["within_target"] else 1
+    if args.which == "flood":
+        return bench_flood(args.mode, args.rate_hz, args.strategy, args.duration, args.rt, args.repeat)
     if args.which == "ring":
         return bench_ring(args.processes, args.laps, args.executor, args.clock, args.rt)
     if args.which == "study":
