@@ -26,7 +26,7 @@ class ControllerCore:
 
     Inputs from messages come through :meth:`on_joints_input` / :meth:`on_load_input`: a
     decoded value or the ``InputError`` of its decoder.  A malformed or implausible one (also a
-    stamp more than ``policy.max_stamp_skew_s`` from the node clock: ``StampCheck``) is counted
+    stamp more than ``policy.max_stamp_skew_s`` behind the node clock: ``StampCheck``) is counted
     per reason and dropped before it reaches the pairing, the cache or the strategy; a stamp ahead
     of the newest the plant can have sent is refused (``stamp_ahead``), or in lockstep held until
     the sim clock reaches it (:meth:`on_clock`), so a stamp from the future never becomes the last

@@ -414,3 +414,10 @@ def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_tim
     assert int(drv["final"]["auth_rejected[unsigned]"]) > 0 and stats["applied_rejected"] > 0
     assert int(drv["final"]["watchdog_trips"]) == 0
     assert stats["finished"] and worst == 0.0
+
+
+def test_a_stall_timeout_below_two_diagnostics_periods_is_refused(launch):
+    proc = launch("--mode", "lockstep", "--stall-timeout", "0.5")
+    assert proc.wait(60) == 2
+    assert "fes-launch: error: --stall-timeout must be at least 1 s (two of the plant's /diagnostics periods), got 0.5" \
+        in proc.output()
