@@ -421,3 +421,18 @@ def test_a_stall_timeout_below_two_diagnostics_periods_is_refused(launch):
     assert proc.wait(60) == 2
     assert "fes-launch: error: --stall-timeout must be at least 1 s (two of the plant's /diagnostics periods), got 0.5" \
         in proc.output()
+
+
+def test_fes_bench_flood_times_a_quiet_and_a_flooded_run(ros_domain):
+    """The benchmark's pair (timing is printed, never asserted): both runs complete, the flood
+    reached the graph, the flooded run lost no tick to a republish."""
+    from fes_launch.processes import script_argv
+
+    proc = ros_domain.start(script_argv("fes-bench", "fes_sim.bench", "flood", "--duration", "0.5"), name="bench")
+    assert proc.wait(300) == 0, proc.output()[-3000:]
+    r = json.loads([ln for ln in proc.output().splitlines() if ln.startswith("{")][-1])
+    assert r["benchmark"] == "flood" and r["flooded_ticks"] == 25 and r["flooded_over_quiet"] > 0
+    assert all(n > 0 for n in r["flood_sent"].values()) and int(r["driver_auth_rejected"]) > 0
+    assert r["driver_watchdog_trips"] == "0" and set(r["loadavg"]) == {"before", "after"}
+    sys.stderr.write(f"\nfes-bench flood (0.5 s): quiet {r['quiet_wall_s']:.2f} s, flooded {r['flooded_wall_s']:.2f} s, "
+                     f"x{r['flooded_over_quiet']:.2f}, republished {r['flooded_republished']}, load {r['loadavg']}\n")
