@@ -1,9 +1,9 @@
 """``python -m fes_launch.flood``: a stranger flooding the graph's input topics, and the lockstep
 run timed quiet and flooded back to back (``fes-bench flood`` runs ``compare``).
 
-    python -m fes_launch.flood publish --domain-id N [--topics T ...] [--seconds S]
+    python -m fes_launch.flood publish --domain-id N [--topics T ...] [--seconds S] [--wrong-key]
     python -m fes_launch.flood compare [--mode lockstep] [--rate-hz 50] [--duration 2]
-                                       [--strategy pdmr] [--topics T ...] [--rt off|auto]
+                                       [--strategy pdmr] [--topics T ...] [--rt off|auto] [--wrong-key]
 
 ``publish``: one process on domain N publishing, as fast as one Python thread can, unsigned
 maximum stimulation commands (500 µs, 130 mA, 50 Hz on every channel) on ``stimulation/command``
@@ -12,7 +12,8 @@ a stamp check alone does not drop them (their tag does), and a 2 kN handle load 
 ``handle_wrench`` (the default: the driver's and the plant's inputs) stamped half a tick off the
 grid (handle_wrench is not signed before issue 23's signed inputs: one stamped at a tick would be
 taken - that is an injection, not a flood); until SIGINT/SIGTERM or ``--seconds``; prints one JSON
-line: the messages sent per topic and the seconds it sent them in.
+line: the messages sent per topic and the seconds it sent them in.  ``--wrong-key``: the
+stimulation messages are signed with a random key instead (each is MAC-checked, ``bad_mac``).
 
 ``compare``: leases a ROS domain, runs ``fes-launch`` (lockstep by default) once quiet and once
 beside a ``publish`` process, and prints one JSON line: each run's wall seconds (the plant's
@@ -40,11 +41,14 @@ FLOOD_TOPICS: tuple[str, ...] = (T.STIM_COMMAND, T.STIM_APPLIED, T.HANDLE_WRENCH
 TICK_NS = 20_000_000                  # the stamps cycle over the first 100 ticks of a 50 Hz run
 
 
-def publish(topics: tuple[str, ...], seconds: float, stop: threading.Event) -> dict:
-    """Flood `topics` until stop or `seconds` [wall]; the number sent per topic and the seconds."""
+def publish(topics: tuple[str, ...], seconds: float, stop: threading.Event, wrong_key: bool = False) -> dict:
+    """Flood `topics` until stop or `seconds` [wall]; the number sent per topic and the seconds.
+    wrong_key: the stimulation messages carry a tag signed with a random key (each goes the whole
+    way to the MAC check) instead of none."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    from fes_msgs_py import auth
     from fes_msgs_py import convert as c
     from fes_msgs_py.qos import qos_for
     from fes_msgs_py.shoulder import ShoulderLoad
@@ -55,9 +59,11 @@ def publish(topics: tuple[str, ...], seconds: float, stop: threading.Event) -> d
     pubs = {t: node.create_publisher(T.msg_type(t), t, qos_for(t)) for t in topics}
     sent = dict.fromkeys(topics, 0)
     msgs = {}
+    signer = auth.Signer(os.urandom(32), auth.COMMAND) if wrong_key else None
     for k in range(100):
         stamp = k * TICK_NS
-        cmd = c.stim_command_msg(StimulationCommand.from_arrays([500.0] * 5, [50.0] * 5, [130.0] * 5, stamp), "")
+        stim = StimulationCommand.from_arrays([500.0] * 5, [50.0] * 5, [130.0] * 5, stamp)
+        cmd = c.stim_command_msg(stim, auth.sign_stimulation(signer, stim, stamp) if signer else "")
         msgs[k] = {T.STIM_COMMAND: cmd, T.STIM_APPLIED: cmd,
                    T.HANDLE_WRENCH: c.shoulder_load_msg(ShoulderLoad(0.0, 2000.0, 0.0), stamp + TICK_NS // 2)}
     start = time.monotonic()
@@ -111,7 +117,8 @@ def compare(args: argparse.Namespace) -> dict:
             quiet = _launch_run(lease.domain_id, args, tmp, "quiet")
             env = ros_env(lease.domain_id)
             flood = group.start(python_module_argv("fes_launch.flood", "publish", "--domain-id", str(lease.domain_id),
-                                                   "--seconds", "600", "--topics", *args.topics),
+                                                   "--seconds", "600", "--topics", *args.topics,
+                                                   *(["--wrong-key"] if args.wrong_key else [])),
                                 env=env, name="flood", log_path=os.path.join(tmp, "flood.log"))
             try:
                 flooded = _launch_run(lease.domain_id, args, tmp, "flooded")
@@ -129,7 +136,7 @@ def compare(args: argparse.Namespace) -> dict:
     drv, plant = flooded["records"]["driver"], flooded["records"]["plant"]
     final = drv.get("final") or {}
     return {"benchmark": "flood", "mode": args.mode, "rate_hz": args.rate_hz, "strategy": args.strategy,
-            "duration_s": args.duration, "rt": args.rt, "topics": list(args.topics),
+            "duration_s": args.duration, "rt": args.rt, "topics": list(args.topics), "wrong_key": args.wrong_key,
             "quiet_wall_s": qw, "flooded_wall_s": fw, "flooded_over_quiet": fw / qw if qw else None,
             "flood_sent": done["sent"],
             "flood_per_s": sum(done["sent"].values()) / done["seconds"] if done["seconds"] else None,
@@ -158,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="fes-launch --rt (default off: under --rt auto the FIFO graph starves a normal-priority "
                         "flood)")
     for q in (p, c):
+        q.add_argument("--wrong-key", action="store_true",
+                       help="sign the stimulation messages with a random key (the MAC is computed) instead of none")
         q.add_argument("--topics", nargs="+", default=list(FLOOD_TOPICS), choices=FLOOD_TOPICS,
                        help=f"the topics flooded (default {' '.join(FLOOD_TOPICS)})")
     args = ap.parse_args(argv)
@@ -169,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         stop = threading.Event()
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *_: stop.set())
-        print(json.dumps(publish(tuple(args.topics), args.seconds, stop)), flush=True)
+        print(json.dumps(publish(tuple(args.topics), args.seconds, stop, args.wrong_key)), flush=True)
         return 0
     try:
         print(json.dumps(compare(args)), flush=True)

@@ -125,6 +125,9 @@ DIAGNOSTICS_PERIOD_S = 0.5     # what fes-launch gives every node (a params file
 LAUNCHER_STALL_S = 1.0
 #: The supervision pass's period when no /diagnostics comes [s, steady].
 SUPERVISE_PERIOD_S = 0.05
+#: The driver's authentication budget per tick (``max_checked_commands_per_s`` = this x --rate-hz):
+#: a tick's command, its republished copies and a margin (fes_stimulator/check_budget.py).
+CHECKS_PER_TICK = 4.0
 KEY_FILE = "auth.key"
 PROG = "fes-launch"
 #: --discovery -> ROS_AUTOMATIC_DISCOVERY_RANGE
@@ -408,7 +411,8 @@ class Launch:
         elif key == "controller":
             post += ["-p", f"strategy:={a.strategy}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"use_sim_time:={sim}"]
         elif key == "stimulator":
-            pre += ["-p", f"watchdog_s:={max(0.1, 3.0 / a.rate_hz)!r}"]   # as fes_sim.runner
+            pre += ["-p", f"watchdog_s:={max(0.1, 3.0 / a.rate_hz)!r}",   # as fes_sim.runner
+                    "-p", f"max_checked_commands_per_s:={max(40.0, CHECKS_PER_TICK * a.rate_hz)!r}"]
             post += ["-p", f"use_sim_time:={sim}", "-p", f"estop_state_file:={self.estop_file}"]
         elif key == "arm":    # the arm solves the run's seated pose from patient.json itself: not
             # fes-launch before the nodes start (about 2 s of imports and solve on the start's path)

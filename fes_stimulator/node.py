@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import Node as LifecycleNode
@@ -38,6 +39,7 @@ from fes_graph.run_records import RUN_DIR_ENV
 from fes_msgs_py import auth
 
 from .backend import BACKENDS, make_backend
+from .check_budget import CheckBudget
 from fes_msgs_py.stimulation import StimulationCommand
 from .driver import Authority, StimulatorDriver
 from .estop_store import EstopStore, default_path
@@ -46,6 +48,9 @@ from .ramps import RampParams
 from .safety import ON_REJECT_CHOICES, SafetyGate
 
 NODE_NAME = "stimulator_driver"
+#: Tagged commands authenticated back to back at most (the CheckBudget's bucket): a burst of
+#: republished ticks' commands after a stall fits.
+CHECK_BURST = 50
 
 
 PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_from_dataclass(RampParams) + (
@@ -63,6 +68,10 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_fro
           "[s] (stale)", 0.001, 10.0),
     Param("max_command_future_s", 0.5, "reject a command signed further ahead of the driver's clock than "
           "this [s]", 0.001, 10.0),
+    Param("max_checked_commands_per_s", 400.0, "signed commands authenticated per second at most (steady clock; "
+          "it must exceed the tick rate: fes-launch gives 4 x --rate-hz): beyond it a tagged command is dropped "
+          "and counted (rate_limited), so a flood signed with a wrong key cannot stall the driver "
+          "(fes_stimulator/check_budget.py)", 10.0, 100000.0),
     Param("estop_state_file", "", "file that keeps a latched emergency stop across driver restarts "
           "until an authorised reset; '' = <$FES_RUN_DIR or ~/.local/state/fes_standing_up>/<node>.estop"),
     # backend rehastim2 (fes_stimulator/rehastim2.py); limits are tightened to the device's
@@ -112,6 +121,7 @@ class StimulatorDriverNode(LifecycleNode):
         self.publish_counts = PublishCounts()
         self.params = declare_params(self, PARAMETERS)
         self.driver = build_driver(self.params, self._publish_applied, node_name)
+        self.check_budget = CheckBudget(float(self.params["max_checked_commands_per_s"]), burst=CHECK_BURST)
         self._applied_pub = None
         self._drv_subs: list = []
         self._watchdog_timer = None
@@ -144,6 +154,7 @@ class StimulatorDriverNode(LifecycleNode):
     def publish_diagnostics(self) -> None:
         status = convert.health_status(f"{self.get_name()}: stimulation safety", self.driver.health(self._now_ns()),
                                        hardware_id=self.driver.backend.name)
+        status.values.append(convert.KeyValue(key="rate_limited", value=str(self.check_budget.limited)))
         status.values.extend(convert.KeyValue(key=k, value=v) for k, v in self.publish_counts.subscriber_report(self).items())
         self._diag_pub.publish(convert.diagnostic_array(self._now_ns(), [status]))
 
@@ -195,8 +206,8 @@ class StimulatorDriverNode(LifecycleNode):
         self._drv_subs, self._watchdog_timer, self._applied_pub = [], None, None
 
     def final_state(self) -> dict:
-        """The exit record's final state: the driver's health values."""
-        return self.driver.health(self._now_ns()).values
+        """The exit record's final state: the driver's health values and the commands rate-limited."""
+        return {**self.driver.health(self._now_ns()).values, "rate_limited": str(self.check_budget.limited)}
 
     def stop_output(self) -> None:
         """Final zero (if active) and backend stop; safe to call more than once."""
@@ -209,6 +220,8 @@ class StimulatorDriverNode(LifecycleNode):
         head = convert.raw_header(raw)
         if head is not None and head[1]:
             return self.driver.on_unsigned_command(self._now_ns())
+        if not self.check_budget.take(time.monotonic_ns()):
+            return None
         msg = convert.from_raw(raw, convert.JointState)
         fed = self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns(), convert.auth_tag(msg))
         if fed is not None and fed.accepted:

@@ -436,3 +436,14 @@ def test_fes_bench_flood_times_a_quiet_and_a_flooded_run(ros_domain):
     assert r["driver_watchdog_trips"] == "0" and set(r["loadavg"]) == {"before", "after"}
     sys.stderr.write(f"\nfes-bench flood (0.5 s): quiet {r['quiet_wall_s']:.2f} s, flooded {r['flooded_wall_s']:.2f} s, "
                      f"x{r['flooded_over_quiet']:.2f}, republished {r['flooded_republished']}, load {r['loadavg']}\n")
+
+
+def test_check_budget_allows_its_rate_and_burst_and_counts_the_rest():
+    from fes_stimulator.check_budget import CheckBudget
+
+    b = CheckBudget(100.0, burst=5)
+    assert [b.take(0) for _ in range(7)] == [True] * 5 + [False] * 2 and b.limited == 2
+    assert b.take(10 * MS) and not b.take(10 * MS)                 # 10 ms at 100/s: one more
+    assert sum(b.take(k * MS) for k in range(20, 1020)) == 100    # a second of 1000 tries: 100 pass
+    with pytest.raises(ValueError, match="rate_per_s > 0"):
+        CheckBudget(0.0, 1)
