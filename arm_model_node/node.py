@@ -9,8 +9,9 @@ stamp gets the same answer.
 
 Bad input is rejected, never answered (``docs/SAFETY.md``): a shoulder_state that does
 not decode (NaN/inf, position/speed/rate out of range, not a planar unit quaternion, sec < 0 or
-nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` from the node clock is counted
-per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no
+nanosec >= 1e9) or whose stamp is more than ``max_stamp_skew_s`` behind the node clock or
+``max_stamp_ahead_s`` ahead of it (in lockstep one less ahead is held until ``/clock`` reaches it)
+is counted per reason in /diagnostics (``shoulder_state_rejected_<reason>``, WARN while recent); no
 handle_wrench is published for it.  The node clock is sim time in lockstep (use_sim_time true:
 stamps compared directly) and the wall clock in realtime, where the stamps (ROS time) are
 compared against wall clock - offset, the offset learned from the first accepted stamp and
@@ -27,7 +28,7 @@ Run alone::
     fes-arm-model-node --ros-args -p velocity_input:=plain -p force_y_limit_n:=300.0 -p auth_key_file:=RUN/auth.key
 
 Parameters: every field of ``ArmParams`` (limits and normalisers, > 0) and ``velocity_input``;
-``max_stamp_skew_s`` (1.0 s) and ``sensor_timeout_s`` (0.5 s).
+``max_stamp_skew_s`` (1.0 s), ``max_stamp_ahead_s`` (0.05 s) and ``sensor_timeout_s`` (0.5 s).
 """
 from __future__ import annotations
 
@@ -46,7 +47,7 @@ from fes_msgs_py.seated import SeatedPose
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_plant_node.seated_pose import patient_seated_pose
 from fes_graph.diagnostics import DiagnosticsReporter
-from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
+from fes_graph.inputs import INPUT_PARAMS, clocks, follow_sim_clock, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import ARM_NODE
 from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line
@@ -94,6 +95,7 @@ class ArmModelNode(Node):
                                                                qos_for(T.HANDLE_WRENCH)))
         self._shoulder_sub = self.create_subscription(convert.Odometry, T.SHOULDER_STATE, self._on_shoulder,
                                                       subscription_qos(T.SHOULDER_STATE, policy.sim_time))
+        self._clock_sub = follow_sim_clock(self, self._on_clock)
         self.diagnostics = DiagnosticsReporter(self, "arm model", self._status,
                                                self.params["diagnostics_period_s"])
         self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")
@@ -101,6 +103,10 @@ class ArmModelNode(Node):
     def _on_shoulder(self, msg) -> None:
         self._send(self.core.on_shoulder_input(self.trust.checked(T.SHOULDER_STATE, convert.shoulder_state_from_msg,
                                                                   msg), *clocks(self)))
+
+    def _on_clock(self, clock_ns: int, steady: int) -> None:
+        for answer in self.core.on_clock(clock_ns, steady):
+            self._send(answer)
 
     def _send(self, answer) -> None:
         if answer is not None and self.trust.intrusion is None:       # after an intrusion: no answer, ever

@@ -244,11 +244,30 @@ class PlantLoop:
         self.device_timeout_ticks += 1
         return zero_command(applied.stamp_ns)
 
-    def _accept(self, stamp_ns: int) -> bool:
+    def answers_tick(self, stamp_ns: int) -> bool:
         """Does an input stamped stamp_ns answer the current tick (after its publish)?"""
-        if not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published:
+        return not self.finished and stamp_ns == self.stamp_ns and stamp_ns in self._published
+
+    def _accept(self, stamp_ns: int) -> bool:
+        if self.answers_tick(stamp_ns):
             return True
         self.stale += 1      # lockstep: ignored; realtime: too late for its tick (or unknown)
+        return False
+
+    def sorted_out(self, stamp_ns: int, unsigned_applied: bool = False) -> bool:
+        """A flood's message sorted out from its header alone (``convert.raw_header``), before it is
+        deserialized or its tag computed: True (counted) for a ``stimulation/applied`` without a
+        tag (unsigned, as :meth:`on_applied` would reject it) and, in lockstep once tick 0 is
+        published, for any input not stamped with the current tick (stale, as :meth:`_accept`
+        would count it, not decoded: a malformed one is then counted stale, not rejected; realtime
+        holds the newest applied whatever its stamp)."""
+        if unsigned_applied:
+            self.applied_rejected += 1
+            self.applied_last_rejection = "unsigned: no authentication tag"
+            return True
+        if self.mode == "lockstep" and self._published_any and not self.answers_tick(stamp_ns):
+            self.stale += 1
+            return True
         return False
 
     def ready(self) -> bool:
@@ -321,6 +340,15 @@ class PlantLoop:
                          applied.frequency_hz, miss_l, miss_a, latency, applied.stamp_ns - self.stamp_epoch_ns))
 
     # ------------------------------------------------------------------------- reporting
+    def waiting_for(self) -> list[str]:
+        """The inputs of the current tick not there yet (``handle_wrench``, ``stimulation/applied``):
+        what a lockstep plant waits for (empty once finished or before tick 0 is published)."""
+        t = self.stamp_ns
+        if self.finished or t not in self._published:
+            return []
+        return [name for name, got in (("handle_wrench", self._load), ("stimulation/applied", self._applied))
+                if t not in got]
+
     def stats(self) -> dict:
         lat = self.latency
         wall = None
@@ -345,7 +373,8 @@ class PlantLoop:
                 "last_input_rejection": self.last_input_rejection,
                 "device_timeouts": self.device_timeouts, "device_timeout_ticks": self.device_timeout_ticks,
                 "device_stopped": self._device_stopped, "started_monotonic_ns": self.started_wall_ns,
-                "stamp_epoch_ns": self.stamp_epoch_ns}
+                "stamp_epoch_ns": self.stamp_epoch_ns, "stamp_ns": self.stamp_ns,
+                "waiting_for": ", ".join(self.waiting_for()) or "-"}
 
     def log_arrays(self) -> dict[str, np.ndarray]:
         """The per-tick log read back whole (tests, short runs)."""
