@@ -198,13 +198,19 @@ class Stranger:
 
 
 def _with_stranger(launch, rclpy_context, tmp_path, mode: str, ahead_s: float, duration_s: float):
+    """The stranger is a sensor driver the controller trusts by name (``input_trust: publishers``,
+    the swap recipe's third-party driver that cannot sign): its stamp, not its signature, is what
+    is judged (unsigned in signed trust it would be refused as ``unauthenticated`` first)."""
     stranger = Stranger(rclpy_context, at_s=0.3, ahead_s=ahead_s, sim_time=mode == "lockstep")
     thread = threading.Thread(target=stranger.run, daemon=True)
     thread.start()
     ticks = tmp_path / "ticks.npz"
+    trust = tmp_path / "trust.yaml"
+    trust.write_text("controller:\n  ros__parameters:\n    input_trust: publishers\n"
+                     "    input_publishers: plant,arm_model,stranger\n")
     try:
         proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration_s),
-                      "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"))
+                      "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--params-file", str(trust))
         code = proc.wait(120)
     finally:
         stranger.stop.set()
