@@ -222,6 +222,10 @@ class InputTrust:
     def status(self) -> tuple[int, str, dict[str, object]]:
         """(level: 2 after an intrusion, else 0; message; /diagnostics values)."""
         values: dict[str, object] = {"input_trust": self.mode, "inputs_refused": self.refused,
+                                     # every watched topic has publishers, all named and expected at the last
+                                     # look: a replay started before loses its first messages (untrusted_publisher)
+                                     "inputs_identified": str(all(self._clean.get(t, 0) > 0
+                                                                  for t in self.watches)).lower(),
                                      "intrusion": self.intrusion or "-", "intrusion_topic": self.intrusion_topic or "-",
                                      "intrusion_node": self.intrusion_node or "-"}
         for topic, v in self.verifiers.items():

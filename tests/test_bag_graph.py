@@ -18,6 +18,7 @@ discovery) and stopped by its pgid at teardown, also on failure; the nodes fes-l
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -187,9 +188,12 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
     from bags.reader import open_bag
+    from fes_msgs_py.convert import diagnostics_from_msg
+    from fes_msgs_py.qos import qos_for
     reader = open_bag(GRAPH_BAG, strict=True)
     rc = reader.run_config()
     assert rc["mode"] == "lockstep"
@@ -213,13 +217,24 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
     sub = node.create_subscription(JointState, "stimulation/command", got.append,
                                    QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                               reliability=ReliabilityPolicy.RELIABLE))
+    identified: list[str] = []                  # the controller's inputs_identified, newest last
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: identified.extend(
+        d.values["inputs_identified"] for d in diagnostics_from_msg(m)
+        if d.name.startswith("controller") and "inputs_identified" in d.values), qos_for("/diagnostics"))
     deadline = time.monotonic() + 30.0
     while sub.get_publisher_count() < 1:        # the controller's publisher matched us
         assert ctl.running() and time.monotonic() < deadline, ctl.output()[-2000:]
         ex.spin_once(timeout_sec=0.05)
     play = ros_domain.start(script_argv("fes-replay", "bags.replay", str(GRAPH_BAG), "--topics",
                                     "/joint_states", "/handle_wrench", "--clock", "--rate", "0.5",
-                                    "--wait-for-subscribers", "30", "-q"), name="replay")
+                                    "--wait-for-subscribers", "30", "--wait-for-sigusr1", "-q"), name="replay")
+    # publishers trust: the first message of a replayer the controller has not named yet is refused
+    # (untrusted_publisher), so it plays once the controller says every publisher is identified
+    deadline = time.monotonic() + 30.0
+    while not (identified and identified[-1] == "true"):
+        assert ctl.running() and play.running() and time.monotonic() < deadline, ctl.output()[-2000:]
+        ex.spin_once(timeout_sec=0.05)
+    play.send_signal(signal.SIGUSR1)
     deadline = time.monotonic() + 40.0
     while (len(got) < len(recorded) or play.running()) and time.monotonic() < deadline:
         ex.spin_once(timeout_sec=0.05)
