@@ -226,7 +226,7 @@ def test_lockstep_one_joint_states_0p9_s_ahead_changes_nothing(launch, rclpy_con
     from fes_controller_node.strategies import make_strategy
     from fes_sim.runner import RunConfig, run
 
-    duration = 2.0
+    duration = 4.0          # lockstep runs faster than real time: time for the stranger's discovery
     proc, code, stranger, ticks, ctl = _with_stranger(launch, rclpy_context, tmp_path, "lockstep", 0.9, duration)
     assert code == 0, proc.output()[-3000:]
     assert len(stranger.sent) == 1, "the stranger never saw the controller's reader matched"

@@ -222,16 +222,26 @@ def test_rogue_publisher_changes_nothing_the_plant_receives(launch, ros_domain, 
     finally:
         rogue.stop.set()
         thread.join(5)
-    assert code == 0, proc.output()[-3000:]
+    out = proc.output()
+    # a wrong-key flood shares the driver's authentication budget with the controller's commands
+    # (docs/SAFETY.md, "Floods"): on a busy machine the driver may answer no tick for
+    # --stall-timeout, which is a fail-closed stop (exit 1, the driver named); never exit 0 with
+    # a changed run
+    stalled = wrong_key and code == 1 and "lockstep stalled" in out and "stimulator_driver" in out
+    assert code == 0 or stalled, out[-3000:]
     cols, stats = read_plant_log(str(ticks))
+    k = stats["ticks"]
+    assert stalled or k == round(duration * RATE_HZ)
     trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
-    worst = float(np.max(np.abs(cols["applied_pw_us"] - np.array(trace.applied_pw_us))))
-    worst_angle = float(np.max(np.abs(cols["joint_angle_rad"] - np.array([o.joint_angle_rad for o in trace.outputs]))))
+    worst = float(np.max(np.abs(cols["applied_pw_us"] - np.array(trace.applied_pw_us)[:k])))
+    worst_angle = float(np.max(np.abs(cols["joint_angle_rad"]
+                                      - np.array([o.joint_angle_rad for o in trace.outputs])[:k])))
     drv = json.loads((tmp_path / "run" / "fes-stimulator-driver.exit.json").read_text())["final"]
     rejected_by_driver = int(drv["auth_rejected"])
     sys.stderr.write(f"\nrogue ({'wrong key' if wrong_key else 'unsigned'}) sent {rogue.sent} maximum messages: "
                      f"driver rejected {rejected_by_driver}, plant rejected {stats['applied_rejected']}; "
-                     f"largest difference to the in-process run: {worst} us, {worst_angle} rad\n")
+                     f"largest difference to the in-process run: {worst} us, {worst_angle} rad over {k} ticks"
+                     f"{' (stalled, exit 1)' if stalled else ''}\n")
     assert rogue.sent > 0 and rejected_by_driver > 0 and stats["applied_rejected"] > 0
     assert worst == 0.0 and worst_angle == 0.0          # 0 of N applied
     assert int(drv["auth_rejected[unsigned]" if not wrong_key else "auth_rejected[bad_mac]"]) == rejected_by_driver

@@ -145,7 +145,7 @@ def test_one_huge_rejected_message_keeps_a_bounded_text():
     assert out is not None and not out.accepted
     text_chars = sum(len(r) for r in out.reasons)
     record = json.dumps(drv.health(1_000_000).values)
-    guard = InputGuard("joint_states", lambda v: 0, StampCheck(1.0, True), InputPolicy(), 0)
+    guard = InputGuard("joint_states", lambda v: 0, StampCheck.of(InputPolicy(sim_time=True)), InputPolicy(), 0)
     guard.admit(InputError(f"joint_states.name must be ['ankle'], got {list(names)!r}", "names"), 0, 0)
     print(f"\none rejected command of {len(names)} channels: reasons {text_chars} characters, health record "
           f"{len(record)} bytes; sensor rejection kept {len(guard.last_rejection or '')} characters")
