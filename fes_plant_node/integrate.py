@@ -1,4 +1,7 @@
-"""Fixed-step RK4 integration of dynamics.rhs with the stimulation delay line (compiled).
+"""Fixed-step explicit Runge-Kutta integration of dynamics.rhs with the delay line (compiled).
+
+Schemes (integrator.SCHEMES; which one and its step: docs/INTEGRATOR.md): 0 classic RK4,
+1 Kutta's third-order rule, 2 the explicit midpoint rule (second order).
 
 The stimulator input reaches the muscles T_del later (Table III, 25 ms): every internal
 step writes the held channel input into a ring buffer of n_delay = T_del / dt slots and reads
@@ -13,12 +16,40 @@ import numpy as np
 from fes_plant_node.jit import njit
 
 from .dynamics import channel_drive, ground_reaction, rhs
-from .layout import N_STATE, OM
+from .layout import N_AUX, N_STATE, OM
 from .seat import seat_force
 from .segments import chain_lengths, point, point_velocity
 
 #: |theta_dot| beyond this [rad/s] counts as divergence (a body segment never turns this fast).
 OMEGA_LIMIT_RAD_S = 200.0
+
+#: Channels of the stimulation input (fes_msgs_py.channels.N_CHANNELS; a kernel constant here).
+N_CH = 5
+#: (A4) holds for f < this [Hz].
+F_MAX_HZ = 100.0
+# --- the plant's work vector `ws` of plant_tick (Plant._ws): the output record first (what one
+# copy per tick hands out: state, aux, delayed pulse widths [µs] and frequencies [Hz]), then the
+# held inputs (pulse widths [µs], frequencies [Hz], shoulder load F_x, F_y [N], M [N m]), the seat
+# anchor x [m], xdot, the state at the start of the tick (restored when a tick diverges) and the
+# next tick's input as the caller wrote it (W_IN: copied to W_PW, W_FR once checked).
+W_X = 0
+W_AUX = W_X + N_STATE
+W_DPW = W_AUX + N_AUX
+W_DFR = W_DPW + N_CH
+W_RECORD = W_DFR + N_CH           # the record is ws[:W_RECORD]
+W_PW = W_RECORD
+W_FR = W_PW + N_CH
+W_LOAD = W_FR + N_CH
+W_ANCHOR = W_LOAD + 3
+W_XDOT = W_ANCHOR + 1
+W_XBEFORE = W_XDOT + N_STATE
+W_IN = W_XBEFORE + N_STATE        # the next tick's input as given (pulse widths, frequencies): checked first
+N_WS = W_IN + 2 * N_CH
+# --- its integer vector `iv`: delay-line position, internal steps per tick, scheme code
+I_POS, I_STEPS, I_SCHEME = 0, 1, 2
+N_IV = 3
+#: plant_tick's answer when a held input is out of range (no step taken).
+BAD_INPUT = -2
 
 
 @njit(cache=True, error_model="numpy")
@@ -38,6 +69,31 @@ def _rk4_step(x, dt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, aux
 
 
 @njit(cache=True, error_model="numpy")
+def _rk3_step(x, dt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, aux, k1, k2, k3, xt):
+    """Kutta's third-order rule: k2 at dt/2 along k1, k3 at dt along 2 k2 - k1; (k1 + 4 k2 + k3) / 6."""
+    rhs(x, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, k1, aux)
+    for i in range(N_STATE):
+        xt[i] = x[i] + 0.5 * dt * k1[i]
+    rhs(xt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, k2, aux)
+    for i in range(N_STATE):
+        xt[i] = x[i] + dt * (2.0 * k2[i] - k1[i])
+    rhs(xt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, k3, aux)
+    for i in range(N_STATE):
+        x[i] += dt / 6.0 * (k1[i] + 4.0 * k2[i] + k3[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _rk2_step(x, dt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, aux, k1, k2, xt):
+    """Explicit midpoint rule: x += dt f(x + dt/2 f(x))."""
+    rhs(x, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, k1, aux)
+    for i in range(N_STATE):
+        xt[i] = x[i] + 0.5 * dt * k1[i]
+    rhs(xt, drive, lam, load, anchor, pv, mus, ma, gch, a_co, b_co, k2, aux)
+    for i in range(N_STATE):
+        x[i] += dt * k2[i]
+
+
+@njit(cache=True, error_model="numpy")
 def _anchor_after_step(x, anchor, pv, lengths) -> float:
     th = x[0:3]
     om = x[OM:OM + 3]
@@ -47,9 +103,10 @@ def _anchor_after_step(x, anchor, pv, lengths) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
+def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, scheme,
             pv, mus, ma, gch, a_co, b_co, aux) -> int:
-    """Integrate n_steps of dt holding (pw, fr, load); returns -1, or the failing step index.
+    """Integrate n_steps of dt by `scheme` (module docstring) holding (pw, fr, load); returns
+    -1, or the failing step index.
 
     x, anchor (1,), buf_* (n_delay, 5) and buf_pos (1,) are updated in place.
     """
@@ -81,8 +138,13 @@ def advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt,
             dfr[:] = fr
         if changed:                 # the drive is a function of the delayed input alone
             channel_drive(dpw, dfr, pv, drive, lam)
-        _rk4_step(x, dt, drive, lam, load, anchor[0], pv, mus, ma, gch, a_co, b_co, aux,
-                  k1, k2, k3, k4, xt)
+        if scheme == 0:
+            _rk4_step(x, dt, drive, lam, load, anchor[0], pv, mus, ma, gch, a_co, b_co, aux,
+                      k1, k2, k3, k4, xt)
+        elif scheme == 1:
+            _rk3_step(x, dt, drive, lam, load, anchor[0], pv, mus, ma, gch, a_co, b_co, aux, k1, k2, k3, xt)
+        else:
+            _rk2_step(x, dt, drive, lam, load, anchor[0], pv, mus, ma, gch, a_co, b_co, aux, k1, k2, xt)
         for i in range(N_STATE):
             if not math.isfinite(x[i]):
                 return step
@@ -108,10 +170,10 @@ def evaluate_output(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, pv, mus, ma
 
 
 @njit(cache=True, error_model="numpy")
-def tick(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, ma, gch, a_co, b_co,
-         aux, xdot, dpw, dfr) -> int:
+def tick(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, scheme, pv, mus, ma, gch, a_co,
+         b_co, aux, xdot, dpw, dfr) -> int:
     """advance() then evaluate_output() in one compiled call (one dispatch per control tick)."""
-    fail = advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, pv, mus, ma, gch,
+    fail = advance(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, n_steps, dt, scheme, pv, mus, ma, gch,
                    a_co, b_co, aux)
     if fail < 0:
         evaluate_output(x, anchor, buf_pw, buf_f, buf_pos, pw, fr, load, pv, mus, ma, gch, a_co, b_co,
@@ -132,3 +194,35 @@ def delayed_input(buf_pw, buf_f, buf_pos, pw, fr):
     if buf_pw.shape[0] == 0:
         return pw.copy(), fr.copy()
     return buf_pw[buf_pos[0]].copy(), buf_f[buf_pos[0]].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def plant_tick(ws, bufs, iv, force_x_n, force_y_n, moment_nm, dt, pv, mus, ma, gch, ab) -> int:
+    """One control tick of Plant.step in one compiled call, on the packed layout W_* / I_*.
+
+    Checks the input at W_IN (every pulse width finite and >= 0 [µs], every frequency finite, >= 0
+    and < F_MAX_HZ [Hz]: else BAD_INPUT, nothing changed), holds it and the shoulder load, keeps the
+    state, runs tick() for iv[I_STEPS] steps of dt and on a failure restores the state (returns
+    the failing step index; -1: done).  bufs (2, n_delay, N_CH): delayed pulse widths, frequencies;
+    ab (4, 3): the inertia coefficients a (rows 0-2) and b (row 3) of segments.inertia_coefficients.
+    """
+    for c in range(N_CH):
+        d, f = ws[W_IN + c], ws[W_IN + N_CH + c]
+        if not (0.0 <= d < math.inf) or not (0.0 <= f < F_MAX_HZ):      # False for NaN too
+            return BAD_INPUT
+    for c in range(N_CH):
+        ws[W_PW + c] = ws[W_IN + c]
+        ws[W_FR + c] = ws[W_IN + N_CH + c]
+    ws[W_LOAD] = force_x_n
+    ws[W_LOAD + 1] = force_y_n
+    ws[W_LOAD + 2] = moment_nm
+    x = ws[W_X:W_X + N_STATE]
+    x_before = ws[W_XBEFORE:W_XBEFORE + N_STATE]
+    x_before[:] = x
+    fail = tick(x, ws[W_ANCHOR:W_ANCHOR + 1], bufs[0], bufs[1], iv[I_POS:I_POS + 1], ws[W_PW:W_PW + N_CH],
+                ws[W_FR:W_FR + N_CH], ws[W_LOAD:W_LOAD + 3], iv[I_STEPS], dt, iv[I_SCHEME], pv, mus, ma, gch,
+                ab[:3], ab[3], ws[W_AUX:W_AUX + N_AUX], ws[W_XDOT:W_XDOT + N_STATE], ws[W_DPW:W_DPW + N_CH],
+                ws[W_DFR:W_DFR + N_CH])
+    if fail >= 0:
+        x[:] = x_before
+    return fail

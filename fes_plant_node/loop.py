@@ -23,6 +23,7 @@ from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
+from fes_plant_node.integrator import DEFAULT_SCHEME, step_for_tick
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_plant_node.latency import LatencyHistogram
@@ -83,7 +84,8 @@ class PlantLoop:
     """
 
     def __init__(self, mode: str, rate_hz: float, duration_s: float = 0.0,
-                 plant_params: PlantParams | None = None, dt_s: float = 0.001, *,
+                 plant_params: PlantParams | None = None, dt_s: float | None = None, *,
+                 scheme: str = DEFAULT_SCHEME,
                  applied_verifier: auth.Verifier | None = None, device_timeout_s: float = 1.0,
                  log_dir: str | None = None, log_chunk_rows: int = CHUNK_ROWS) -> None:
         if mode not in MODES:
@@ -107,10 +109,12 @@ class PlantLoop:
         self.last_input_rejection = ""
         self.total_ticks = round(duration_s * rate_hz) if duration_s > 0 else 0   # 0: run until stopped
         self.tick_s = 1.0 / self.rate_hz
-        self.plant = Plant(plant_params, dt_s=dt_s)
+        if dt_s is None:                     # the convergence study's step for this tick
+            dt_s = step_for_tick(self.tick_s, (plant_params or PlantParams()).activation.t_delay_s)
+        self.plant = Plant(plant_params, dt_s=dt_s, scheme=scheme)
         # a throwaway tick loads (or compiles) the integrator before the first real tick
-        Plant(plant_params, dt_s=dt_s).step(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS), ShoulderLoad(),
-                                            1.0 / rate_hz)
+        Plant(plant_params, dt_s=dt_s, scheme=scheme).step(np.zeros(N_CHANNELS), np.zeros(N_CHANNELS),
+                                                           ShoulderLoad(), 1.0 / rate_hz)
         self.k = 0
         self.stamp_epoch_ns = 0              # the stamp of tick 0 [ns] (start_stamps)
         self.out: PlantOutput = self.plant.output()

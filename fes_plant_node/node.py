@@ -55,6 +55,7 @@ from fes_graph.main import run_node
 from fes_graph.names import PLANT_NODE
 from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
 from fes_plant_node.imu import ImuModel, ImuParams
+from fes_plant_node.integrator import DEFAULT_SCHEME, MAX_STEP_S, SCHEMES
 from fes_plant_node.loop import MODES, PlantLoop
 from fes_plant_node.numba_start import load_cpu_target_without_blas_probe
 
@@ -66,7 +67,9 @@ PARAMETERS: tuple[Param, ...] = (
     Param("rate_hz", 100.0, "control tick rate [Hz]; the tick must be a whole number of ms", 1.0, 1000.0),
     Param("duration_s", 0.0, "simulated duration [s]; 0 = run until stopped", 0.0, 3600.0),
     PATIENT_PARAM,
-    Param("dt_s", 0.001, "internal integration step [s] (RK4)", 1e-5, 0.001),
+    Param("dt_s", 0.0, "internal integration step [s]; 0 = the convergence study's for this tick "
+          "(docs/INTEGRATOR.md; it must divide the tick and the 25 ms stimulation delay)", 0.0, MAX_STEP_S),
+    Param("integrator", DEFAULT_SCHEME, "fixed-step scheme (docs/INTEGRATOR.md)", choices=tuple(SCHEMES)),
     Param("log_path", "", "per-tick log (NPZ) written when the run ends or the node stops; '' = none"),
     Param("republish_s", 0.5, "lockstep / start handshake: publish the waiting tick again after "
           "this many wall seconds without both answers", 0.01, 60.0),
@@ -117,7 +120,7 @@ class PlantNode(Node):
         load_cpu_target_without_blas_probe()       # about 0.5 s less start-up (numba_start.py)
         try:
             self.loop = PlantLoop(p["mode"], p["rate_hz"], p["duration_s"], patient_from_param(p).params,
-                                  dt_s=p["dt_s"], device_timeout_s=p["device_timeout_s"],
+                                  dt_s=p["dt_s"] or None, scheme=p["integrator"], device_timeout_s=p["device_timeout_s"],
                                   log_dir=os.path.dirname(os.path.abspath(p["log_path"])) if p["log_path"] else None)
             self.loop.applied_verifier = auth.Verifier(auth.load_key(str(p["auth_key_file"])), auth.APPLIED,
                                                        float(p["max_applied_age_s"]), float(p["max_applied_future_s"]))

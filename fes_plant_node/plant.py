@@ -3,8 +3,9 @@
     plant = Plant()                       # seated static equilibrium, t = 0
     out = plant.step(pulse_width_us, frequency_hz, ShoulderLoad(...), duration_s=0.01)
 
-Inputs are held over the tick; the plant integrates inside at dt_s (<= 1 ms, RK4).  Same
-inputs give the same output bytes (fixed step, no randomness, no threads).
+Inputs are held over the tick; the plant integrates inside by a fixed-step scheme at dt_s
+(integrator.py: by default the convergence study's, docs/INTEGRATOR.md).  Same inputs give the
+same output bytes (fixed step, no randomness, no threads).
 """
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ import numpy as np
 
 from . import layout as L, solution_cache
 from .dynamics import channel_drive, rhs
-from .integrate import evaluate_output, rhs_repeat, tick
+from . import integrate as I
+from .integrate import evaluate_output, plant_tick, rhs_repeat
+from .integrator import DEFAULT_SCHEME, DEFAULT_STEP_S, Integrator
 from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.joints import joint_from_segment, joint_row_from_segment
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
@@ -28,12 +31,12 @@ class SimulationDiverged(RuntimeError):
     """The integration produced a non-finite or runaway state."""
 
 
-# slices of Plant._io: state, aux, delayed pulse widths, delayed frequencies
-_IO_X = slice(0, L.N_STATE)
-_IO_AUX = slice(L.N_STATE, L.N_STATE + L.N_AUX)
-_IO_DPW = slice(L.N_STATE + L.N_AUX, L.N_STATE + L.N_AUX + N_CHANNELS)
-_IO_DFR = slice(L.N_STATE + L.N_AUX + N_CHANNELS, L.N_STATE + L.N_AUX + 2 * N_CHANNELS)
-_IO_SIZE = L.N_STATE + L.N_AUX + 2 * N_CHANNELS
+# slices of an output record (the first integrate.W_RECORD values of Plant._ws): state, aux,
+# delayed pulse widths, delayed frequencies
+_IO_X = slice(I.W_X, I.W_X + L.N_STATE)
+_IO_AUX = slice(I.W_AUX, I.W_AUX + L.N_AUX)
+_IO_DPW = slice(I.W_DPW, I.W_DPW + N_CHANNELS)
+_IO_DFR = slice(I.W_DFR, I.W_DFR + N_CHANNELS)
 
 
 def _point(theta, lengths: tuple[float, ...], n: int) -> tuple[float, float]:
@@ -158,37 +161,48 @@ def _steps(duration_s: float, dt_s: float, what: str) -> int:
 class Plant:
     """The direct dynamic model of one half body (Appendix I) with its integrator."""
 
-    def __init__(self, params: PlantParams | None = None, dt_s: float = 0.001,
+    def __init__(self, params: PlantParams | None = None, dt_s: float = DEFAULT_STEP_S,
                  shoulder_load: ShoulderLoad | None = None,
-                 initial_theta_rad: tuple[float, float, float] | None = None) -> None:
+                 initial_theta_rad: tuple[float, float, float] | None = None,
+                 scheme: str = DEFAULT_SCHEME) -> None:
         """Start at rest in the seated static equilibrium under `shoulder_load`, or at rest in
-        the pose `initial_theta_rad` (segment angles, seat anchor under the hip)."""
-        if not (math.isfinite(dt_s) and 0 < dt_s <= 0.001):
-            raise ValueError(f"dt_s must be in (0, 0.001] s, got {dt_s!r}")
+        the pose `initial_theta_rad` (segment angles, seat anchor under the hip).  `scheme` at
+        `dt_s` integrates (integrator.SCHEMES; dt_s must divide T_del and every tick stepped)."""
+        try:
+            self.integrator = Integrator(scheme, dt_s)
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("step_s", "dt_s")) from None
         self.params = params or PlantParams()
         self.dt_s = dt_s
         self._pv, self._mus, self._ma, self._gch = L.pack(self.params)
-        self._a = np.zeros((3, 3))
-        self._b = np.zeros(3)
+        self._ab = np.zeros((4, 3))           # inertia coefficients a (rows 0-2) and b (row 3)
+        self._a, self._b = self._ab[:3], self._ab[3]
         inertia_coefficients(self._pv, self._a, self._b)
         n_delay = _steps(self.params.activation.t_delay_s, dt_s, "activation.t_delay_s")
-        self._buf_pw = np.zeros((n_delay, N_CHANNELS))
-        self._buf_f = np.zeros((n_delay, N_CHANNELS))
-        self._buf_pos = np.zeros(1, dtype=np.int64)
-        # what an output record holds, in one buffer (one copy per record): state, aux, the
-        # delayed pulse widths and frequencies
-        self._io = np.zeros(_IO_SIZE)
-        self._x = self._io[_IO_X]
-        self._aux = self._io[_IO_AUX]
-        self._dpw = self._io[_IO_DPW]
-        self._dfr = self._io[_IO_DFR]
-        self._x_before = np.zeros(L.N_STATE)
-        self._xdot = np.zeros(L.N_STATE)
+        self._bufs = np.zeros((2, n_delay, N_CHANNELS))   # the delay line: pulse widths, frequencies
+        self._buf_pw, self._buf_f = self._bufs[0], self._bufs[1]
+        # integrate.plant_tick's packed layout: one work vector (the output record first, one
+        # copy per record) and one integer vector
+        self._ws = np.zeros(I.N_WS)
+        self._iv = np.zeros(I.N_IV, dtype=np.int64)
+        self._iv[I.I_SCHEME] = self.integrator.code
+        self._buf_pos = self._iv[I.I_POS:I.I_POS + 1]
+        ws = self._ws
+        self._x = ws[I.W_X:I.W_X + L.N_STATE]
+        self._aux = ws[I.W_AUX:I.W_AUX + L.N_AUX]
+        self._dpw = ws[I.W_DPW:I.W_DPW + N_CHANNELS]
+        self._dfr = ws[I.W_DFR:I.W_DFR + N_CHANNELS]
+        self._pw = ws[I.W_PW:I.W_PW + N_CHANNELS]
+        self._fr = ws[I.W_FR:I.W_FR + N_CHANNELS]
+        self._pw_in = ws[I.W_IN:I.W_IN + N_CHANNELS]
+        self._fr_in = ws[I.W_IN + N_CHANNELS:I.W_IN + 2 * N_CHANNELS]
+        self._load = ws[I.W_LOAD:I.W_LOAD + 3]
+        self._anchor = ws[I.W_ANCHOR:I.W_ANCHOR + 1]
+        self._xdot = ws[I.W_XDOT:I.W_XDOT + L.N_STATE]
+        self._x_before = ws[I.W_XBEFORE:I.W_XBEFORE + L.N_STATE]
+        self._tick_duration_s = math.nan          # the duration iv[I_STEPS] was computed for
         self._chain = (self.params.segments.length_m[0], self.params.segments.length_m[1],
                        self.params.segments.shoulder_m)
-        self._load = np.zeros(3)
-        self._pw = np.zeros(N_CHANNELS)
-        self._fr = np.zeros(N_CHANNELS)
         if initial_theta_rad is None:
             self._x[:], anchor = seated_equilibrium(self.params, shoulder_load or ShoulderLoad())
         else:
@@ -197,7 +211,7 @@ class Plant:
                 raise ValueError(f"initial_theta_rad needs 3 finite angles, got {initial_theta_rad!r}")
             self._x[:] = seated_state(theta)
             anchor = _point(theta, self._chain, 2)[0]
-        self._anchor = np.array([anchor])
+        self._anchor[0] = anchor
         self._step_count = 0
         self._set_load(shoulder_load or ShoulderLoad())
 
@@ -214,21 +228,30 @@ class Plant:
         self._load[:] = (load.force_x_n, load.force_y_n, load.moment_nm)
 
     def step(self, pulse_width_us, frequency_hz, shoulder: ShoulderLoad, duration_s: float) -> PlantOutput:
-        """Hold the channel input and shoulder load for duration_s, integrate, return the output."""
+        """Hold the channel input and shoulder load for duration_s, integrate, return the output.
+
+        One compiled call per tick (integrate.plant_tick: input check, the steps, the output)."""
         if not isinstance(shoulder, ShoulderLoad):
             raise TypeError(f"shoulder must be a ShoulderLoad, got {type(shoulder).__name__}")
-        self._pw[:] = _channel_array("pulse_width_us", pulse_width_us)
-        self._fr[:] = _channel_array("frequency_hz", frequency_hz, upper=100.0)  # (A4): f < 100 Hz
-        self._set_load(shoulder)
-        n = _steps(duration_s, self.dt_s, "duration_s")
-        x_before = self._x_before
-        x_before[:] = self._x
-        fail = tick(self._x, self._anchor, self._buf_pw, self._buf_f, self._buf_pos, self._pw,
-                    self._fr, self._load, n, self.dt_s, self._pv, self._mus, self._ma, self._gch,
-                    self._a, self._b, self._aux, self._xdot, self._dpw, self._dfr)
+        for dest, values, name in ((self._pw_in, pulse_width_us, "pulse_width_us"),
+                                   (self._fr_in, frequency_hz, "frequency_hz")):
+            if type(values) is np.ndarray and values.shape == (N_CHANNELS,):
+                dest[:] = values                          # its values checked in plant_tick
+            else:
+                dest[:] = _channel_array(name, values)
+        if duration_s != self._tick_duration_s:
+            self._iv[I.I_STEPS] = _steps(duration_s, self.dt_s, "duration_s")
+            self._tick_duration_s = duration_s
+        n = int(self._iv[I.I_STEPS])
+        fail = plant_tick(self._ws, self._bufs, self._iv, shoulder.force_x_n, shoulder.force_y_n,
+                          shoulder.moment_nm, self.dt_s, self._pv, self._mus, self._ma, self._gch, self._ab)
+        if fail == I.BAD_INPUT:                           # raises, naming the channel and the value
+            _channel_array("pulse_width_us", self._pw_in)
+            _channel_array("frequency_hz", self._fr_in, upper=I.F_MAX_HZ)   # (A4): f < 100 Hz
+            raise RuntimeError("plant_tick refused an input _channel_array accepts")
         if fail >= 0:
+            x_before = self._x_before
             t_fail = self.t_s + (fail + 1) * self.dt_s
-            self._x[:] = x_before
             raise SimulationDiverged(
                 f"plant diverged at t = {t_fail:.4f} s (step {fail + 1} of this tick); state at the "
                 f"start of the tick: theta = {np.round(x_before[0:3], 4).tolist()} rad, "
@@ -259,7 +282,7 @@ class Plant:
         return (time.perf_counter() - start) / n
 
     def _record(self) -> PlantOutput:
-        io = self._io.copy()
+        io = self._ws[:I.W_RECORD].copy()
         io.flags.writeable = False
         return PlantOutput(self.t_s, io[_IO_X], io[_IO_AUX], io[_IO_DPW], io[_IO_DFR], self._chain)
 

@@ -8,6 +8,7 @@
                     [--compare-rt [--repeat K]] [--keep-awake off|dma-latency|idle-spinners]
     fes-bench ring [--processes 4] [--laps 2000] [--clock] [--executor events|single_threaded]
                    [--rt auto|off|required]
+    fes-bench convergence [--duration S] [--json]
     fes-bench soak [--lockstep-s 3600] [--realtime-s 600] [--rate-hz 100] [--strategy pdmr]
                    [--sample-s 1] [--target-mb 20]
 
@@ -78,14 +79,21 @@ BENCH_PULSE_WIDTH_US = (250.0, 300.0, 150.0, 250.0, 150.0)
 BENCH_FREQUENCY_HZ = 30.0
 
 
-def bench_plant(duration_s: float, rate_hz: float) -> dict:
+#: The scheme the first build decreed (RK4 at 1 ms): the "old" column of `plant` and `loop`.
+OLD_SCHEME, OLD_STEP_S = "rk4", 0.001
+#: Interleaved repeats of `plant` and `loop` (old, new, old, ...); each reports its best.
+BENCH_REPEATS = 3
+
+
+def _plant_once(duration_s: float, rate_hz: float, scheme: str, dt_s: float) -> dict:
     from fes_msgs_py.shoulder import ShoulderLoad
+    from fes_plant_node.integrator import SCHEMES
     from fes_plant_node.plant import Plant
 
-    Plant().step(np.zeros(5), np.zeros(5), ShoulderLoad(), 0.01)   # compile outside the timing
-    plant = Plant()
-    pw, fr = np.array(BENCH_PULSE_WIDTH_US), np.full(5, BENCH_FREQUENCY_HZ)
     tick_s = 1.0 / rate_hz
+    Plant(dt_s=dt_s, scheme=scheme).step(np.zeros(5), np.zeros(5), ShoulderLoad(), tick_s)  # compile outside
+    plant = Plant(dt_s=dt_s, scheme=scheme)
+    pw, fr = np.array(BENCH_PULSE_WIDTH_US), np.full(5, BENCH_FREQUENCY_HZ)
     n_ticks = round(duration_s * rate_hz)
     load = ShoulderLoad()
     start = time.perf_counter()
@@ -93,11 +101,53 @@ def bench_plant(duration_s: float, rate_hz: float) -> dict:
         plant.step(pw, fr, load, tick_s)
     wall = time.perf_counter() - start
     rhs_s = plant.rhs_seconds()
-    rhs_per_s = 4.0 / plant.dt_s                     # RK4: four right-hand sides per step
-    return {"benchmark": "plant", "simulated_s": plant.t_s, "wall_s": wall,
-            "realtime_factor": plant.t_s / wall, "ticks": n_ticks, "tick_s": tick_s,
-            "internal_step_s": plant.dt_s, "integrator": "RK4 fixed step",
-            "rhs_us": rhs_s * 1e6, "rhs_only_realtime_factor": 1.0 / (rhs_per_s * rhs_s)}
+    # per tick: the steps' right-hand sides and one more for the output record
+    rhs_per_tick = SCHEMES[scheme][1] * round(tick_s / dt_s) + 1
+    tick_us = wall / n_ticks * 1e6
+    dynamics_us = rhs_per_tick * rhs_s * 1e6
+    return {"scheme": scheme, "internal_step_s": dt_s, "simulated_s": plant.t_s, "wall_s": wall,
+            "realtime_factor": plant.t_s / wall, "ticks": n_ticks, "tick_us": tick_us, "rhs_us": rhs_s * 1e6,
+            "rhs_per_tick": rhs_per_tick, "dynamics_us": dynamics_us,
+            "overhead_fraction": max(0.0, 1.0 - dynamics_us / tick_us),
+            "rhs_only_realtime_factor": tick_s / (rhs_per_tick * rhs_s)}
+
+
+def _best(runs: list[dict]) -> dict:
+    return max(runs, key=lambda r: r["realtime_factor"])
+
+
+def bench_plant(duration_s: float, rate_hz: float) -> dict:
+    """The default integrator and the old one (OLD_SCHEME at OLD_STEP_S), BENCH_REPEATS interleaved
+    runs each, the best of each and their ratio (measured in this one call)."""
+    from fes_plant_node.integrator import default_integrator
+    from fes_plant_node.params import PlantParams
+
+    new = default_integrator(1.0 / rate_hz, PlantParams().activation.t_delay_s)
+    load_before = loadavg()
+    runs: dict[str, list[dict]] = {"old": [], "new": []}
+    for _ in range(BENCH_REPEATS):
+        runs["old"].append(_plant_once(duration_s, rate_hz, OLD_SCHEME, OLD_STEP_S))
+        runs["new"].append(_plant_once(duration_s, rate_hz, new.scheme, new.step_s))
+    old_best, new_best = _best(runs["old"]), _best(runs["new"])
+    return {"benchmark": "plant", "tick_s": 1.0 / rate_hz, "repeats": BENCH_REPEATS, "new": new_best, "old": old_best,
+            "speedup": new_best["realtime_factor"] / old_best["realtime_factor"],
+            "loadavg": {"before": load_before, "after": loadavg()}}
+
+
+def bench_convergence(duration_s: float | None, as_json: bool) -> int:
+    """`fes-bench convergence`: the table and the choice; exit 1 when no candidate passes everywhere."""
+    from fes_sim import convergence as cv
+
+    start = time.perf_counter()
+    rows = cv.study(duration_s=duration_s, progress=lambda m: print(f"fes-bench: {m}", file=sys.stderr, flush=True))
+    if as_json:
+        for r in rows:
+            print(json.dumps(r))
+    print(cv.markdown(rows))
+    best = cv.cheapest_passing(rows)
+    print(f"\ncheapest passing everywhere: {'none' if best is None else f'{best[0]} at {best[1] * 1e3:g} ms'}"
+          f" ({time.perf_counter() - start:.0f} s wall, load average {loadavg():.2f})")
+    return 0 if best is not None else 1
 
 
 class _TimedStrategy:
@@ -116,22 +166,51 @@ class _TimedStrategy:
         return stim
 
 
-def bench_loop(strategy: str, duration_s: float, rate_hz: float, python: bool = False,
-               warmup_s: float = 0.1) -> dict:
+def _loop_once(strategy: str, duration_s: float, rate_hz: float, options: dict, integrator) -> dict:
     from fes_controller_node.strategies import make_strategy
     from fes_sim.runner import RunConfig, run
 
-    options = {"rate_hz": rate_hz, "compiled": False} if python and strategy in ("chrelms", "pdmr") else {}
-    run(make_strategy(strategy, **options), RunConfig(warmup_s, rate_hz))     # compile outside the timing
     timed = _TimedStrategy(make_strategy(strategy, **options))
-    trace = run(timed, RunConfig(duration_s, rate_hz))
+    trace = run(timed, RunConfig(duration_s, rate_hz), integrator=integrator)
     tick_us = np.array(timed.tick_ns) * 1e-3
     simulated = len(trace.outputs) / rate_hz
-    return {"benchmark": "loop", "strategy": strategy, "controller": "python" if options else "compiled",
+    used = _integrator_for(integrator, rate_hz)
+    return {"scheme": used.scheme, "internal_step_s": used.step_s,
             "simulated_s": simulated, "wall_s": trace.wall_s, "realtime_factor": simulated / trace.wall_s,
-            "ticks": len(trace.outputs), "rate_hz": rate_hz,
+            "ticks": len(trace.outputs),
             "controller_us": {"mean": float(tick_us.mean()), "p50": float(np.percentile(tick_us, 50)),
                               "p99": float(np.percentile(tick_us, 99))}}
+
+
+def _integrator_for(integrator, rate_hz: float):
+    """`integrator`, or the runner's default for this tick when None."""
+    from fes_plant_node.integrator import default_integrator
+    from fes_plant_node.params import PlantParams
+    return integrator or default_integrator(1.0 / rate_hz, PlantParams().activation.t_delay_s)
+
+
+def bench_loop(strategy: str, duration_s: float, rate_hz: float, python: bool = False,
+               warmup_s: float = 0.1) -> dict:
+    """The default integrator and the old one, BENCH_REPEATS interleaved runs each (after a short
+    warm-up run of each: kernels compiled or loaded outside the timing), the best and the ratio."""
+    from fes_controller_node.strategies import make_strategy
+    from fes_plant_node.integrator import Integrator
+    from fes_sim.runner import RunConfig, run
+
+    options = {"rate_hz": rate_hz, "compiled": False} if python and strategy in ("chrelms", "pdmr") else {}
+    old = Integrator(OLD_SCHEME, OLD_STEP_S)
+    for integ in (old, None):
+        run(make_strategy(strategy, **options), RunConfig(warmup_s, rate_hz), integrator=integ)
+    load_before = loadavg()
+    runs: dict[str, list[dict]] = {"old": [], "new": []}
+    for _ in range(BENCH_REPEATS):
+        runs["old"].append(_loop_once(strategy, duration_s, rate_hz, options, old))
+        runs["new"].append(_loop_once(strategy, duration_s, rate_hz, options, None))
+    old_best, new_best = _best(runs["old"]), _best(runs["new"])
+    return {"benchmark": "loop", "strategy": strategy, "controller": "python" if options else "compiled",
+            "rate_hz": rate_hz, "repeats": BENCH_REPEATS, "new": new_best, "old": old_best,
+            "speedup": new_best["realtime_factor"] / old_best["realtime_factor"],
+            "loadavg": {"before": load_before, "after": loadavg()}}
 
 
 def bench_study(runs: int, workers: int | None, scheduler: str | None) -> dict:
@@ -329,7 +408,17 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--sample-s", type=positive_float, default=1.0, help="RSS read every S wall seconds (default 1)")
     k.add_argument("--target-mb", type=positive_float, default=TARGET_GROWTH_MB,
                    help=f"accepted growth per node [MB] (default {TARGET_GROWTH_MB:g})")
+    c = sub.add_parser("convergence", help="the integrator's convergence study (docs/INTEGRATOR.md)",
+                       description="Each candidate scheme and step (integrator.SCHEMES; steps dividing the 10 ms "
+                       "tick and the 25 ms delay) against the same scheme at 1/8 of the step, for every strategy "
+                       "and both individuals, on the study's 5 s runs: every joint angle within 0.05 deg, every "
+                       "study metric within 0.1 % (fes_sim/convergence.py). Progress on stderr; prints the markdown "
+                       "table, the cheapest candidate passing everywhere, and with --json one JSON line per run.")
+    c.add_argument("--duration", type=positive_float, default=None, help="simulated seconds (default: the study's 5)")
+    c.add_argument("--json", action="store_true", help="also one JSON line per candidate run")
     args = ap.parse_args(argv)
+    if args.which == "convergence":
+        return bench_convergence(args.duration, args.json)
     if args.which == "soak":
         if args.lockstep_s == 0 and args.realtime_s == 0:
             k.error("--lockstep-s and --realtime-s are both 0: nothing to run")
@@ -374,20 +463,29 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             print(json.dumps(result, indent=2))
         else:
-            print(f"plant: {result['simulated_s']:.2f} s simulated in {result['wall_s']:.3f} s wall "
-                  f"-> real-time factor {result['realtime_factor']:.0f}; one right-hand side "
-                  f"{result['rhs_us']:.2f} us (alone: {result['rhs_only_realtime_factor']:.0f}x)")
+            for k in ("new", "old"):
+                r = result[k]
+                print(f"plant {k} ({r['scheme']} at {r['internal_step_s'] * 1e3:g} ms): real-time factor "
+                      f"{r['realtime_factor']:.0f}; tick {r['tick_us']:.1f} us, of which {r['rhs_per_tick']} right-hand "
+                      f"sides of {r['rhs_us']:.2f} us = {r['dynamics_us']:.1f} us (outside the dynamics "
+                      f"{100 * r['overhead_fraction']:.0f} %; the right-hand sides alone: {r['rhs_only_realtime_factor']:.0f}x)")
+            print(f"new / old: {result['speedup']:.2f}x (best of {result['repeats']} interleaved runs each; load "
+                  f"average {result['loadavg']['before']:.2f} -> {result['loadavg']['after']:.2f})")
         return 0
     result = bench_loop(args.strategy, args.duration, args.rate_hz, args.python)
     if args.json:
         print(json.dumps(result))
     else:
-        c = result["controller_us"]
-        print(f"loop {result['strategy']} ({result['controller']}): {result['simulated_s']:.2f} s simulated in "
-              f"{result['wall_s']:.3f} s wall -> real-time factor {result['realtime_factor']:.0f}; controller "
-              f"{c['mean']:.0f} us per tick (p50 {c['p50']:.0f}, p99 {c['p99']:.0f})")
+        for k in ("new", "old"):
+            r = result[k]
+            c = r["controller_us"]
+            print(f"loop {result['strategy']} ({result['controller']}) {k} ({r['scheme']} at "
+                  f"{r['internal_step_s'] * 1e3:g} ms): {r['simulated_s']:.2f} s simulated in {r['wall_s']:.3f} s wall "
+                  f"-> real-time factor {r['realtime_factor']:.0f}; controller {c['mean']:.0f} us per tick "
+                  f"(p50 {c['p50']:.0f}, p99 {c['p99']:.0f})")
+        print(f"new / old: {result['speedup']:.2f}x (best of {result['repeats']} interleaved runs each; load "
+              f"average {result['loadavg']['before']:.2f} -> {result['loadavg']['after']:.2f})")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

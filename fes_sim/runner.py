@@ -21,6 +21,7 @@ from arm_model_node.core import reference_from_seated_pose
 from arm_model_node.reference import MinJerkReference, Reference, ReferenceParams
 from fes_controller_node.strategy import Measurement, Strategy
 from fes_msgs_py.shoulder import ShoulderLoad
+from fes_plant_node.integrator import Integrator, default_integrator
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_plant_node.seated_pose import seated_pose
@@ -169,10 +170,14 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
         arm_params: ArmParams | None = None, reference: Reference | None = None,
         sensor: Callable[[Measurement], Measurement] | None = None,
         progress: Callable[[int, int], None] | None = None,
-        reference_params: ReferenceParams | None = None) -> Trace:
+        reference_params: ReferenceParams | None = None, integrator: Integrator | None = None) -> Trace:
     """Run the closed loop; `sensor` may corrupt the measurement (noise studies).  Without a
-    `reference`, the default one from the seated pose with `reference_params`' timing and lean."""
-    plant = Plant(plant_params)
+    `reference`, the default one from the seated pose with `reference_params`' timing and lean.
+    The plant integrates by `integrator` (default: the convergence study's scheme and step for
+    this tick, fes_plant_node.integrator.default_integrator)."""
+    pp = plant_params or PlantParams()
+    integ = integrator or default_integrator(1.0 / config.rate_hz, pp.activation.t_delay_s)
+    plant = Plant(pp, dt_s=integ.step_s, scheme=integ.scheme)
     if reference is None:
         reference = default_reference(plant, reference_params)
     arm = make_arm(plant, arm_params, reference)

@@ -34,6 +34,7 @@ from arm_model_node.reference import ReferenceParams
 from fes_controller_node.strategies import make_strategy
 from fes_controller_node.strategy import Measurement
 from fes_msgs_py.shoulder import ShoulderLoad
+from fes_plant_node.integrator import Integrator
 from fes_plant_node.params import PlantParams
 from fes_plant_node.patients import other_individual
 from fes_sim.argtypes import positive_int
@@ -135,7 +136,9 @@ def case_arm(case: dict) -> ArmParams:
 
 
 def run_case(case: dict) -> dict:
-    """One run described by a JSON-able dict; returns its metrics (+ the case)."""
+    """One run described by a JSON-able dict; returns its metrics (+ the case).  Optional keys
+    `scheme` with `step_s` [s] (the plant's integrator; default: the convergence study's) and
+    `duration_s` [s] (default DURATION_S); `keep_angles` adds the joint angles per tick [deg]."""
     plant = case_plant(case)
     inverse = plant
     if "error_level" in case:
@@ -143,13 +146,17 @@ def run_case(case: dict) -> dict:
     options = dict(case.get("options", {}), plant_params=inverse)   # given to strategies that need it
     sensor = (NoisySensor(*case["noise"], case["seed"], rate_hz=RATE_HZ, rate_filter_hz=case.get("rate_filter_hz"))
               if "noise" in case else None)
-    trace = run(make_strategy(case["strategy"], **options), RunConfig(DURATION_S, RATE_HZ), plant_params=plant,
-                reference_params=case_reference(case), sensor=sensor, arm_params=case_arm(case))
+    integrator = Integrator(case["scheme"], case["step_s"]) if "scheme" in case else None
+    trace = run(make_strategy(case["strategy"], **options), RunConfig(case.get("duration_s", DURATION_S), RATE_HZ),
+                plant_params=plant, reference_params=case_reference(case), sensor=sensor, arm_params=case_arm(case),
+                integrator=integrator)
     arrays = RunArrays.from_trace(trace, plant)
     metrics = compute_metrics(arrays, case["strategy"])
     result = {"case": case, "metrics": metrics, "extra": _extra(arrays, metrics)}
     if case.get("keep_trace"):
         result["arrays"] = _arrays_for_plots(trace, plant)
+    if case.get("keep_angles"):                     # the convergence study's per-tick comparison
+        result["joint_angle_deg"] = np.degrees(arrays.joint_angle_rad)
     return result
 
 

@@ -13,6 +13,7 @@ from fes_controller_node.closed_loop import Chrelms, Pdmr
 from fes_controller_node.strategies import make_strategy
 from fes_controller_node.strategy import Measurement
 from fes_msgs_py.shoulder import ShoulderLoad
+from fes_plant_node.integrator import DEFAULT_SCHEME, DEFAULT_STEP_S
 from fes_sim import bench
 from fes_sim.metrics import RunArrays, compute_metrics
 from fes_sim.runner import RunConfig, run
@@ -91,24 +92,34 @@ def test_closed_loop_with_the_compiled_tick_equals_the_python_one(name, options)
 
 
 def test_bench_loop_reports_rates_and_controller_times(capsys):
+    """`fes-bench loop`: the default integrator beside the old one (RK4 at 1 ms), in one call."""
     assert bench.main(["loop", "--strategy", "pdmr", "--duration", "0.1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["benchmark"] == "loop" and result["strategy"] == "pdmr" and result["controller"] == "compiled"
-    assert result["ticks"] == 10 and result["simulated_s"] == pytest.approx(0.1)
-    assert result["realtime_factor"] > 0
-    c = result["controller_us"]
-    assert set(c) == {"mean", "p50", "p99"} and 0 < c["p50"] <= c["p99"]
+    assert (result["new"]["scheme"], result["new"]["internal_step_s"]) == (DEFAULT_SCHEME, DEFAULT_STEP_S)
+    assert (result["old"]["scheme"], result["old"]["internal_step_s"]) == ("rk4", 0.001)
+    for r in (result["new"], result["old"]):
+        assert r["ticks"] == 10 and r["simulated_s"] == pytest.approx(0.1)
+        assert r["realtime_factor"] > 0
+        c = r["controller_us"]
+        assert set(c) == {"mean", "p50", "p99"} and 0 < c["p50"] <= c["p99"]
+    assert result["speedup"] == pytest.approx(result["new"]["realtime_factor"] / result["old"]["realtime_factor"])
 
 
 def test_bench_plant_reports_the_run_and_one_right_hand_side(capsys):
-    """`fes-bench plant`: the run's rate and what one right-hand side costs (no speed asserted:
-    the figures must belong together)."""
+    """`fes-bench plant`: per integrator the run's rate, the tick, what one right-hand side costs
+    and how many a tick takes (no speed asserted: the figures must belong together)."""
     assert bench.main(["plant", "--duration", "0.1", "--json"]) == 0
-    r = json.loads(capsys.readouterr().out)
-    assert r["ticks"] == 10 and r["simulated_s"] == pytest.approx(0.1) and r["internal_step_s"] == 0.001
-    assert r["realtime_factor"] == pytest.approx(r["simulated_s"] / r["wall_s"])
-    assert r["rhs_us"] > 0
-    assert r["rhs_only_realtime_factor"] == pytest.approx(1.0 / (4000.0 * r["rhs_us"] * 1e-6))
+    result = json.loads(capsys.readouterr().out)
+    for key, steps_per_tick, rhs_per_step in (("new", 4, 3), ("old", 10, 4)):
+        r = result[key]
+        assert r["ticks"] == 10 and r["simulated_s"] == pytest.approx(0.1)
+        assert r["realtime_factor"] == pytest.approx(r["simulated_s"] / r["wall_s"])
+        assert r["rhs_per_tick"] == steps_per_tick * rhs_per_step + 1      # + the output record's
+        assert r["tick_us"] == pytest.approx(r["wall_s"] / 10 * 1e6)
+        assert r["dynamics_us"] == pytest.approx(r["rhs_per_tick"] * r["rhs_us"])
+        assert r["rhs_only_realtime_factor"] == pytest.approx(0.01 / (r["rhs_per_tick"] * r["rhs_us"] * 1e-6))
+    assert result["new"]["internal_step_s"] == DEFAULT_STEP_S and result["old"]["internal_step_s"] == 0.001
 
 
 def test_rhs_seconds_leaves_the_plant_as_it_was():

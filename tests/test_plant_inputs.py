@@ -45,7 +45,11 @@ def test_bad_shoulder_load_and_duration(plant):
     with pytest.raises(ValueError, match=r"duration_s = 0.0105"):
         plant.step(ZERO, ZERO, ShoulderLoad(), 0.0105)
     with pytest.raises(ValueError, match=r"dt_s must be in"):
-        Plant(dt_s=0.002)
+        Plant(dt_s=0.02)
+    with pytest.raises(ValueError, match=r"t_delay_s = 0.025 s must be a non-negative multiple of dt_s = 0.002"):
+        Plant(dt_s=0.002)                       # the delay line holds T_del / dt whole steps
+    with pytest.raises(ValueError, match=r"scheme must be one of"):
+        Plant(scheme="euler")
 
 
 @pytest.mark.parametrize("make, match", [

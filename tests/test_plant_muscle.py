@@ -121,7 +121,7 @@ def test_fatigue_follows_A3_and_recovers_with_T_rec():
 
 
 def test_delay_is_exactly_25_ms():
-    plant = Plant(NO_FORCE)
+    plant = Plant(NO_FORCE, dt_s=0.001)         # 1 ms steps to see the delay to the step
     _stimulate(plant, 0, 0.1, pw=0.0, f=0.0)
     pws, frs = np.array([400.0, 0, 0, 0, 0]), np.array([30.0, 0, 0, 0, 0])
     glut = MUSCLE_GROUPS.index("gluteus_maximus")

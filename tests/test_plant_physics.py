@@ -30,7 +30,10 @@ def energy(plant: Plant) -> float:
 
 
 def test_energy_conserved_without_muscles_damping_and_seat():
-    plant = Plant(CONSERVATIVE, initial_theta_rad=(0.2, -0.4, 0.6))
+    # a test of the right-hand side: RK4 at 1 ms keeps the integration error below the bound on
+    # this free swing (segments at > 3 rad/s; the default rk3 at 2.5 ms drifts 1.9e-4 here, while
+    # standing up it is within the convergence study's bounds, docs/INTEGRATOR.md)
+    plant = Plant(CONSERVATIVE, initial_theta_rad=(0.2, -0.4, 0.6), dt_s=0.001, scheme="rk4")
     e0 = energy(plant)
     energies = []
     for _ in range(200):                      # 2 s of free triple-pendulum motion
@@ -97,7 +100,7 @@ def test_mass_matrix_spd_and_equals_jacobian_derivation(theta):
 
 
 def test_seat_force_and_hip_slide_vanish_together_at_lift_off():
-    plant = Plant()
+    plant = Plant(dt_s=0.001)
     lifted, history = None, []
     for k in range(1500):                      # 1 ms ticks to see the last contact steps
         # the arms lift and pull forward, the moment keeps the trunk upright

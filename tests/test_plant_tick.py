@@ -4,7 +4,7 @@
   evaluation of every (group, joint) term;
 * the channel drive (A1), (A2), (A4) is recomputed only when the delayed input changes: one
   tick of n internal steps is bit-identical to n ticks of one step (which recompute it every
-  step);
+  step), for every scheme;
 * an output record is one read-only copy, unchanged by later steps.
 """
 from __future__ import annotations
@@ -12,9 +12,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node import layout as L
+from fes_plant_node.integrator import DEFAULT_SCHEME, DEFAULT_STEP_S
 from fes_plant_node.plant import Plant, PlantOutput
 
 PATTERN_US = np.array((250.0, 300.0, 150.0, 250.0, 150.0))
@@ -41,13 +43,15 @@ def test_skipping_unspanned_joints_is_bit_identical_to_the_dense_evaluation():
         assert _record_bytes(outs[0]) == _record_bytes(outs[1]), f"tick {k}"
 
 
-def test_one_tick_of_ten_steps_equals_ten_ticks_of_one_step():
-    whole, single = Plant(), Plant()
+@pytest.mark.parametrize("scheme, dt_s", [(DEFAULT_SCHEME, DEFAULT_STEP_S), ("rk4", 0.001), ("rk2", 0.00125)])
+def test_one_tick_of_n_steps_equals_n_ticks_of_one_step(scheme, dt_s):
+    whole, single = Plant(dt_s=dt_s, scheme=scheme), Plant(dt_s=dt_s, scheme=scheme)
+    n = round(0.01 / dt_s)
     for k in range(150):
         pw, fr, load = _inputs(k)
         out = whole.step(pw, fr, load, 0.01)
-        for _ in range(10):
-            ref = single.step(pw, fr, load, 0.001)
+        for _ in range(n):
+            ref = single.step(pw, fr, load, dt_s)
         assert _record_bytes(out) == _record_bytes(ref), f"tick {k}"
         assert whole._anchor.tobytes() == single._anchor.tobytes()
 
