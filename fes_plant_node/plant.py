@@ -235,10 +235,15 @@ class Plant:
             raise TypeError(f"shoulder must be a ShoulderLoad, got {type(shoulder).__name__}")
         for dest, values, name in ((self._pw_in, pulse_width_us, "pulse_width_us"),
                                    (self._fr_in, frequency_hz, "frequency_hz")):
-            if type(values) is np.ndarray and values.shape == (N_CHANNELS,):
-                dest[:] = values                          # its values checked in plant_tick
-            else:
-                dest[:] = _channel_array(name, values)
+            try:                                          # the values are checked in plant_tick
+                if type(values) is np.ndarray and values.shape == (N_CHANNELS,):
+                    dest[:] = values
+                elif type(values) in (tuple, list) and len(values) == N_CHANNELS:
+                    dest[:] = values                      # e.g. a StimulationCommand's tuples
+                else:
+                    raise ValueError
+            except (ValueError, TypeError):
+                dest[:] = _channel_array(name, values)    # converts, or raises naming the problem
         if duration_s != self._tick_duration_s:
             self._iv[I.I_STEPS] = _steps(duration_s, self.dt_s, "duration_s")
             self._tick_duration_s = duration_s
@@ -267,19 +272,23 @@ class Plant:
                         self._b, self._aux, self._xdot, self._dpw, self._dfr)
         return self._record()
 
-    def rhs_seconds(self, n: int = 20_000) -> float:
+    def rhs_seconds(self, n: int = 20_000, repeat: int = 1) -> float:
         """Wall seconds per evaluation of the right-hand side at the current state and delayed
-        input, the mean of n in one compiled loop (benchmarks; the state is not changed)."""
-        if n < 1:
-            raise ValueError(f"n must be >= 1, got {n!r}")
+        input: the mean of n in one compiled loop, the lowest of `repeat` such loops (benchmarks
+        on a shared machine; the state is not changed)."""
+        if n < 1 or repeat < 1:
+            raise ValueError(f"n and repeat must be >= 1, got {n!r}, {repeat!r}")
         drive, lam = np.empty(N_CHANNELS), np.empty(N_CHANNELS)
         channel_drive(self._dpw, self._dfr, self._pv, drive, lam)
         args = (self._x.copy(), drive, lam, self._load, self._anchor[0], self._pv, self._mus, self._ma,
                 self._gch, self._a, self._b, np.empty(L.N_STATE), np.empty(L.N_AUX))
         rhs_repeat(1, *args)                    # loaded or compiled outside the timing
-        start = time.perf_counter()
-        rhs_repeat(n, *args)
-        return (time.perf_counter() - start) / n
+        best = math.inf
+        for _ in range(repeat):
+            start = time.perf_counter()
+            rhs_repeat(n, *args)
+            best = min(best, (time.perf_counter() - start) / n)
+        return best
 
     def _record(self) -> PlantOutput:
         io = self._ws[:I.W_RECORD].copy()

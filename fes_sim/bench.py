@@ -13,16 +13,25 @@
                    [--sample-s 1] [--target-mb 20]
 
 `plant`: the direct dynamic model alone under a constant stimulation pattern (no arm
-support, inputs held over each control tick); reports simulated seconds per wall second, and
-what one right-hand side costs at the run's final state, the five channels stimulated
-(`rhs_us`, the mean of 20,000 in one compiled loop), with the real-time factor that alone
-allows (`rhs_only_realtime_factor`: RK4 at the plant's 1 ms step is 4,000 right-hand sides per
-simulated second, nothing else counted).
+support, inputs held over each control tick), with the default integrator ("new", the
+convergence study's: docs/INTEGRATOR.md) and the first build's RK4 at 1 ms ("old"), 3 runs each
+interleaved (old, new, old, ...), the best of each and their ratio, with the load average.  Per
+integrator: simulated seconds per wall second, the mean tick [µs], what one right-hand side
+costs at the run's final state, the five channels stimulated (`rhs_us`: the lowest of 5 means
+of 4,000 in one compiled loop), the right-hand sides a tick takes (the steps' and one for the
+output record), their time (`dynamics_us`), the share of the tick outside them
+(`overhead_fraction`) and the real-time factor the right-hand sides alone allow.
 
 `loop`: one in-process closed loop (`fes_sim.runner.run`, as `fes-sim`) after a short warm-up
-run (compiled kernels loaded or compiled outside the timing); reports simulated seconds per
-wall second and the strategy's time per tick (mean, p50, p99 [µs]).  `--python` runs CHRELMS
-and PDMR on their Python implementation (the oracle of the compiled tick) instead.
+run (compiled kernels loaded or compiled outside the timing), new and old integrator as for
+`plant` (3 interleaved runs each, the best, the ratio); reports simulated seconds per wall
+second and the strategy's time per tick (mean, p50, p99 [µs]).  `--python` runs CHRELMS and
+PDMR on their Python implementation (the oracle of the compiled tick) instead.
+
+`convergence`: the integrator's convergence study (fes_sim/convergence.py, docs/INTEGRATOR.md):
+every candidate scheme and step against the same scheme at 1/8 of the step, every strategy and
+both individuals; prints the table and the cheapest candidate passing everywhere (exit 1 if
+none does).
 
 `study`: `fes-study robustness --runs N` (N runs per error level and strategy, 6 N runs) into a
 temporary folder; prints one JSON line: runs per second, wall seconds (the whole command,
@@ -100,7 +109,7 @@ def _plant_once(duration_s: float, rate_hz: float, scheme: str, dt_s: float) -> 
     for _ in range(n_ticks):
         plant.step(pw, fr, load, tick_s)
     wall = time.perf_counter() - start
-    rhs_s = plant.rhs_seconds()
+    rhs_s = plant.rhs_seconds(4000, repeat=5)
     # per tick: the steps' right-hand sides and one more for the output record
     rhs_per_tick = SCHEMES[scheme][1] * round(tick_s / dt_s) + 1
     tick_us = wall / n_ticks * 1e6

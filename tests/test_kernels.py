@@ -128,7 +128,9 @@ def test_rhs_seconds_leaves_the_plant_as_it_was():
     plant = Plant()
     plant.step(np.full(5, 200.0), np.full(5, 30.0), ShoulderLoad(0.0, 100.0, 0.0), 0.05)
     before, out = plant.state, plant.output()
-    assert plant.rhs_seconds(100) > 0
+    assert plant.rhs_seconds(100) > 0 and plant.rhs_seconds(100, repeat=3) > 0
     assert np.array_equal(plant.state, before) and np.array_equal(plant.output().aux, out.aux)
-    with pytest.raises(ValueError, match="n must be >= 1"):
+    with pytest.raises(ValueError, match="n and repeat must be >= 1"):
         plant.rhs_seconds(0)
+    with pytest.raises(ValueError, match="n and repeat must be >= 1"):
+        plant.rhs_seconds(10, repeat=0)
