@@ -20,12 +20,16 @@ integrator: simulated seconds per wall second, the mean tick [µs], what one rig
 costs at the run's final state, the five channels stimulated (`rhs_us`: the lowest of 5 means
 of 4,000 in one compiled loop), the right-hand sides a tick takes (the steps' and one for the
 output record), their time (`dynamics_us`), the share of the tick outside them
-(`overhead_fraction`) and the real-time factor the right-hand sides alone allow.
+(`overhead_fraction`) and the real-time factor the right-hand sides alone allow.  Beside the wall
+figures the same per CPU second of the benchmark's thread (`cpu_realtime_factor`, `tick_cpu_us`,
+`overhead_fraction_cpu`: time.thread_time, which a busy shared machine's preemption does not
+inflate).
 
 `loop`: one in-process closed loop (`fes_sim.runner.run`, as `fes-sim`) after a short warm-up
 run (compiled kernels loaded or compiled outside the timing), new and old integrator as for
 `plant` (3 interleaved runs each, the best, the ratio); reports simulated seconds per wall
-second and the strategy's time per tick (mean, p50, p99 [µs]).  `--python` runs CHRELMS and
+second (and per CPU second of the thread, the whole run() call) and the strategy's time per tick
+(mean, p50, p99 [µs]).  `--python` runs CHRELMS and
 PDMR on their Python implementation (the oracle of the compiled tick) instead.
 
 `convergence`: the integrator's convergence study (fes_sim/convergence.py, docs/INTEGRATOR.md):
@@ -105,19 +109,21 @@ def _plant_once(duration_s: float, rate_hz: float, scheme: str, dt_s: float) -> 
     pw, fr = np.array(BENCH_PULSE_WIDTH_US), np.full(5, BENCH_FREQUENCY_HZ)
     n_ticks = round(duration_s * rate_hz)
     load = ShoulderLoad()
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     for _ in range(n_ticks):
         plant.step(pw, fr, load, tick_s)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
     rhs_s = plant.rhs_seconds(4000, repeat=5)
     # per tick: the steps' right-hand sides and one more for the output record
     rhs_per_tick = SCHEMES[scheme][1] * round(tick_s / dt_s) + 1
     tick_us = wall / n_ticks * 1e6
     dynamics_us = rhs_per_tick * rhs_s * 1e6
     return {"scheme": scheme, "internal_step_s": dt_s, "simulated_s": plant.t_s, "wall_s": wall,
-            "realtime_factor": plant.t_s / wall, "ticks": n_ticks, "tick_us": tick_us, "rhs_us": rhs_s * 1e6,
+            "realtime_factor": plant.t_s / wall, "cpu_s": cpu, "cpu_realtime_factor": plant.t_s / cpu,
+            "ticks": n_ticks, "tick_us": tick_us, "tick_cpu_us": cpu / n_ticks * 1e6, "rhs_us": rhs_s * 1e6,
             "rhs_per_tick": rhs_per_tick, "dynamics_us": dynamics_us,
             "overhead_fraction": max(0.0, 1.0 - dynamics_us / tick_us),
+            "overhead_fraction_cpu": max(0.0, 1.0 - dynamics_us / (cpu / n_ticks * 1e6)),
             "rhs_only_realtime_factor": tick_s / (rhs_per_tick * rhs_s)}
 
 
@@ -180,12 +186,15 @@ def _loop_once(strategy: str, duration_s: float, rate_hz: float, options: dict, 
     from fes_sim.runner import RunConfig, run
 
     timed = _TimedStrategy(make_strategy(strategy, **options))
+    cpu_start = time.thread_time()
     trace = run(timed, RunConfig(duration_s, rate_hz), integrator=integrator)
+    cpu = time.thread_time() - cpu_start             # the whole run() call, its set-up included
     tick_us = np.array(timed.tick_ns) * 1e-3
     simulated = len(trace.outputs) / rate_hz
     used = _integrator_for(integrator, rate_hz)
     return {"scheme": used.scheme, "internal_step_s": used.step_s,
             "simulated_s": simulated, "wall_s": trace.wall_s, "realtime_factor": simulated / trace.wall_s,
+            "cpu_s": cpu, "cpu_realtime_factor": simulated / cpu,
             "ticks": len(trace.outputs),
             "controller_us": {"mean": float(tick_us.mean()), "p50": float(np.percentile(tick_us, 50)),
                               "p99": float(np.percentile(tick_us, 99))}}
@@ -475,9 +484,11 @@ def main(argv: list[str] | None = None) -> int:
             for k in ("new", "old"):
                 r = result[k]
                 print(f"plant {k} ({r['scheme']} at {r['internal_step_s'] * 1e3:g} ms): real-time factor "
-                      f"{r['realtime_factor']:.0f}; tick {r['tick_us']:.1f} us, of which {r['rhs_per_tick']} right-hand "
+                      f"{r['realtime_factor']:.0f} (per CPU second {r['cpu_realtime_factor']:.0f}); tick "
+                      f"{r['tick_us']:.1f} us (CPU {r['tick_cpu_us']:.1f}), of which {r['rhs_per_tick']} right-hand "
                       f"sides of {r['rhs_us']:.2f} us = {r['dynamics_us']:.1f} us (outside the dynamics "
-                      f"{100 * r['overhead_fraction']:.0f} %; the right-hand sides alone: {r['rhs_only_realtime_factor']:.0f}x)")
+                      f"{100 * r['overhead_fraction']:.0f} %, of the CPU time {100 * r['overhead_fraction_cpu']:.0f} %; "
+                      f"the right-hand sides alone: {r['rhs_only_realtime_factor']:.0f}x)")
             print(f"new / old: {result['speedup']:.2f}x (best of {result['repeats']} interleaved runs each; load "
                   f"average {result['loadavg']['before']:.2f} -> {result['loadavg']['after']:.2f})")
         return 0
@@ -490,7 +501,8 @@ def main(argv: list[str] | None = None) -> int:
             c = r["controller_us"]
             print(f"loop {result['strategy']} ({result['controller']}) {k} ({r['scheme']} at "
                   f"{r['internal_step_s'] * 1e3:g} ms): {r['simulated_s']:.2f} s simulated in {r['wall_s']:.3f} s wall "
-                  f"-> real-time factor {r['realtime_factor']:.0f}; controller {c['mean']:.0f} us per tick "
+                  f"-> real-time factor {r['realtime_factor']:.0f} (per CPU second {r['cpu_realtime_factor']:.0f}); "
+                  f"controller {c['mean']:.0f} us per tick "
                   f"(p50 {c['p50']:.0f}, p99 {c['p99']:.0f})")
         print(f"new / old: {result['speedup']:.2f}x (best of {result['repeats']} interleaved runs each; load "
               f"average {result['loadavg']['before']:.2f} -> {result['loadavg']['after']:.2f})")
