@@ -45,9 +45,10 @@ W_XDOT = W_ANCHOR + 1
 W_XBEFORE = W_XDOT + N_STATE
 W_IN = W_XBEFORE + N_STATE        # the next tick's input as given (pulse widths, frequencies): checked first
 N_WS = W_IN + 2 * N_CH
-# --- its integer vector `iv`: delay-line position, internal steps per tick, scheme code
-I_POS, I_STEPS, I_SCHEME = 0, 1, 2
-N_IV = 3
+# --- its integer vector `iv`: delay-line position, internal steps per tick, scheme code, and
+# plant_ticks' failing tick
+I_POS, I_STEPS, I_SCHEME, I_FAIL_TICK = 0, 1, 2, 3
+N_IV = 4
 #: plant_tick's answer when a held input is out of range (no step taken).
 BAD_INPUT = -2
 
@@ -226,3 +227,17 @@ def plant_tick(ws, bufs, iv, force_x_n, force_y_n, moment_nm, dt, pv, mus, ma, g
     if fail >= 0:
         x[:] = x_before
     return fail
+
+
+@njit(cache=True, error_model="numpy")
+def plant_ticks(ws, bufs, iv, force_x_n, force_y_n, moment_nm, dt, pv, mus, ma, gch, ab, records) -> int:
+    """records.shape[0] ticks of plant_tick holding the same input (W_IN) and load; row k of
+    records (n, W_RECORD) is the output record after tick k.  Returns -1, or plant_tick's answer
+    of the tick that failed (its index in iv[I_FAIL_TICK]; the rows before it are filled)."""
+    for k in range(records.shape[0]):
+        fail = plant_tick(ws, bufs, iv, force_x_n, force_y_n, moment_nm, dt, pv, mus, ma, gch, ab)
+        if fail != -1:
+            iv[I_FAIL_TICK] = k
+            return fail
+        records[k, :] = ws[:W_RECORD]
+    return -1

@@ -18,7 +18,7 @@ import numpy as np
 from . import layout as L, solution_cache
 from .dynamics import channel_drive, rhs
 from . import integrate as I
-from .integrate import evaluate_output, plant_tick, rhs_repeat
+from .integrate import evaluate_output, plant_tick, plant_ticks, rhs_repeat
 from .integrator import DEFAULT_SCHEME, DEFAULT_STEP_S, Integrator
 from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.joints import joint_from_segment, joint_row_from_segment
@@ -231,6 +231,34 @@ class Plant:
         """Hold the channel input and shoulder load for duration_s, integrate, return the output.
 
         One compiled call per tick (integrate.plant_tick: input check, the steps, the output)."""
+        n = self._prepare(pulse_width_us, frequency_hz, shoulder, duration_s)
+        fail = plant_tick(self._ws, self._bufs, self._iv, shoulder.force_x_n, shoulder.force_y_n,
+                          shoulder.moment_nm, self.dt_s, self._pv, self._mus, self._ma, self._gch, self._ab)
+        self._check(fail)
+        self._step_count += n
+        return self._record()
+
+    def hold(self, pulse_width_us, frequency_hz, shoulder: ShoulderLoad, duration_s: float,
+             n_ticks: int) -> np.ndarray:
+        """n_ticks of step() with the same input, in one compiled call (integrate.plant_ticks);
+        returns the output records as rows (n_ticks, state + aux + delayed pulse widths and
+        frequencies: PlantOutput's arrays side by side, read-only).  The same bits as n_ticks
+        calls of step() (tests/test_plant_tick.py)."""
+        if not (isinstance(n_ticks, int) and n_ticks >= 0):
+            raise ValueError(f"n_ticks must be an int >= 0, got {n_ticks!r}")
+        n = self._prepare(pulse_width_us, frequency_hz, shoulder, duration_s)
+        records = np.empty((n_ticks, I.W_RECORD))
+        fail = plant_ticks(self._ws, self._bufs, self._iv, shoulder.force_x_n, shoulder.force_y_n,
+                           shoulder.moment_nm, self.dt_s, self._pv, self._mus, self._ma, self._gch, self._ab,
+                           records)
+        done = n_ticks if fail == -1 else int(self._iv[I.I_FAIL_TICK])
+        self._step_count += n * done
+        self._check(fail)
+        records.flags.writeable = False
+        return records
+
+    def _prepare(self, pulse_width_us, frequency_hz, shoulder: ShoulderLoad, duration_s: float) -> int:
+        """Write the input where plant_tick checks it; the internal steps of duration_s."""
         if not isinstance(shoulder, ShoulderLoad):
             raise TypeError(f"shoulder must be a ShoulderLoad, got {type(shoulder).__name__}")
         for dest, values, name in ((self._pw_in, pulse_width_us, "pulse_width_us"),
@@ -247,9 +275,10 @@ class Plant:
         if duration_s != self._tick_duration_s:
             self._iv[I.I_STEPS] = _steps(duration_s, self.dt_s, "duration_s")
             self._tick_duration_s = duration_s
-        n = int(self._iv[I.I_STEPS])
-        fail = plant_tick(self._ws, self._bufs, self._iv, shoulder.force_x_n, shoulder.force_y_n,
-                          shoulder.moment_nm, self.dt_s, self._pv, self._mus, self._ma, self._gch, self._ab)
+        return int(self._iv[I.I_STEPS])
+
+    def _check(self, fail: int) -> None:
+        """Raise for plant_tick's answer: a refused input (naming it) or a diverged step."""
         if fail == I.BAD_INPUT:                           # raises, naming the channel and the value
             _channel_array("pulse_width_us", self._pw_in)
             _channel_array("frequency_hz", self._fr_in, upper=I.F_MAX_HZ)   # (A4): f < 100 Hz
@@ -262,8 +291,6 @@ class Plant:
                 f"start of the tick: theta = {np.round(x_before[0:3], 4).tolist()} rad, "
                 f"omega = {np.round(x_before[3:6], 4).tolist()} rad/s, shoulder load = "
                 f"{self._load.tolist()}, pulse widths = {self._pw.tolist()} us")
-        self._step_count += n
-        return self._record()
 
     def output(self) -> PlantOutput:
         """The output record at the current time (no state change)."""
@@ -272,10 +299,11 @@ class Plant:
                         self._b, self._aux, self._xdot, self._dpw, self._dfr)
         return self._record()
 
-    def rhs_seconds(self, n: int = 20_000, repeat: int = 1) -> float:
-        """Wall seconds per evaluation of the right-hand side at the current state and delayed
-        input: the mean of n in one compiled loop, the lowest of `repeat` such loops (benchmarks
-        on a shared machine; the state is not changed)."""
+    def rhs_seconds(self, n: int = 20_000, repeat: int = 1, clock=time.perf_counter) -> float:
+        """Seconds of `clock` (default wall; time.thread_time: this thread's CPU) per evaluation of
+        the right-hand side at the current state and delayed input: the mean of n in one compiled
+        loop, the lowest of `repeat` such loops (benchmarks on a shared machine; the state is not
+        changed)."""
         if n < 1 or repeat < 1:
             raise ValueError(f"n and repeat must be >= 1, got {n!r}, {repeat!r}")
         drive, lam = np.empty(N_CHANNELS), np.empty(N_CHANNELS)
@@ -285,9 +313,9 @@ class Plant:
         rhs_repeat(1, *args)                    # loaded or compiled outside the timing
         best = math.inf
         for _ in range(repeat):
-            start = time.perf_counter()
+            start = clock()
             rhs_repeat(n, *args)
-            best = min(best, (time.perf_counter() - start) / n)
+            best = min(best, (clock() - start) / n)
         return best
 
     def _record(self) -> PlantOutput:

@@ -22,8 +22,9 @@ of 4,000 in one compiled loop), the right-hand sides a tick takes (the steps' an
 output record), their time (`dynamics_us`), the share of the tick outside them
 (`overhead_fraction`) and the real-time factor the right-hand sides alone allow.  Beside the wall
 figures the same per CPU second of the benchmark's thread (`cpu_realtime_factor`, `tick_cpu_us`,
-`overhead_fraction_cpu`: time.thread_time, which a busy shared machine's preemption does not
-inflate).
+`rhs_cpu_us`, `dynamics_cpu_us`, `overhead_fraction_cpu`: time.thread_time, which a busy shared machine's preemption does not
+inflate), and the same for the run's ticks in one compiled call (`hold`: Plant.hold, the
+oracle-tested equivalent of the per-tick loop).
 
 `loop`: one in-process closed loop (`fes_sim.runner.run`, as `fes-sim`) after a short warm-up
 run (compiled kernels loaded or compiled outside the timing), new and old integrator as for
@@ -113,18 +114,28 @@ def _plant_once(duration_s: float, rate_hz: float, scheme: str, dt_s: float) -> 
     for _ in range(n_ticks):
         plant.step(pw, fr, load, tick_s)
     wall, cpu = time.perf_counter() - start, time.thread_time() - cpu_start
+    held = Plant(dt_s=dt_s, scheme=scheme)           # the same ticks in one compiled call
+    h_start, h_cpu_start = time.perf_counter(), time.thread_time()
+    held.hold(pw, fr, load, tick_s, n_ticks)
+    h_wall, h_cpu = time.perf_counter() - h_start, time.thread_time() - h_cpu_start
     rhs_s = plant.rhs_seconds(4000, repeat=5)
+    rhs_cpu_s = plant.rhs_seconds(4000, repeat=5, clock=time.thread_time)
     # per tick: the steps' right-hand sides and one more for the output record
     rhs_per_tick = SCHEMES[scheme][1] * round(tick_s / dt_s) + 1
     tick_us = wall / n_ticks * 1e6
     dynamics_us = rhs_per_tick * rhs_s * 1e6
+    dynamics_cpu_us = rhs_per_tick * rhs_cpu_s * 1e6
     return {"scheme": scheme, "internal_step_s": dt_s, "simulated_s": plant.t_s, "wall_s": wall,
             "realtime_factor": plant.t_s / wall, "cpu_s": cpu, "cpu_realtime_factor": plant.t_s / cpu,
             "ticks": n_ticks, "tick_us": tick_us, "tick_cpu_us": cpu / n_ticks * 1e6, "rhs_us": rhs_s * 1e6,
             "rhs_per_tick": rhs_per_tick, "dynamics_us": dynamics_us,
             "overhead_fraction": max(0.0, 1.0 - dynamics_us / tick_us),
-            "overhead_fraction_cpu": max(0.0, 1.0 - dynamics_us / (cpu / n_ticks * 1e6)),
-            "rhs_only_realtime_factor": tick_s / (rhs_per_tick * rhs_s)}
+            "rhs_cpu_us": rhs_cpu_s * 1e6, "dynamics_cpu_us": dynamics_cpu_us,
+            "overhead_fraction_cpu": max(0.0, 1.0 - dynamics_cpu_us / (cpu / n_ticks * 1e6)),
+            "rhs_only_realtime_factor": tick_s / (rhs_per_tick * rhs_s),
+            "hold": {"realtime_factor": held.t_s / h_wall, "cpu_realtime_factor": held.t_s / h_cpu,
+                     "tick_us": h_wall / n_ticks * 1e6, "tick_cpu_us": h_cpu / n_ticks * 1e6,
+                     "overhead_fraction_cpu": max(0.0, 1.0 - dynamics_cpu_us / (h_cpu / n_ticks * 1e6))}}
 
 
 def _best(runs: list[dict]) -> dict:
@@ -486,9 +497,14 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"plant {k} ({r['scheme']} at {r['internal_step_s'] * 1e3:g} ms): real-time factor "
                       f"{r['realtime_factor']:.0f} (per CPU second {r['cpu_realtime_factor']:.0f}); tick "
                       f"{r['tick_us']:.1f} us (CPU {r['tick_cpu_us']:.1f}), of which {r['rhs_per_tick']} right-hand "
-                      f"sides of {r['rhs_us']:.2f} us = {r['dynamics_us']:.1f} us (outside the dynamics "
+                      f"sides of {r['rhs_us']:.2f} us (CPU {r['rhs_cpu_us']:.2f}) = {r['dynamics_us']:.1f} us "
+                      f"(CPU {r['dynamics_cpu_us']:.1f}) (outside the dynamics "
                       f"{100 * r['overhead_fraction']:.0f} %, of the CPU time {100 * r['overhead_fraction_cpu']:.0f} %; "
                       f"the right-hand sides alone: {r['rhs_only_realtime_factor']:.0f}x)")
+                h = r["hold"]
+                print(f"  the same ticks in one compiled call (Plant.hold): real-time factor {h['realtime_factor']:.0f}"
+                      f" (per CPU second {h['cpu_realtime_factor']:.0f}); tick CPU {h['tick_cpu_us']:.1f} us, outside"
+                      f" the dynamics {100 * h['overhead_fraction_cpu']:.0f} %")
             print(f"new / old: {result['speedup']:.2f}x (best of {result['repeats']} interleaved runs each; load "
                   f"average {result['loadavg']['before']:.2f} -> {result['loadavg']['after']:.2f})")
         return 0

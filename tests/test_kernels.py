@@ -119,6 +119,9 @@ def test_bench_plant_reports_the_run_and_one_right_hand_side(capsys):
         assert r["tick_us"] == pytest.approx(r["wall_s"] / 10 * 1e6)
         assert r["dynamics_us"] == pytest.approx(r["rhs_per_tick"] * r["rhs_us"])
         assert r["rhs_only_realtime_factor"] == pytest.approx(0.01 / (r["rhs_per_tick"] * r["rhs_us"] * 1e-6))
+        assert r["dynamics_cpu_us"] == pytest.approx(r["rhs_per_tick"] * r["rhs_cpu_us"])
+        assert r["tick_cpu_us"] == pytest.approx(r["cpu_s"] / 10 * 1e6)
+        assert r["hold"]["cpu_realtime_factor"] > 0 and r["hold"]["tick_cpu_us"] > 0
     assert result["new"]["internal_step_s"] == DEFAULT_STEP_S and result["old"]["internal_step_s"] == 0.001
 
 

@@ -80,3 +80,27 @@ def test_shoulder_state_is_the_chain_point_and_its_velocity():
                             + l3 * math.sin(th[2]) * om[2])
     assert (s.trunk_rad, s.trunk_dot_rad_s) == (th[2], om[2])
     assert (out.shoulder_m, out.shoulder_velocity_m_s) == ((s.x_m, s.y_m), (s.x_dot_m_s, s.y_dot_m_s))
+
+
+@pytest.mark.parametrize("scheme, dt_s", [(DEFAULT_SCHEME, DEFAULT_STEP_S), ("rk4", 0.001)])
+def test_hold_is_bit_identical_to_step_ticks(scheme, dt_s):
+    """Plant.hold (the ticks in one compiled call) against its oracle, step() per tick."""
+    held, stepped = Plant(dt_s=dt_s, scheme=scheme), Plant(dt_s=dt_s, scheme=scheme)
+    fr = np.full(5, 30.0)
+    load = ShoulderLoad(5.0, 200.0, 1.0)
+    for pattern in (PATTERN_US, PATTERN_US * 0.5, np.zeros(5)):   # three holds, the delay line across them
+        rows = held.hold(pattern, fr, load, 0.01, 60)
+        refs = [stepped.step(pattern, fr, load, 0.01) for _ in range(60)]
+        assert rows.shape == (60, refs[0].state.size + refs[0].aux.size + 10) and not rows.flags.writeable
+        assert rows.tobytes() == b"".join(_record_bytes(r) for r in refs)
+        assert held.t_s == stepped.t_s and held.state.tobytes() == stepped.state.tobytes()
+    assert _record_bytes(held.output()) == _record_bytes(stepped.output())
+
+
+def test_hold_refuses_what_step_refuses():
+    plant = Plant()
+    with pytest.raises(ValueError, match=r"frequency_hz\[1\] must be finite, >= 0 and < 100"):
+        plant.hold(PATTERN_US, np.array([30.0, 100.0, 30.0, 30.0, 30.0]), ShoulderLoad(), 0.01, 5)
+    with pytest.raises(ValueError, match="n_ticks must be an int >= 0"):
+        plant.hold(PATTERN_US, np.full(5, 30.0), ShoulderLoad(), 0.01, -1)
+    assert plant.t_s == 0.0 and plant.hold(PATTERN_US, np.full(5, 30.0), ShoulderLoad(), 0.01, 0).shape[0] == 0
