@@ -53,7 +53,7 @@ PRIORITIES: dict[str, int] = {"plant": 60, "stimulator": 58, "controller": 56, "
                               "recorder": 45, "launcher": 40}
 RECORDER_LOCKSTEP_PRIORITY = PRIORITIES["plant"] + 1
 #: RLIMIT_RTTIME: CPU time [µs] a thread may run at real-time priority without blocking.  A tick
-#: of the graph's nodes takes < 2 ms (the plant's 10 RK4 steps, a PDMR command), writing the
+#: of the graph's nodes takes < 2 ms (the plant's integration steps, a PDMR command), writing the
 #: plant's per-tick log at the end of the run < 50 ms: 250 ms is far above any legitimate burst
 #: and short enough that a spinning node holds a core for a quarter of a second, not for ever.
 RTTIME_SOFT_US = 250_000
