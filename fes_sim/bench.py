@@ -105,7 +105,9 @@ def _plant_once(duration_s: float, rate_hz: float, scheme: str, dt_s: float) -> 
     from fes_plant_node.plant import Plant
 
     tick_s = 1.0 / rate_hz
-    Plant(dt_s=dt_s, scheme=scheme).step(np.zeros(5), np.zeros(5), ShoulderLoad(), tick_s)  # compile outside
+    warm = Plant(dt_s=dt_s, scheme=scheme)           # kernels loaded or compiled outside the timing
+    warm.step(np.zeros(5), np.zeros(5), ShoulderLoad(), tick_s)
+    warm.hold(np.zeros(5), np.zeros(5), ShoulderLoad(), tick_s, 1)
     plant = Plant(dt_s=dt_s, scheme=scheme)
     pw, fr = np.array(BENCH_PULSE_WIDTH_US), np.full(5, BENCH_FREQUENCY_HZ)
     n_ticks = round(duration_s * rate_hz)
