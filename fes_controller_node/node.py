@@ -31,12 +31,11 @@ Run alone::
 """
 from __future__ import annotations
 
-from dataclasses import fields
 import sys
 
 from rclpy.node import Node
 
-from fes_controller_node.strategies import make_strategy, registry, spec, strategy_names, warm_up
+from fes_controller_node.strategies import make_strategy, options_from_params, strategy_names, strategy_parameters, warm_up
 from fes_plant_node.patient_param import PATIENT_PARAM, patient_from_param
 from fes_msgs_py import convert
 from fes_msgs_py import topics as T
@@ -48,7 +47,7 @@ from fes_graph.diagnostics import DiagnosticsReporter
 from fes_graph.inputs import INPUT_PARAMS, clocks, input_policy, steady_ns
 from fes_graph.main import run_node
 from fes_graph.names import CONTROLLER_NODE
-from fes_graph.params import ConfigError, RT_PRIORITY, Param, declare_params, one_line, params_from_dataclass
+from fes_graph.params import ConfigError, RT_PRIORITY, Param, declare_params, one_line
 
 PARAMETERS: tuple[Param, ...] = (
     Param("strategy", "none", "stimulation strategy (fes_controller_node.strategies registry)",
@@ -61,14 +60,12 @@ PARAMETERS: tuple[Param, ...] = (
     Param("auth_key_file", "", "per-run key (fes_msgs_py.auth, 64 hex, mode 0600) that authorises "
           "stimulation messages; fes-launch makes one; required"),
     *INPUT_PARAMS,
-) + tuple(p for s in registry().values() if s.options is not None
-          for p in params_from_dataclass(s.options, f"{s.name}_"))
+) + strategy_parameters()
 
 
 def strategy_kwargs(params: dict) -> dict:
     """make_strategy keyword arguments for the chosen strategy from the node's parameters."""
-    s = spec(params["strategy"])
-    options = {f.name: params[f"{s.name}_{f.name}"] for f in fields(s.options)} if s.options is not None else {}
+    options = options_from_params(params["strategy"], params)
     return {"rate_hz": params["rate_hz"], "plant_params": patient_from_param(params).params, **options}
 
 

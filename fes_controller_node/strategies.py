@@ -16,6 +16,7 @@ from typing import Any, Callable
 
 from fes_controller_node.strategy import H_CHOICES, STRUCTURES, Measurement, NoStimulation, OpenLoop, Strategy
 from fes_msgs_py.fieldspec import described, range_problems
+from fes_msgs_py.paramspec import Param, params_from_dataclass
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node.params import PlantParams
 
@@ -61,14 +62,18 @@ class ChrelmsOptions:
                                    lo_open=True)
     loop_gain: float = described(1.0, "chrelms: loop gain K, H(z) = K (1: the paper's structure; a variation "
                                  "against the unity-gain load sharing) [-]", lo=0.0, hi=10.0, lo_open=True)
-    compiled: bool = described(True, "chrelms: the compiled tick (kernels.py); false: the Python oracle")
+    compiled: bool = described(True, "chrelms: the compiled tick (kernels.py); false: the Python oracle", tune=False)
 
 
 @dataclass(frozen=True)
 class PdmrOptions:
-    hold_when_standing: bool = described(False, "pdmr: desired rates zero once the hip is above 93 % of its "
-                                         "upright height (latched)")
-    compiled: bool = described(True, "pdmr: the compiled tick (kernels.py); false: the Python oracle")
+    hold_when_standing: bool = described(False, "pdmr: the standing switch, desired rates zero (theta_dot_d = 0) "
+                                         "once the hip is above standing_hip_fraction of its upright height "
+                                         "(latched; MODEL.md 'Strategies')")
+    standing_hip_fraction: float = described(0.93, "pdmr with hold_when_standing: hip height, as a fraction of "
+                                             "its upright height shank + thigh, from which the patient counts "
+                                             "as standing (MODEL.md: 93 %) [-]", lo=0.5, hi=1.0)
+    compiled: bool = described(True, "pdmr: the compiled tick (kernels.py); false: the Python oracle", tune=False)
 
 
 # closed_loop is imported by the factories: naming the strategies (fes-launch's options) loads
@@ -82,7 +87,8 @@ def _chrelms(ctx: StrategyContext, o: ChrelmsOptions) -> Strategy:
 
 def _pdmr(ctx: StrategyContext, o: PdmrOptions) -> Strategy:
     from fes_controller_node.closed_loop import Pdmr
-    return Pdmr(ctx.plant_params, ctx.rate_hz, hold_when_standing=o.hold_when_standing, compiled=o.compiled)
+    return Pdmr(ctx.plant_params, ctx.rate_hz, hold_when_standing=o.hold_when_standing,
+                standing_hip_fraction=o.standing_hip_fraction, compiled=o.compiled)
 
 
 BUILTIN: tuple[StrategySpec, ...] = (
@@ -138,6 +144,22 @@ def make_options(name: str, **values: Any) -> Any:
     return opts
 
 
+def strategy_parameters() -> tuple[Param, ...]:
+    """The controller node's parameter ``<strategy>_<field>`` of every option of every registered
+    strategy (``fes_msgs_py.paramspec.params_from_dataclass``)."""
+    return tuple(p for s in registry().values() if s.options is not None
+                 for p in params_from_dataclass(s.options, f"{s.name}_"))
+
+
+def options_from_params(name: str, values: dict[str, Any]) -> dict[str, Any]:
+    """The option fields of strategy `name` given in node-parameter values ``<name>_<field>``
+    (the fields it does not give keep their defaults)."""
+    s = spec(name)
+    if s.options is None:
+        return {}
+    return {f.name: values[f"{name}_{f.name}"] for f in fields(s.options) if f"{name}_{f.name}" in values}
+
+
 def make_strategy(name: str, *, rate_hz: float = 100.0, plant_params: PlantParams | None = None,
                   **options: Any) -> Strategy:
     """A fresh strategy instance (strategies may hold state: create one per run).
@@ -158,4 +180,4 @@ def warm_up(name: str, **kwargs: Any) -> None:
 
 
 __all__ = ["ENTRY_POINT_GROUP", "StrategyContext", "StrategySpec", "BUILTIN", "registry", "strategy_names",
-           "spec", "make_options", "make_strategy", "warm_up"]
+           "spec", "make_options", "strategy_parameters", "options_from_params", "make_strategy", "warm_up"]

@@ -8,36 +8,14 @@ the node (``--params-file`` section for its name or ``/**``, ``-p``) that it doe
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-import difflib
-import math
+from dataclasses import fields
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from fes_msgs_py.fieldspec import spec_of
-
-
-class ConfigError(ValueError):
-    """A parameter value a node cannot start with (one-line message)."""
-
-
-def one_line(exc: BaseException | str) -> str:
-    return " ".join(str(exc).split())
-
-
-@dataclass(frozen=True)
-class Param:
-    """A node parameter: default (its type is the parameter's type), description, range."""
-
-    name: str
-    default: object
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    choices: tuple[str, ...] = ()
-    lo_open: bool = False       # range (lo, hi] instead of [lo, hi]
+from fes_msgs_py.paramspec import (ConfigError, Param, accepted, check_param, one_line, params_from_dataclass,
+                                   unknown_param_message)
 
 
 #: Parameters every rclpy node declares itself (rclpy.time_source, rclpy.type_description_service).
@@ -60,49 +38,6 @@ def param_help(prog: str, about: str, params: tuple[Param, ...]) -> str:
     for p in params + ROS_STANDARD_PARAMS:
         lines += [f"  {p.name} ({accepted(p)}; default {p.default!r})", f"      {p.description}"]
     return "\n".join(lines)
-
-
-def unknown_param_message(node_name: str, key: str, declared: list[str]) -> str:
-    """One line naming the node and the undeclared key, with the closest declared names."""
-    by_lower = {n.lower(): n for n in declared}
-    close = difflib.get_close_matches(key.lower(), list(by_lower), n=2, cutoff=0.75)
-    hint = f" (did you mean {' or '.join(by_lower[c] for c in close)}?)" if close else ""
-    return f"{node_name}: unknown parameter {key!r}{hint}"
-
-
-def accepted(p: Param) -> str:
-    """What p accepts: 'one of a, b', or its type with its range ('float in [0, 1]')."""
-    if p.choices:
-        return f"one of {', '.join(p.choices)}"
-    kind = type(p.default).__name__
-    return kind if p.lo is None else f"{kind} in {'(' if p.lo_open else '['}{p.lo:g}, {p.hi:g}]"
-
-
-def check_param(p: Param, value) -> object:
-    """The value converted to p's type and checked; ConfigError (one line) otherwise."""
-    kind = type(p.default)
-    bad = ConfigError(f"parameter {p.name}: expected {accepted(p)}, got {value!r} "
-                      f"(default {p.default!r}; {p.description})")
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise bad
-    elif kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad
-        value = float(value)
-        if not math.isfinite(value):
-            raise bad
-    elif kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad
-    elif kind is str:
-        if not isinstance(value, str):
-            raise bad
-    if p.lo is not None and (value < p.lo or value > p.hi or (p.lo_open and value == p.lo)):
-        raise bad
-    if p.choices and value not in p.choices:
-        raise bad
-    return value
 
 
 def declare_params(node, params: tuple[Param, ...]) -> dict[str, object]:
@@ -143,20 +78,6 @@ def refuse_undeclared(node: Node) -> None:
                           + (f"; also {', '.join(map(repr, unknown[1:]))}" if unknown[1:] else ""))
 
 
-def params_from_dataclass(cls: type, prefix: str = "", owner: str = "") -> tuple[Param, ...]:
-    """A Param for every field of cls made with ``fes_msgs_py.fieldspec.described`` (name
-    ``<prefix><field>``, default, description, range and choices from the field)."""
-    out = []
-    for f in fields(cls):
-        spec = spec_of(f)
-        if spec is None:
-            continue
-        desc = spec["description"] + (f" ({owner or cls.__name__}.{f.name})")
-        out.append(Param(prefix + f.name, f.default, desc, spec["lo"], spec["hi"], tuple(spec["choices"]),
-                         spec["lo_open"]))
-    return tuple(out)
-
-
 def dataclass_from_params(cls: type, values: dict[str, object], prefix: str = "", **fixed: object):
     """cls built from the checked values of :func:`params_from_dataclass`'s parameters (plus
     ``fixed`` fields); ConfigError (one line) when the dataclass refuses them."""
@@ -165,3 +86,9 @@ def dataclass_from_params(cls: type, values: dict[str, object], prefix: str = ""
         return cls(**kw, **fixed)
     except ValueError as exc:
         raise ConfigError(one_line(exc)) from None
+
+
+#: The ROS-free parts (fes_msgs_py.paramspec) are re-exported: the nodes import them from here.
+__all__ = ["ConfigError", "Param", "accepted", "check_param", "one_line", "params_from_dataclass",
+           "unknown_param_message", "ROS_STANDARD_PARAMS", "RT_PRIORITY", "param_help", "declare_params",
+           "refuse_undeclared", "dataclass_from_params"]

@@ -4,59 +4,28 @@ The file is rclpy's parameter YAML: a section per node name (``plant``, ``/plant
 every node (``/**``, ``/*``), each ``ros__parameters: {key: value}`` (nested maps are dotted
 names, ``rehastim2: {port: ...}`` is ``rehastim2.port``).  Every key must be a parameter the
 node declares (its module's ``PARAMETERS`` or rclpy's own, ``ROS_STANDARD_PARAMS``) and its
-value must pass ``fes_graph.params.check_param`` (type, range, choices); a key under ``/**``
+value must pass ``fes_msgs_py.paramspec.check_param`` (type, range, choices); a key under ``/**``
 must be declared by every node of the graph, since each node refuses a key it does not declare
 (``fes_graph.params.refuse_undeclared``).  Launch policy on top: ``autostart: false`` for the
 driver is refused (fes-launch activates it itself), and no node's ``diagnostics_period_s`` may
 exceed half the hang timeout (a silent node is taken for a hung one).
 
-Errors are :class:`fes_graph.params.ConfigError`, one line naming the file, the node and the key.
+Errors are :class:`fes_msgs_py.paramspec.ConfigError`, one line naming the file, the node and the key.
 """
 from __future__ import annotations
 
 from importlib import import_module
-from pathlib import Path
 
-from fes_graph.params import ROS_STANDARD_PARAMS, ConfigError, Param, check_param, one_line, unknown_param_message
+from fes_graph.params import ROS_STANDARD_PARAMS
+from fes_msgs_py.paramspec import (WILDCARDS, ConfigError, Param, check_param, read_sections,
+                                   unknown_param_message)
 
-WILDCARDS = ("/**", "/*")
 DRIVER_NODE = "stimulator_driver"
 
 
 def node_parameters(module: str) -> dict[str, Param]:
     """name -> Param of every parameter the node of this module declares (rclpy's included)."""
     return {p.name: p for p in (*import_module(module).PARAMETERS, *ROS_STANDARD_PARAMS)}
-
-
-def _flatten(values: dict[str, object], prefix: str = "") -> dict[str, object]:
-    """{'a': {'b': 1}} -> {'a.b': 1} (rcl's reading of nested parameter maps)."""
-    out: dict[str, object] = {}
-    for k, v in values.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{name}."))
-        else:
-            out[name] = v
-    return out
-
-
-def read_sections(path: str | Path) -> dict[str, dict[str, object]]:
-    """section name as written -> {dotted parameter name: value}; ConfigError when the file is
-    not a parameter file (unreadable YAML, a section without ``ros__parameters``)."""
-    import yaml
-
-    try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"cannot read: {one_line(exc)}") from None
-    if not isinstance(doc, dict):
-        raise ConfigError("not a parameter file: expected '<node name>:' or '/**:' sections")
-    sections = {}
-    for name, body in doc.items():
-        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict) or len(body) != 1:
-            raise ConfigError(f"section {name!r}: expected exactly 'ros__parameters:' with a map of parameters")
-        sections[str(name)] = _flatten(body["ros__parameters"])
-    return sections
 
 
 def _check_value(node: str, params: dict[str, Param], key: str, value: object) -> None:

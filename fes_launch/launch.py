@@ -55,7 +55,9 @@ the idle wake-up costs milliseconds on a VM).
 
 Parameters: ``--params-file`` goes to every node (``/**:`` or per node name: ``plant``,
 ``arm_model``, ``controller``, ``stimulator_driver``); ``--mode``, ``--rate-hz``,
-``--duration``, ``--strategy``, ``--patient`` and the run directory's files override it.
+``--duration``, ``--patient`` and the run directory's files override it.  Without ``--strategy``
+the controller's ``strategy`` of the file is run (e.g. ``fes-tune``'s ``best.yaml``); a
+``--strategy`` that differs from it is refused (exit 2).
 
 Exit codes: 0 done (whatever the patient did: a run in which the patient did not stand up is a
 result, printed in the summary as "did NOT stand up", not a fault of the graph); 1 a fault (a
@@ -196,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     from fes_controller_node.strategies import strategy_names
     ap.add_argument("--strategy", choices=strategy_names(),
-                    help="stimulation strategy (default none; required with --without plant)")
+                    help="stimulation strategy (default: the --params-file controller's strategy, else none; "
+                         "required with --without plant)")
     ap.add_argument("--patient", default="paper", metavar="NAME|FILE",
                     help="the patient (a named set of fes_plant_node.patients or a .toml / .json patient "
                          "file): plant, controller and arm reference get the same parameters (default paper)")
@@ -273,9 +276,29 @@ def discovery_env(discovery: str, static_peers: list[str]) -> dict[str, str]:
     return {"ROS_AUTOMATIC_DISCOVERY_RANGE": DISCOVERY_RANGES[discovery], "ROS_STATIC_PEERS": ";".join(static_peers)}
 
 
+def _file_strategy(path: str) -> str | None:
+    """The controller's `strategy` in a params file (section controller), None when it gives none
+    or cannot be read (the file's check reports that, exit 2)."""
+    from fes_msgs_py.paramspec import read_sections
+    from fes_sim.params_file import CONTROLLER_SECTIONS
+    try:
+        sections = read_sections(path)
+    except ConfigError:
+        return None
+    found = [v["strategy"] for k, v in sections.items() if k in CONTROLLER_SECTIONS and "strategy" in v]
+    return str(found[-1]) if found else None
+
+
 def _resolve_defaults(args: argparse.Namespace) -> None:
-    """Fill in --strategy, --mode and --duration; LaunchError (exit 2) --without plant when one
-    of --strategy, --domain-id, --duration is missing or --mode lockstep is asked for."""
+    """Fill in --strategy (else the --params-file controller's strategy), --mode and --duration;
+    LaunchError (exit 2) when --strategy and the file's differ, --without plant when one of
+    --strategy, --domain-id, --duration is missing or --mode lockstep is asked for."""
+    from_file = _file_strategy(args.params_file) if args.params_file and Path(args.params_file).is_file() else None
+    if from_file is not None:
+        if args.strategy is not None and args.strategy != from_file:
+            raise LaunchError(f"--strategy {args.strategy} but the params file gives the controller strategy: "
+                              f"{from_file}", 2)
+        args.strategy = from_file
     if "plant" in args.without:
         if args.mode == "lockstep":
             raise LaunchError("--without plant: --mode lockstep needs the plant (it is the graph's clock); "

@@ -15,10 +15,11 @@ SPEC = "fes_spec"
 
 
 def described(default: Any, description: str, *, lo: float | None = None, hi: float | None = None,
-              lo_open: bool = False, choices: tuple[str, ...] = ()) -> Any:
+              lo_open: bool = False, choices: tuple[str, ...] = (), tune: bool = True) -> Any:
     """A dataclass field with its default and its specification (range [lo, hi], or (lo, hi]
-    with lo_open; choices for strings)."""
-    spec = {"description": description, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+    with lo_open; choices for strings); tune=False keeps it out of ``fes-tune``'s search space
+    (an implementation choice such as the compiled tick, not a property of the controller)."""
+    spec = {"description": description, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "tune": tune}
     return field(default=default, metadata={SPEC: spec})
 
 

@@ -45,8 +45,13 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=("Exit status: 0 ok; 2 bad input (arguments, reference CSV, output path) or a "
                 "strategy that is not available in this installation, with one 'error:' line "
                 "on stderr; 3 the simulation failed (e.g. diverged)."))
-    p.add_argument("--strategy", choices=tuple(registry()), default="none", metavar="NAME",
-                   help=f"stimulation strategy (default none). {strategies}")
+    p.add_argument("--strategy", choices=tuple(registry()), default=None, metavar="NAME",
+                   help=f"stimulation strategy (default: the --params-file's, else none). {strategies}")
+    p.add_argument("--params-file", type=Path, metavar="FILE.yaml",
+                   help="a fes-launch params file (e.g. fes-tune's best.yaml): the controller's strategy and "
+                        "<strategy>_<option> parameters (section controller or /**), checked as the node checks "
+                        "them; any other section or key is refused (exit 2), and a strategy differing from "
+                        "--strategy too")
     p.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
                    help="simulated time [s] (default 5); must be a whole number of ticks, at "
                         "least 2")
@@ -181,11 +186,20 @@ def _prepare(args):
         except (ValueError, UnicodeDecodeError) as exc:
             raise UsageError(str(exc)) from None
     from fes_controller_node.strategies import make_strategy
+    from fes_msgs_py.paramspec import ConfigError
+    from fes_sim.params_file import read_controller_params, resolve_strategy
+    try:
+        file_params = read_controller_params(args.params_file) if args.params_file is not None else None
+        args.strategy = resolve_strategy(args.strategy, file_params)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
     # the inverse model knows the plant's parameters and the tick (its low-pass, Sec. II-D)
-    options = {}
+    options = file_params.options(args.strategy) if file_params is not None else {}
     if args.chrelms_structure is not None:
         if args.strategy != "chrelms":
             raise UsageError(f"--chrelms-structure needs --strategy chrelms, got --strategy {args.strategy}")
+        if "structure" in options:
+            raise UsageError("--chrelms-structure and the params file's chrelms_structure: give one of them")
         options["structure"] = args.chrelms_structure
     try:
         strategy = make_strategy(args.strategy, plant_params=params, rate_hz=config.rate_hz, **options)
@@ -221,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     print(summary_text(metrics))
     cfg = {
         "strategy": args.strategy, "chrelms_structure": getattr(strategy, "structure", None),
+        "params_file": str(args.params_file.resolve()) if args.params_file is not None else None,
         "duration_s": config.duration_s, "rate_hz": config.rate_hz,
         "ticks": config.ticks, "force_scale": params.force_scale, "seed": args.seed,
         "reference": ({"kind": "csv", "path": str(args.reference_csv.resolve())}

@@ -47,6 +47,11 @@ Definitions (t: tick times [s]; "last X s": ticks with t > t_end - X):
   sum over the antagonist pairs (triceps surae, tibialis) at the ankle and (quadriceps,
   hamstrings) at the knee of min(pw_a, pw_b) / PULSE_WIDTH_CEILING_US [-] (the same pulse
   widths; 0: no antagonists stimulated together; None without them).
+* `stimulation_dose_ms`: the stimulation delivered, sum over channels and ticks of the applied
+  pulse width x frequency x tick [us x 1/s x s = us], in ms: the pulses' total duration, a
+  fatigue proxy (None without the applied stimulation).
+* `gate_rejected_commands`: commands the stimulator's safety gate rejected (None where the
+  source does not count them, e.g. a bag).
 * `joint_accel_rms_deg_s2`: RMS over ticks and joints of the joint angular acceleration
   (second difference of the tick angles) [deg/s^2]: how smooth the movement is.
 * `realtime_factor`: simulated seconds per wall second of the run.
@@ -118,6 +123,8 @@ class RunArrays:
     arm_limits: tuple[float, float, float] | None = None
     #: body centre of mass x from the ankle [m] (n,) (fes_plant_node.com.body_com_m)
     com_x_m: np.ndarray | None = None
+    #: commands the safety gate rejected during the run (Trace.gate_rejected)
+    gate_rejected: int | None = None
 
     @classmethod
     def from_trace(cls, trace, plant_params=None, arm_params=None) -> "RunArrays":
@@ -126,7 +133,7 @@ class RunArrays:
         from fes_plant_node.com import body_com_m
         p = plant_params or PlantParams()
         a = arm_params or ArmParams()
-        outs = trace.outputs
+        outs = list(trace.outputs)          # made once (each pass over trace.outputs makes them anew)
         return cls(
             t_s=trace.t_s,
             joint_angle_rad=np.array([o.joint_angle_rad for o in outs]),
@@ -155,7 +162,8 @@ class RunArrays:
             moment_deficit_nm=trace.debug_series("moment_deficit_nm"),
             required_moment_nm=trace.debug_series("required_moment_nm"),
             arm_limits=(a.force_x_limit_n, a.force_y_limit_n, a.moment_limit_nm),
-            com_x_m=body_com_m(np.array([o.theta_rad for o in outs]).reshape(-1, 3), p.segments)[:, 0])
+            com_x_m=body_com_m(np.array([o.theta_rad for o in outs]).reshape(-1, 3), p.segments)[:, 0],
+            gate_rejected=trace.gate_rejected)
 
     def body_points_m(self) -> np.ndarray:
         """(n, 4, 2) points ankle, knee, hip, shoulder [m] from the joint angles and chain_m."""
@@ -226,15 +234,25 @@ def rising_figures(r: RunArrays, seat_off: float | None) -> dict:
             "hip_flexion_max_deg": float(np.max(-phi[:, 2]))}
 
 
+def stimulation_dose_ms(r: RunArrays) -> float | None:
+    """sum_k sum_c pw_kc [us] f_kc [1/s] dt [s] / 1000 [ms] of the applied stimulation."""
+    if r.applied_pulse_width_us is None or r.applied_frequency_hz is None or r.t_s.size < 2:
+        return None
+    dt = float(r.t_s[1] - r.t_s[0])
+    return float(np.sum(r.applied_pulse_width_us * r.applied_frequency_hz) * dt / 1000.0)
+
+
 def stimulation_figures(r: RunArrays, last1: np.ndarray) -> dict:
-    """`pw_step_max_standing_us` and `cocontraction_standing` of the module docstring."""
+    """`pw_step_max_standing_us`, `cocontraction_standing`, `stimulation_dose_ms` and
+    `gate_rejected_commands` of the module docstring."""
     pw = r.commanded_pulse_width_us if r.commanded_pulse_width_us is not None else r.applied_pulse_width_us
+    counted = {"stimulation_dose_ms": stimulation_dose_ms(r), "gate_rejected_commands": r.gate_rejected}
     if pw is None or pw.shape[0] != r.t_s.size:
-        return {"pw_step_max_standing_us": None, "cocontraction_standing": None}
+        return {"pw_step_max_standing_us": None, "cocontraction_standing": None, **counted}
     window = pw[last1]
     step = float(np.max(np.abs(np.diff(window, axis=0)))) if window.shape[0] > 1 else 0.0
     cci = sum(np.minimum(window[:, a], window[:, b]) for a, b in ANTAGONISTS) / PULSE_WIDTH_CEILING_US
-    return {"pw_step_max_standing_us": step, "cocontraction_standing": float(np.mean(cci))}
+    return {"pw_step_max_standing_us": step, "cocontraction_standing": float(np.mean(cci)), **counted}
 
 
 def ground_figures(r: RunArrays, seat_off: float | None, rising: np.ndarray | None, last1: np.ndarray) -> dict:

@@ -68,6 +68,8 @@ class Trace:
         self.capacity = capacity
         self.n = 0
         self.wall_s = 0.0
+        #: commands the SafetyGate rejected during the run (GateStatus.rejected)
+        self.gate_rejected = 0
         self._chain_m: tuple[float, float, float] | None = None
         self._t_s = np.empty(capacity)
         self._load = np.empty((capacity, 3))
@@ -193,4 +195,5 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
         if progress:
             progress(k + 1, config.ticks)
     trace.wall_s = time.perf_counter() - start
+    trace.gate_rejected = gate.status().rejected
     return trace

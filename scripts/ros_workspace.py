@@ -74,6 +74,8 @@ THIRD_PARTY: dict[str, tuple[str, str | None]] = {
     "distributed": ("distributed", None),
     "pysciencemode": ("pysciencemode", None),
     "foxglove": ("foxglove-sdk", None),
+    "optuna": ("optuna", None),
+    "tqdm": ("tqdm", "python3-tqdm"),
 }
 
 

@@ -9,15 +9,17 @@ from __future__ import annotations
 import numpy as np
 
 
-def differences_from_runner(tick_log: str, strategy: str, duration_s: float, rate_hz: float = 100.0):
+def differences_from_runner(tick_log: str, strategy: str, duration_s: float, rate_hz: float = 100.0,
+                            options: dict | None = None):
     """(plant log stats, ticks of the runner, {quantity: largest |graph - runner|}, the runner's
-    applied pulse widths [us]); raises AssertionError if the tick stamps differ."""
+    applied pulse widths [us]); raises AssertionError if the tick stamps differ.  options: the
+    strategy's options (a params file's, e.g. fes-tune's best.yaml)."""
     from fes_controller_node.strategies import make_strategy
     from fes_plant_node.tick_log import read_plant_log
     from fes_sim.runner import RunConfig, run
 
     cols, stats = read_plant_log(tick_log)
-    trace = run(make_strategy(strategy, rate_hz=rate_hz), RunConfig(duration_s, rate_hz))
+    trace = run(make_strategy(strategy, rate_hz=rate_hz, **(options or {})), RunConfig(duration_s, rate_hz))
     n = len(trace.outputs)
     expected = {
         "joint_angle_rad": np.array([o.joint_angle_rad for o in trace.outputs]),

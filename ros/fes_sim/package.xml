@@ -15,8 +15,9 @@
   <exec_depend>fes_stimulator</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- pip only (no rosdep key): distributed==2026.11.0 -->
+  <!-- pip only (no rosdep key): distributed==2026.11.0 optuna==5.0.0 -->
 
   <export>
     <build_type>ament_python</build_type>

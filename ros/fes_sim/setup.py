@@ -5,10 +5,10 @@ setup(
     name='fes_sim',
     version='0.1.0',
     description='In-process simulation, metrics, plots, studies and benchmarks of the emulator.',
-    packages=['fes_sim'],
+    packages=['fes_sim', 'fes_sim.tune'],
     package_data={},
     data_files=[('share/ament_index/resource_index/packages', ['resource/fes_sim']), ('share/fes_sim', ['package.xml'])],
     install_requires=['setuptools'],
     zip_safe=True,
-    entry_points={'console_scripts': ['fes-bench = fes_sim.bench:main', 'fes-sim = fes_sim.cli:main', 'fes-study = fes_sim.study:main']},
+    entry_points={'console_scripts': ['fes-bench = fes_sim.bench:main', 'fes-sim = fes_sim.cli:main', 'fes-study = fes_sim.study:main', 'fes-tune = fes_sim.tune.cli:main']},
 )

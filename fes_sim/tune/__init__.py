@@ -1,0 +1,1 @@
+"""``fes-tune``: a strategy's options tuned on the emulated patient (Optuna study, Dask trials)."""
