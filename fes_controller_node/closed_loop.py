@@ -23,8 +23,9 @@ muscle model of `inverse.py` (LP, calcium inversion, inverse recruitment at 30 H
     "Findings"), kept as a documented variation.
 * `Pdmr` (Fig. 6b): measured theta, theta_dot into the inverse *dynamic* model with desired
   accelerations zero (maintain the movement the patient started); option `hold_when_standing`
-  sets the desired rates to zero once the hip is above 93 % of its upright height (latched),
-  as the paper recommends.
+  (the standing switch) sets the desired rates to zero once the hip is above
+  `standing_hip_fraction` (default 93 %) of its upright height (latched), as the paper
+  recommends; both are options `fes-tune` searches (docs/TUNE.md).
 
 Both run their per-tick arithmetic compiled by default (`kernels.py`, numba, bit-identical to
 the Python below); `compiled=False` picks the Python implementation, the test oracle.

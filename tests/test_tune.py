@@ -213,13 +213,22 @@ def test_a_failed_run_fails_the_trial_and_counts_as_done():
     assert counted(study) == 1 and all(math.isnan(v) for v in study.trials[0].user_attrs["objectives"].values())
 
 
-def _complete(db: Path) -> int:
-    """COMPLETE trials in the SQLite study (read with sqlite3: no second Optuna writer)."""
+def _count(db: Path, sql: str, *args) -> int:
+    """SELECT COUNT(*) over the SQLite study (read with sqlite3: no second Optuna writer)."""
     try:
         with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5.0) as con:
-            return con.execute("SELECT COUNT(*) FROM trials WHERE state = 'COMPLETE'").fetchone()[0]
+            return con.execute(f"SELECT COUNT(*) FROM {sql}", args).fetchone()[0]
     except sqlite3.OperationalError:      # not made yet / tables not there yet
         return 0
+
+
+def _complete(db: Path) -> int:
+    return _count(db, "trials WHERE state = 'COMPLETE'")
+
+
+def _running_params(db: Path) -> int:
+    """Parameters stored of RUNNING trials (a trial is made first, its parameters then)."""
+    return _count(db, "trial_params JOIN trials USING (trial_id) WHERE trials.state = 'RUNNING'")
 
 
 def test_a_killed_study_continues_to_its_total(tmp_path):
@@ -232,7 +241,8 @@ def test_a_killed_study_continues_to_its_total(tmp_path):
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 240.0
-        while _complete(out / "study.db") < 3:
+        # killed with 3 or more trials done and one in flight (both its parameters stored)
+        while _complete(out / "study.db") < 3 or _running_params(out / "study.db") < 2:
             assert proc.poll() is None, proc.stdout.read().decode()[-3000:]
             assert time.monotonic() < deadline, "no 3 trials within 240 s"
             time.sleep(0.05)
