@@ -26,9 +26,8 @@ from fes_sim.tune.objectives import CONSTRAINTS, feasible, scenario_values
 from fes_sim.tune.scenarios import HELD_OUT, TUNING, drawn_seeds
 from fes_sim.tune.space import SpaceError, narrowed, space_of
 from lockstep_compare import differences_from_runner
+from test_registries import _install_example
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "docs" / "examples" / "knee_hold_strategy.py"
 #: the smallest study: one scenario a trial, one held-out scenario, one worker
 SMALL = ("--scenarios", "1", "--held-out", "1", "--workers", "1", "--quiet")
 
@@ -48,16 +47,6 @@ def test_chrelms_space_has_the_h_family_and_open_ranges():
     # (0, 10] (lo_open): the search never proposes the excluded 0
     assert dims["loop_gain"].low > 0.0 and dims["loop_gain"].high == 10.0
     assert dims["estimate_lowpass_s"].low == 0.0                       # [0, 10]: 0 allowed
-
-
-def _install_example(tmp_path: Path) -> dict[str, str]:
-    """The docs example as an installed package (module + dist-info with the entry point)."""
-    (tmp_path / "knee_hold_strategy.py").write_text(EXAMPLE.read_text())
-    info = tmp_path / "knee_hold_strategy-0.1.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: knee-hold-strategy\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text("[fes_standing_up.strategies]\nknee_hold = knee_hold_strategy:SPEC\n")
-    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]))
 
 
 def test_a_plug_in_strategy_is_tuned_with_no_code_here(tmp_path):
@@ -349,3 +338,23 @@ def test_fes_launch_refuses_a_strategy_differing_from_the_files(launch, tmp_path
     proc = launch("--mode", "lockstep", "--strategy", "chrelms", "--duration", "1.0", "--params-file", str(best))
     assert proc.wait(60.0) == 2
     assert "--strategy chrelms but the params file gives the controller strategy: pdmr" in proc.output()
+
+
+def test_a_pareto_study_writes_its_front(tmp_path):
+    """--objective pareto: four objectives (NSGA-II), the trials' values are the objectives, the
+    Pareto front drawn, and the chosen trial is one of the front's feasible trials."""
+    import optuna
+    out = tmp_path / "tune"
+    code = cli.main(["pdmr", "--trials", "4", "--out", str(out), "--objective", "pareto", *SMALL])
+    assert code in (0, 1)
+    study = optuna.load_study(study_name="pdmr", storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.directions) == 4
+    done = [t for t in study.trials if t.state.name == "COMPLETE"]
+    assert len(done) == 4
+    t = done[0]
+    assert t.values == [t.user_attrs["objectives"][k] for k in
+                        ("arm_impulse_ns", "arm_force_peak_n", "alignment_deg", "stimulation_dose_ms")]
+    assert (out / "pareto.png").stat().st_size > 0 and (out / "history.png").stat().st_size > 0
+    if code == 0:
+        chosen = json.loads((out / "tune.json").read_text())["chosen"]["number"]
+        assert chosen in {b.number for b in study.best_trials}

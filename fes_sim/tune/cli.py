@@ -76,6 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _loadavg() -> str:
+    path = Path("/proc/loadavg")
+    return " ".join(path.read_text().split()[:3]) if path.exists() else "n/a"
+
+
 def _fail(message: str) -> int:
     print(f"fes-tune: error: {' '.join(message.split())}", file=sys.stderr)
     return EXIT_USAGE
@@ -123,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     from fes_sim.engine import dask_client
     from fes_sim.tune import report
     before = counted(study)
+    load_start = _loadavg()
     with dask_client(args.scheduler, args.workers) as client:
         workers = len(client.nthreads())
         print(f"fes-tune: study {study.study_name!r} in {storage}: {before} of {args.trials} trials done; "
@@ -136,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             bar.close()
         wall = time.perf_counter() - start
-        load = " ".join(Path("/proc/loadavg").read_text().split()[:3]) if Path("/proc/loadavg").exists() else "n/a"
+        load = _loadavg()
         chosen = report.chosen_trial(study)
         validation: dict[str, dict] = {}
         if chosen is not None:
@@ -151,8 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     mine = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL))
             if "wall_s" in t.user_attrs][-ran:] if ran else []
     worker_s = sum(t.user_attrs["wall_s"] for t in mine) / len(mine) if mine else float("nan")
+    cpu_s = sum(t.user_attrs.get("cpu_s", float("nan")) for t in mine) / len(mine) if mine else float("nan")
     timing = {"ran": ran, "wall_s": wall, "per_trial_s": wall / ran if ran else float("nan"), "workers": workers,
-              "load": load, "worker_s": worker_s, "per_run_s": worker_s / len(scenarios)}
+              "load": load, "load_start": load_start, "worker_s": worker_s, "cpu_s": cpu_s,
+              "per_run_s": worker_s / len(scenarios), "per_run_cpu_s": cpu_s / len(scenarios)}
     written = report.figures(study, args.objective, out)
     (out / "tune.md").write_text(report.tune_md(study, storage, space, args.objective, args.aggregate, limits, chosen,
                                                 validation, held_out, args.compare, written, timing))

@@ -39,14 +39,15 @@ class TuneError(ValueError):
 def evaluate(strategy: str, options: dict, scenarios: list[dict], how: str, limits: Limits) -> dict:
     """One configuration on a scenario set (runs in a Dask worker): per_scenario (id,
     objectives, constraints[, error]), the aggregate objectives and the worst constraints,
-    and the worker's wall seconds."""
+    the worker's wall seconds and its CPU seconds (the trial's cost, whatever else runs)."""
     from fes_sim.engine import attempt
     from fes_sim.study import run_case
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     per = []
     for case in cases(strategy, options, scenarios):
         per.append({"id": case["id"], **scenario_values(attempt(run_case, case), limits)})
-    return {"per_scenario": per, **aggregate(per, how), "wall_s": time.perf_counter() - start}
+    return {"per_scenario": per, **aggregate(per, how), "wall_s": time.perf_counter() - start,
+            "cpu_s": time.process_time() - cpu}
 
 
 def study_config(space: SearchSpace, mode: str, how: str, scenarios: list[dict], limits: Limits) -> dict:
@@ -113,7 +114,8 @@ def tell(study: Any, trial: Any, result: dict, mode: str, options: dict) -> None
         trial.set_constraint(key, result["constraints"][key])
     for key, value in (("objectives", obj), ("constraints", result["constraints"]),
                        ("per_scenario", result["per_scenario"]), ("options", options),
-                       ("wall_s", result["wall_s"]), ("feasible", feasible(result["constraints"]))):
+                       ("wall_s", result["wall_s"]), ("cpu_s", result.get("cpu_s", math.nan)),
+                       ("feasible", feasible(result["constraints"]))):
         trial.set_user_attr(key, value)
     errors = [s["error"] for s in result["per_scenario"] if "error" in s]
     if errors or any(math.isnan(v) for v in obj.values()):

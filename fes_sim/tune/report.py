@@ -128,8 +128,9 @@ def tune_md(study: Any, storage: str, space: SearchSpace, mode: str, how: str, l
              f"COM behind the heel <= {limits.com_behind_heel_m:g} m, stood up, no gate rejection).", "",
              f"Trials: {', '.join(f'{k.lower()} {v}' for k, v in states.items() if v)}; feasible "
              f"{len(feasible_trials(study))}.  This run: {timing['ran']} trials in {timing['wall_s']:.1f} s wall "
-             f"({timing['per_trial_s']:.2f} s per trial, {timing['workers']} workers, load average {timing['load']}), "
-             f"trial cost in a worker {timing['worker_s']:.2f} s ({timing['per_run_s']:.3f} s per run).", "",
+             f"({timing['per_trial_s']:.2f} s per trial, {timing['workers']} workers, load average {timing['load_start']} "
+             f"at the start, {timing['load']} at the end); a trial's cost in its worker {timing['worker_s']:.2f} s wall, "
+             f"{timing['cpu_s']:.2f} s CPU ({timing['per_run_s']:.3f} s wall, {timing['per_run_cpu_s']:.3f} s CPU per run).", "",
              "## Search space", "", "| option | tuned over | description |", "|---|---|---|"]
     lines += [f"| `{d.name}` | {d.text()} | {d.description} |" for d in space.dimensions]
     lines += [f"| `{k}` | fixed: {_fmt(v)} | |" for k, v in sorted(space.fixed.items())]
