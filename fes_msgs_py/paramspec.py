@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 import difflib
 import math
 from pathlib import Path
+from typing import Any
 
 from fes_msgs_py.fieldspec import spec_of
 
@@ -55,7 +56,7 @@ def accepted(p: Param) -> str:
     return kind if p.lo is None else f"{kind} in {'(' if p.lo_open else '['}{p.lo:g}, {p.hi:g}]"
 
 
-def check_param(p: Param, value) -> object:
+def check_param(p: Param, value: Any) -> Any:
     """The value converted to p's type and checked; ConfigError (one line) otherwise."""
     kind = type(p.default)
     bad = ConfigError(f"parameter {p.name}: expected {accepted(p)}, got {value!r} "

@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     from fes_sim.tune.objectives import AGGREGATES, LIMITS
     from fes_sim.tune.optimize import MODES
     from fes_sim.tune.scenarios import HELD_OUT, TUNING
-    p = _Parser(prog="fes-tune", description=__doc__.split("\n\n")[0].replace("``", ""),
+    p = _Parser(prog="fes-tune", description=__doc__.replace("``", ""),
                 epilog="Exit status: 0 done (best.yaml written); 1 no feasible trial (tune.md says so, no best.yaml); "
                        "2 bad input (unknown strategy, --space key, a study made with other options), one line.",
                 formatter_class=argparse.RawDescriptionHelpFormatter)
