@@ -70,9 +70,10 @@ def test_body_points_reproduce_the_plant_points(open_loop_trace):
     assert np.allclose(pts[:, 2, 1], r.hip_y_m, atol=1e-12)
 
 
-#: Metrics documented as None without an optional field (F_x of the ground reaction, commands).
+#: Metrics documented as None without an optional field (F_x of the ground reaction, commands,
+#: the applied stimulation, the gate's count).
 OPTIONAL_METRICS = ("legs_grf_fraction_standing", "legs_grf_fraction_rising", "pw_step_max_standing_us",
-                    "cocontraction_standing")
+                    "cocontraction_standing", "stimulation_dose_ms", "gate_rejected_commands")
 
 
 def test_extra_fields_do_not_change_the_metrics(open_loop_trace):

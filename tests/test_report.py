@@ -139,7 +139,10 @@ def test_bag_arrays_equal_a_fresh_inprocess_run_of_the_same_config(golden_run):
     assert np.allclose(got.cop_x_m, want.cop_x_m, rtol=1e-12, atol=1e-12, equal_nan=True)
     m_bag = compute_metrics(got, "open_loop")
     m_run = compute_metrics(want, "open_loop")
-    assert_metrics_match(m_bag, m_run, keys=[k for k in m_run if k != "realtime_factor"], hint=REGENERATE)
+    # the gate's rejections are counted in-process only (the bag has no count: None, fes_sim.metrics)
+    assert m_bag["gate_rejected_commands"] is None and m_run["gate_rejected_commands"] == 0
+    assert_metrics_match(m_bag, m_run, keys=[k for k in m_run if k not in ("realtime_factor", "gate_rejected_commands")],
+                         hint=REGENERATE)
 
 
 def test_the_bag_holds_real_cdr_that_rosbags_reads_back():
