@@ -84,6 +84,18 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def verdict(tuned: dict, defaults: dict) -> str:
+    """How the tuned options compare with the defaults on the held-out set: J mean and the number
+    of feasible scenarios both (a lower J bought with a violated constraint is not "as good")."""
+    better_j = tuned["weighted_mean"] <= defaults["weighted_mean"] + 1e-12
+    as_feasible = tuned["feasible_scenarios"] >= defaults["feasible_scenarios"]
+    if better_j and as_feasible:
+        return "at least as good as"
+    if better_j:
+        return "better in J mean but feasible on FEWER scenarios than"
+    return "WORSE in J mean than" + ("" if as_feasible else ", and feasible on FEWER scenarios than,")
+
+
 def figures(study: Any, mode: str, out: Path) -> list[str]:
     """history.png, pareto.png (pareto), importances.png; the names written (a figure Optuna
     cannot draw, e.g. importances with fewer than 2 complete trials, is left out and said so)."""
@@ -115,6 +127,15 @@ def figures(study: Any, mode: str, out: Path) -> list[str]:
     return written
 
 
+def _timing_text(timing: dict) -> str:
+    if not timing["ran"]:
+        return "This run: no trial (the study had its total); the validation below is this run's."
+    return (f"This run: {timing['ran']} trials in {timing['wall_s']:.1f} s wall ({timing['per_trial_s']:.2f} s per "
+            f"trial, {timing['workers']} workers, load average {timing['load_start']} at the start, {timing['load']} "
+            f"at the end); a trial's cost in its worker {timing['worker_s']:.2f} s wall, {timing['cpu_s']:.2f} s CPU "
+            f"({timing['per_run_s']:.3f} s wall, {timing['per_run_cpu_s']:.3f} s CPU per run).")
+
+
 def tune_md(study: Any, storage: str, space: SearchSpace, mode: str, how: str, limits: Limits, chosen: Any,
             validation: dict[str, dict], held_out: list[dict], compare: str | None, written: list[str],
             timing: dict) -> str:
@@ -127,10 +148,7 @@ def tune_md(study: Any, storage: str, space: SearchSpace, mode: str, how: str, l
              f"aggregate over the scenarios: `{how}`; constraints the worst case (COP outside <= {limits.cop_outside_s:g} s, "
              f"COM behind the heel <= {limits.com_behind_heel_m:g} m, stood up, no gate rejection).", "",
              f"Trials: {', '.join(f'{k.lower()} {v}' for k, v in states.items() if v)}; feasible "
-             f"{len(feasible_trials(study))}.  This run: {timing['ran']} trials in {timing['wall_s']:.1f} s wall "
-             f"({timing['per_trial_s']:.2f} s per trial, {timing['workers']} workers, load average {timing['load_start']} "
-             f"at the start, {timing['load']} at the end); a trial's cost in its worker {timing['worker_s']:.2f} s wall, "
-             f"{timing['cpu_s']:.2f} s CPU ({timing['per_run_s']:.3f} s wall, {timing['per_run_cpu_s']:.3f} s CPU per run).", "",
+             f"{len(feasible_trials(study))}.  " + _timing_text(timing), "",
              "## Search space", "", "| option | tuned over | description |", "|---|---|---|"]
     lines += [f"| `{d.name}` | {d.text()} | {d.description} |" for d in space.dimensions]
     lines += [f"| `{k}` | fixed: {_fmt(v)} | |" for k, v in sorted(space.fixed.items())]
@@ -160,8 +178,7 @@ def tune_md(study: Any, storage: str, space: SearchSpace, mode: str, how: str, l
                                   for k in OBJECTIVES) + " |")
     d, b = validation.get("defaults"), validation.get("tuned")
     if d and b:
-        verdict = ("at least as good as" if b["weighted_mean"] <= d["weighted_mean"] + 1e-12 else "WORSE than")
-        lines += ["", f"On the held-out scenarios the tuned options are {verdict} the defaults: J mean "
+        lines += ["", f"On the held-out scenarios the tuned options are {verdict(b, d)} the defaults: J mean "
                   f"{b['weighted_mean']:.4f} vs {d['weighted_mean']:.4f} ({100 * (b['weighted_mean'] / d['weighted_mean'] - 1):+.1f} %), "
                   f"worst {b['weighted_worst']:.4f} vs {d['weighted_worst']:.4f}; feasible scenarios "
                   f"{b['feasible_scenarios']} vs {d['feasible_scenarios']} of {len(b['per_scenario'])}."]
