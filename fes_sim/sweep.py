@@ -148,15 +148,20 @@ def check_spec(spec) -> dict:
     return out
 
 
-def load_spec(path: Path) -> dict:
+def read_yaml(path: Path, error: type[ValueError], prefix: str):
+    """The YAML document at `path`; `error` ("<prefix>: <reason>", one line) when it cannot be
+    read or is not YAML (the sweep spec, fes-tune's --space)."""
     import yaml
     try:
-        spec = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise SpecError(f"{path}: {exc.strerror}") from None
+        raise error(f"{prefix}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
-        raise SpecError(f"{path}: not YAML: {exc}") from None
-    return check_spec(spec)
+        raise error(f"{prefix}: not YAML: {' '.join(str(exc).split())}") from None
+
+
+def load_spec(path: Path) -> dict:
+    return check_spec(read_yaml(path, SpecError, str(path)))
 
 
 def _apply(case: dict, name: str, value: float) -> None:

@@ -358,3 +358,13 @@ def test_a_pareto_study_writes_its_front(tmp_path):
     if code == 0:
         chosen = json.loads((out / "tune.json").read_text())["chosen"]["number"]
         assert chosen in {b.number for b in study.best_trials}
+
+
+@pytest.mark.parametrize("text, match", [(None, "No such file"), ("h: [one\n", "not YAML")])
+def test_an_unreadable_space_file_is_refused_with_exit_2(tmp_path, capsys, text, match):
+    path = tmp_path / "space.yaml"
+    if text is not None:
+        path.write_text(text)
+    assert cli.main(["chrelms", "--space", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--space {path}: " in err[0] and match in err[0]

@@ -212,11 +212,5 @@ def load_space(strategy: str, path: Path | None) -> SearchSpace:
     space = space_of(strategy)
     if path is None:
         return space
-    import yaml
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SpaceError(f"--space {path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise SpaceError(f"--space {path}: not YAML: {' '.join(str(exc).split())}") from None
-    return narrowed(space, doc, f"--space {path}")
+    from fes_sim.sweep import read_yaml
+    return narrowed(space, read_yaml(path, SpaceError, f"--space {path}"), f"--space {path}")
