@@ -80,9 +80,10 @@ class SearchSpace:
         return {**self.fixed, **params}
 
     def default_params(self) -> dict[str, Any]:
-        """The options' defaults as a trial's parameters (the baseline trial), each clipped into a
-        narrowed range or choice set it lies outside of (then it is not quite the default:
-        ``in_space`` says so)."""
+        """The options' defaults as a trial's parameters (the study's first trial), each clipped into
+        a narrowed range, or the first choice of a narrowed set, it lies outside of (the baseline is
+        then the nearest configuration in the space; the held-out validation runs the defaults
+        themselves)."""
         out = {}
         for d in self.dimensions:
             v = self.defaults[d.name]
@@ -91,9 +92,6 @@ class SearchSpace:
             else:
                 out[d.name] = min(max(v, d.low), d.high)  # type: ignore[type-var]
         return out
-
-    def defaults_in_space(self) -> bool:
-        return self.default_params() == {d.name: self.defaults[d.name] for d in self.dimensions}
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description (kept in the study, compared on resume)."""
