@@ -123,7 +123,9 @@ def resolve_topics(reader: BagReader, namespace: str | None = None) -> dict[str,
 
 
 def _decode_all(reader: BagReader, topics: dict[str, str]) -> dict[str, dict[int, object]]:
-    """Contract name -> {stamp_ns: decoded value} (a repeated stamp keeps the last message)."""
+    """Contract name -> {stamp_ns: decoded value}.  A repeated stamp keeps the first message: the
+    one a lockstep plant took for its tick; the driver's controlled stop after the last tick
+    publishes its ramp at that tick's stamp (sim time stands still once the plant stopped)."""
     from fes_msgs_py import convert as c
     decoders = {
         "joint_states": lambda m: (lambda s: (s.stamp_ns, s))(c.joint_state_from_msg(m)),
@@ -146,7 +148,7 @@ def _decode_all(reader: BagReader, topics: dict[str, str]) -> dict[str, dict[int
             except ValueError as exc:
                 raise ReportError(f"message {counts[name]} on {bm.topic!r} (log time "
                                   f"{bm.log_time_ns} ns) violates the contract: {exc}") from None
-            out[name][stamp] = value
+            out[name].setdefault(stamp, value)
     except BagError as exc:
         raise ReportError(str(exc)) from None
     except ReportError:

@@ -27,6 +27,7 @@ def run_arrays_from_log(cols: dict[str, np.ndarray], plant_params: PlantParams, 
         desired_xy_m=desired, cop_ok=cols["cop_ok"],
         half_body_weight_n=sum(p.segments.mass_kg) * p.segments.gravity_m_s2, wall_s=wall_s,
         ground_force_x_n=cols["ground_force_n"][:, 0], applied_pulse_width_us=cols["applied_pw_us"],
+        applied_frequency_hz=cols["applied_f_hz"],
         chain_m=(p.segments.length_m[0], p.segments.length_m[1], p.segments.shoulder_m),
         foot_m=(p.foot.heel_m, p.foot.toes_m),
         com_x_m=body_com_m(cols["theta_rad"], p.segments)[:, 0])

@@ -208,7 +208,7 @@ def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
         return c.clock_msg(t_ns + 400_000_000)
 
     first_sent: list[float | None] = [None]
-    duration = 6.0
+    duration = 30.0         # lockstep runs 3x faster than real time: still running when the stranger joins
     ticks = tmp_path / "ticks.npz"
     proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration),
                   "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")

@@ -175,6 +175,8 @@ class Stranger:
         self.pub = self.node.create_publisher(c.JointState, T.JOINT_STATES, qos_for(T.JOINT_STATES))
         self.node.create_subscription(c.JointState, T.JOINT_STATES, self._on_joints,
                                       subscription_qos(T.JOINT_STATES, sim_time, depth=1))    # the newest
+        self.identified = False       # the controller named every publisher (this one too): /diagnostics
+        self.node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS, self._on_diag, qos_for(T.DIAGNOSTICS))
         self.at_ns, self.ahead_ns = round(at_s * 1e9), round(ahead_s * 1e9)
         self.first_ns: int | None = None
         self.sent: list[int] = []                       # the stamps sent
@@ -186,11 +188,16 @@ class Stranger:
             self.first_ns = stamp
         if self.sent or stamp - self.first_ns < self.at_ns:         # once (its own message comes back too)
             return
-        if self.pub.get_subscription_count() < 2:                     # the controller's reader and its own
-            return                                                    # (discovery not done: the next tick)
+        if self.pub.get_subscription_count() < 2 or not self.identified:   # the controller's reader and its
+            return              # own, and the controller knows it (else: untrusted_publisher); the next tick
         fake = stamp + self.ahead_ns
         self.pub.publish(_joints(fake, knee=0.0))
         self.sent.append(fake)
+
+    def _on_diag(self, msg) -> None:
+        for d in c.diagnostics_from_msg(msg):
+            if d.name.startswith("controller") and "inputs_identified" in d.values:
+                self.identified = d.values["inputs_identified"] == "true"
 
     def run(self) -> None:
         while not self.stop.is_set():

@@ -272,13 +272,19 @@ _LISTS = st.lists(_FLOATS, max_size=5)
 CLOCK = 5 * S
 
 
-def _valid(names, pos, vel, eff, sec, nanosec) -> bool:
-    """An independent statement of a valid joint_states (the node clock at CLOCK, lockstep)."""
+def _fate(names, pos, vel, eff, sec, nanosec) -> str:
+    """An independent statement of what a lockstep controller at node clock CLOCK does with a
+    joint_states: "answered" (well formed, stamped within max_stamp_skew_s 1 s behind the clock up
+    to the clock), "held" (stamped ahead by at most max_stamp_ahead_s 0.05 s: answered once
+    /clock reaches it, neither answered nor rejected now) or "rejected"."""
     finite = all(math.isfinite(x) for x in (*pos, *vel, *eff))
-    return (list(names) == list(JOINTS) and len(pos) == 3 and len(vel) == 3 and len(eff) in (0, 3)
-            and finite and all(abs(x) <= math.pi for x in pos) and all(abs(x) <= 100.0 for x in vel)
-            and all(abs(x) <= 2000.0 for x in eff) and sec >= 0 and nanosec < 10**9
-            and abs(sec * S + nanosec - CLOCK) <= S)
+    ok = (list(names) == list(JOINTS) and len(pos) == 3 and len(vel) == 3 and len(eff) in (0, 3)
+          and finite and all(abs(x) <= math.pi for x in pos) and all(abs(x) <= 100.0 for x in vel)
+          and all(abs(x) <= 2000.0 for x in eff) and sec >= 0 and nanosec < 10**9)
+    ahead = sec * S + nanosec - CLOCK
+    if ok and -S <= ahead <= 0:
+        return "answered"
+    return "held" if ok and 0 < ahead <= 50 * MS else "rejected"
 
 
 @settings(max_examples=400, deadline=None)
@@ -292,9 +298,10 @@ def test_fuzzed_joint_states_never_raise_and_only_valid_ones_are_answered(names,
     core, spy = _controller(True)
     msg = joints_msg(names=names, pos=pos, vel=vel, eff=eff, sec=sec, nanosec=nanosec)
     cmd = _feed(core, msg, CLOCK)
-    valid = _valid(names, pos, vel, eff, sec, nanosec)
-    assert (cmd is not None) == valid == (len(spy.calls) == 1)
-    assert sum(core.joints_in.rejected.values()) == (0 if valid else 1)
+    fate = _fate(names, pos, vel, eff, sec, nanosec)
+    assert (cmd is not None) == (fate == "answered") == (len(spy.calls) == 1)
+    assert sum(core.joints_in.rejected.values()) == (1 if fate == "rejected" else 0)
+    assert core.joints_in.held == (1 if fate == "held" else 0)
 
 
 # ------------------------------------------------------------------------------- ROS level

@@ -47,6 +47,7 @@ def test_other_patient_through_launch_bag_and_report_equals_fes_sim(launch, tmp_
     # the launch summary's metrics (from the plant log, with the patient) are fes-sim's exactly
     launched = json.loads(summary.read_text())["metrics"]
     launched.pop("realtime_factor")
+    assert launched.pop("gate_rejected_commands") is None and sim.pop("gate_rejected_commands") == 0  # no gate count in a plant log
     assert launched == sim
 
     # fes-report computes them from the bag with the recorded patient, never the defaults

@@ -112,8 +112,10 @@ def test_cli_report_reproduces_the_stored_inprocess_metrics(tmp_path):
     assert r.stdout.startswith("strategy open_loop: stood up")
     data = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     stored = _stored_metrics()
-    assert_metrics_match(data["metrics"], stored, keys=[k for k in stored if k != "realtime_factor"])
+    assert_metrics_match(data["metrics"], stored,
+                         keys=[k for k in stored if k not in ("realtime_factor", "gate_rejected_commands")])
     assert data["metrics"]["realtime_factor"] is None          # no wall time in a bag
+    assert data["metrics"]["gate_rejected_commands"] is None and stored["gate_rejected_commands"] == 0  # nor a gate count
     assert data["source"]["ticks"] == 150 and data["source"]["dropped_ticks"] == 0
     assert data["source"]["reference"]["kind"] == "min_jerk_from_initial_pose"
     assert data["run_config"]["strategy"] == "open_loop"
