@@ -339,10 +339,11 @@ def _resolve_defaults(args: argparse.Namespace) -> None:
     --strategy, --domain-id, --duration is missing or --mode lockstep is asked for."""
     from_file = _file_strategy(args.params_file) if args.params_file and Path(args.params_file).is_file() else None
     if from_file is not None:
-        if args.strategy is not None and args.strategy != from_file:
-            raise LaunchError(f"--strategy {args.strategy} but the params file gives the controller strategy: "
-                              f"{from_file}", 2)
-        args.strategy = from_file
+        from fes_sim.params_file import ControllerParams, resolve_strategy
+        try:
+            args.strategy = resolve_strategy(args.strategy, ControllerParams(from_file, {}))
+        except ConfigError as exc:
+            raise LaunchError(str(exc), 2) from None
     if "plant" in args.without:
         if args.mode == "lockstep":
             raise LaunchError("--without plant: --mode lockstep needs the plant (it is the graph's clock); "
