@@ -308,6 +308,29 @@ def parse_ready_args(items: list[str]) -> dict[str, int]:
     return out
 
 
+def _drain(executor, node, rec: Recorder):
+    """Take what DDS already holds (until DRAIN_QUIET_S without a message, at most 2 s) with a
+    wait-set executor, which asks every reader for data: the events executor is told of data by
+    events it queues, and a message acknowledged to its publisher was seen missing at exit on a
+    busy machine (2 of 600). Returns the executor now holding the node."""
+    from rclpy.executors import SingleThreadedExecutor
+    executor.remove_node(node)
+    executor.shutdown(timeout_sec=0.5)
+    waitset = SingleThreadedExecutor(context=node.context)
+    waitset.add_node(node)
+    now = time.monotonic()
+    t_drain_end, quiet_until = now + 2.0, now + DRAIN_QUIET_S
+    while now < t_drain_end:
+        before = rec.received
+        waitset.spin_once(timeout_sec=max(0.0, quiet_until - now))     # one callback, or the quiet time
+        now = time.monotonic()
+        if rec.received != before:
+            quiet_until = now + DRAIN_QUIET_S
+        elif now >= quiet_until:
+            break
+    return waitset
+
+
 def main(argv: list[str] | None = None) -> int:
     cli = argv is None
     argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
@@ -349,7 +372,6 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.clock import Clock, ClockType
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.task import Future
 
     from fes_graph.main import schedule
     from fes_graph.params import ConfigError
@@ -438,14 +460,7 @@ def main(argv: list[str] | None = None) -> int:
             state["timer"] = node.create_timer(CHECK_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
             check()
             stop.spin(executor, timeout_sec=args.max_duration)
-        # drain: take what DDS already holds (until DRAIN_QUIET_S without a message, at most 2 s)
-        t_drain_end = time.monotonic() + 2.0
-        never = Future()
-        while time.monotonic() < t_drain_end:
-            last = rec.received
-            executor.spin_until_future_complete(never, timeout_sec=DRAIN_QUIET_S)
-            if rec.received == last:
-                break
+        executor = _drain(executor, node, rec)
     except ConfigError as exc:        # --rt required and not granted, a bad $FES_RT
         print(f"fes-record: error: {exc}", file=sys.stderr)
         exit_code = 2

@@ -97,7 +97,8 @@ def test_without_plant_the_estimator_turns_best_effort_imu_drivers_into_joint_st
     params.write_text("imu_estimator:\n  ros__parameters:\n    input_trust: publishers\n"
                       "    input_publishers: fake_imu_drivers\n")
     proc = launch("--mode", "realtime", "--strategy", "pdmr", "--duration", "30", "--sensors", "imu",
-                  "--without", "plant", "--without", "arm", "--params-file", str(params))
+                  "--without", "plant", "--without", "arm", "--params-file", str(params),
+                  "--log-dir", str(tmp_path / "run"))
     node = rclpy.create_node("fake_imu_drivers", context=rclpy_context)
     pubs = {seg: node.create_publisher(convert.Imu, topic, qos_for(topic)) for seg, topic in T.IMU_TOPICS.items()}
     states: dict[int, np.ndarray] = {}
@@ -116,10 +117,16 @@ def test_without_plant_the_estimator_turns_best_effort_imu_drivers_into_joint_st
     model = ImuModel(IDEAL_IMU, (0.45, 0.50, 0.50), 9.81)
     sent: list[int] = []
     deadline = time.monotonic() + 60.0
+
+    def seen() -> str:      # what came back, and what the estimator and the controller logged
+        logs = "".join(f"\n--- {f.name}:\n{f.read_text()[-1500:]}" for f in sorted((tmp_path / "run").glob("*"))
+                       if f.name.startswith(("fes-imu-estimator", "fes-controller-node")))
+        return (f"{len(sent)} sent, {len(states)} joint_states, {len(commands)} commands "
+                f"({len(commands & set(sent))} of them answer a sent stamp):\n{proc.output()[-1500:]}{logs}")
+
     while len(commands & set(sent)) < 20:
-        assert proc.running(), proc.output()[-3000:]
-        assert time.monotonic() < deadline, f"{len(states)} joint_states, {len(commands)} commands:\n" \
-                                            f"{proc.output()[-3000:]}"
+        assert proc.running(), seen()
+        assert time.monotonic() < deadline, seen()
         stamp = time.time_ns()
         for pub, sample in zip(pubs.values(), model.sample(theta, (0, 0, 0), (0, 0, 0), stamp)):
             pub.publish(convert.imu_msg(sample, stamp))

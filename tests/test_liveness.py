@@ -178,6 +178,7 @@ class Stranger:
         self.identified = False       # the controller named every publisher (this one too): /diagnostics
         self.node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS, self._on_diag, qos_for(T.DIAGNOSTICS))
         self.at_ns, self.ahead_ns = round(at_s * 1e9), round(ahead_s * 1e9)
+        self.sim_time = sim_time
         self.first_ns: int | None = None
         self.sent: list[int] = []                       # the stamps sent
         self.stop = threading.Event()
@@ -190,7 +191,11 @@ class Stranger:
             return
         if self.pub.get_subscription_count() < 2 or not self.identified:   # the controller's reader and its
             return              # own, and the controller knows it (else: untrusted_publisher); the next tick
-        fake = stamp + self.ahead_ns
+        # realtime: the plant's stamps trail the wall clock by its start handshake (tick 0
+        # republished, HARDWARE.md), and the controller judges "ahead" against the wall clock:
+        # stamped 0.9 s after a lagging plant stamp, the message was not ahead at all (seen: lag
+        # 0.9 s with --rt off). 0.9 s ahead of both is ahead of the controller's reference.
+        fake = (stamp if self.sim_time else max(stamp, time.time_ns())) + self.ahead_ns
         self.pub.publish(_joints(fake, knee=0.0))
         self.sent.append(fake)
 
@@ -216,8 +221,12 @@ def _with_stranger(launch, rclpy_context, tmp_path, mode: str, ahead_s: float, d
     trust.write_text("controller:\n  ros__parameters:\n    input_trust: publishers\n"
                      "    input_publishers: plant,arm_model,stranger\n")
     try:
+        # --rt off: on SCHED_FIFO the lockstep graph runs flat out on both cores and starves this
+        # (SCHED_OTHER) process, so the stranger saw a stale stamp and its "0.9 s ahead" arrived late
+        # (CI: ignored as an old stamp, never judged ahead). The stamp check is the subject, not RT.
         proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration_s),
-                      "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--params-file", str(trust))
+                      "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--params-file", str(trust),
+                      "--rt", "off")
         code = proc.wait(120)
     finally:
         stranger.stop.set()
@@ -243,7 +252,11 @@ def test_lockstep_one_joint_states_0p9_s_ahead_changes_nothing(launch, rclpy_con
     sys.stderr.write(f"\nlockstep, joint_states 0.9 s ahead at t = 0.3 s: controller stamp_ahead "
                      f"{ctl['joint_states_rejected_stamp_ahead']} (held {ctl['joint_states_held_ahead']}), ignored {ctl['ignored_old_stamps']}, "
                      f"{stats['ticks']} ticks, republished {stats['republished']}, largest difference {worst} us\n")
-    assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1 and int(ctl["ignored_old_stamps"]) == 0
+    # adopted, the fake would have made every plant tick up to 1.2 s old (45 ticks ignored, the
+    # graph stalled); PDMR does not read handle_wrench, so a republished tick's repeated wrench can
+    # come after the next tick was answered: at most one ignored per republish
+    assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
+    assert int(ctl["ignored_old_stamps"]) <= stats["republished"]
     assert stats["finished"] and stats["ticks"] == round(duration * RATE_HZ)
     assert worst == 0.0
 
@@ -260,7 +273,9 @@ def test_realtime_one_joint_states_0p9_s_ahead_is_refused_and_no_tick_goes_unans
                      f"{ctl['joint_states_rejected_stamp_ahead']}, ignored {ctl['ignored_old_stamps']}, "
                      f"answered {ctl['answered']} of {stats['ticks']} plant ticks\n")
     assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
-    assert int(ctl["ignored_old_stamps"]) == 0          # no plant tick was older than an adopted stamp
+    # adopted, the fake would make 0.9 s of plant ticks (45) older than the last answer; a
+    # handle_wrench answered late (PDMR does not wait for it) is one old stamp each
+    assert int(ctl["ignored_old_stamps"]) < 0.9 * RATE_HZ / 5
 
 
 # ------------------------------------------------------------------ the stall watchdog (item 7)
