@@ -322,7 +322,9 @@ def test_intrusion_at_the_controller_ramps_stimulation_down(ros_domain, rclpy_co
     assert ctl["intrusion_topic"] == T.JOINT_STATES and ctl["intrusion_node"] == "/rogue", ctl["intrusion"]
     assert peak >= k_join - 1, "stimulation fell before the stranger came"
     # the plant's log samples the driver's 25 ramp steps at its own realtime ticks, and a tick it
-    # misses under load skips a step (measured: 16 of 25 seen at 221 of 300 deadlines missed); the
-    # >= 20 steps of the recorded stimulation/applied itself are asserted in tests/test_stop.py
+    # misses under load skips a step (measured: 16 of 25 seen at 221 of 300 deadlines missed), or
+    # the ramp's start when the plant catches up late (340 ms of the 0.5 s seen at 194 of 300 missed,
+    # two busy loops beside the suite): the fall's length is a wall-clock figure of a starved plant.
+    # It is asserted where the device's own stamps give it, on the same watchdog ramp of a silent
+    # controller: the recorded stimulation/applied of tests/test_stop.py (>= 20 steps over >= 0.4 s).
     assert steps >= 10, f"a step to zero, not a ramp: {falling}"
-    assert (zero_from - peak) * TICK_MS >= 400.0                        # ramp_down_s 0.5 s, in ticks
