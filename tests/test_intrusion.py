@@ -36,7 +36,10 @@ from test_safety_faults import wait_for
 
 RATE_HZ = 50.0
 TICK_NS = round(1e9 / RATE_HZ)
-DURATION_S = 1.0
+#: Lockstep runs ~8x faster than real time here (1 s took 0.12 s of wall): a stranger that
+#: answers plant ticks needs a run long enough that its reader is matched and its answers are
+#: matched at the controller before the end (CI: 1 s, 0 sent).
+DURATION_S = 4.0
 
 
 class Stranger:
@@ -55,8 +58,9 @@ class Stranger:
         self.ex.add_node(self.node)
         self.pub = self.node.create_publisher(T.msg_type(topic), topic, pub_qos or qos_for(topic))
         self.sent = 0
+        self.heard = 0                      # messages of `listen` received
         self._answer = answer
-        self.node.create_subscription(T.msg_type(listen), listen, self._on, qos_for(listen))
+        self.node.create_subscription(T.msg_type(listen), listen, self._hear, qos_for(listen))
         self.last = None                    # the last message heard (every_s: answered again on a timer)
         if every_s is not None:
             self.node.create_timer(every_s, lambda: self.last is not None and self._on(self.last))
@@ -65,6 +69,10 @@ class Stranger:
             self.node.create_timer(flood[0], lambda: self._flood(flood[1]))
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
+
+    def _hear(self, msg) -> None:
+        self.heard += 1
+        self._on(msg)
 
     def _on(self, msg) -> None:
         self.last = msg
@@ -181,7 +189,7 @@ def test_stranger_joint_states_one_tick_ahead_are_refused(launch, rclpy_context,
     stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
     ctl = _final(tmp_path, "fes-controller-node")
     refused = int(ctl["joint_states_rejected_unauthenticated"])
-    sys.stderr.write(f"\n[joint_states one tick ahead] {rogue.sent} sent, controller refused {refused} "
+    sys.stderr.write(f"\n[joint_states one tick ahead] heard {rogue.heard}, {rogue.sent} sent, controller refused {refused} "
                      f"(last: {ctl['joint_states_last_rejection'][:80]}); largest difference {max(worst.values())}\n")
     assert rogue.sent > 0 and refused > 0 and stats["ticks"] == n
     assert all(d == 0.0 for d in worst.values()), worst
