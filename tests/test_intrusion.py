@@ -36,10 +36,11 @@ from test_safety_faults import wait_for
 
 RATE_HZ = 50.0
 TICK_NS = round(1e9 / RATE_HZ)
-#: Lockstep runs ~8x faster than real time here (1 s took 0.12 s of wall): a stranger that
-#: answers plant ticks needs a run long enough that its reader is matched and its answers are
-#: matched at the controller before the end (CI: 1 s, 0 sent).
-DURATION_S = 4.0
+DURATION_S = 1.0
+#: Lockstep runs ~8x faster than real time here (1 s took 0.12 s of wall): the stranger that only
+#: answers plant ticks (no blind flood) needs a run long enough that its reader is matched and its
+#: answers reach the controller before the end (CI: 1 s, 0 sent).
+ANSWERING_DURATION_S = 4.0
 
 
 class Stranger:
@@ -101,10 +102,11 @@ class Stranger:
         self.node.destroy_node()
 
 
-def _lockstep(launch, tmp_path: Path, strategy: str, *extra: str) -> tuple[int, str, Path]:
+def _lockstep(launch, tmp_path: Path, strategy: str, *extra: str,
+              duration_s: float = DURATION_S) -> tuple[int, str, Path]:
     ticks = tmp_path / "ticks.npz"
     proc = launch("--mode", "lockstep", "--strategy", strategy, "--rate-hz", str(RATE_HZ), "--duration",
-                  str(DURATION_S), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off", *extra)
+                  str(duration_s), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off", *extra)
     try:
         code = proc.wait(120)
     except subprocess.TimeoutExpired:
@@ -184,9 +186,9 @@ def test_stranger_joint_states_one_tick_ahead_are_refused(launch, rclpy_context,
     # every plant tick answered at once and again every 5 ms (so that it also reaches a controller
     # whose subscription matched the stranger after the plant's first ticks)
     with Stranger(rclpy_context, "rogue", T.JOINT_STATES, T.JOINT_STATES, ahead, every_s=0.005) as rogue:
-        code, out, ticks = _lockstep(launch, tmp_path, "pdmr")
+        code, out, ticks = _lockstep(launch, tmp_path, "pdmr", duration_s=ANSWERING_DURATION_S)
     assert code == 0, out[-3000:]
-    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
+    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", ANSWERING_DURATION_S, RATE_HZ)
     ctl = _final(tmp_path, "fes-controller-node")
     refused = int(ctl["joint_states_rejected_unauthenticated"])
     sys.stderr.write(f"\n[joint_states one tick ahead] heard {rogue.heard}, {rogue.sent} sent, controller refused {refused} "
