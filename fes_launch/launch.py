@@ -95,7 +95,8 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable
 
-from fes_sim.argtypes import FOXGLOVE_HOST, FOXGLOVE_PORT, domain_id, port_free, port_number, positive_float
+from fes_sim.argtypes import (FOXGLOVE_HOST, FOXGLOVE_PORT, domain_id, nonnegative_int, port_free, port_number,
+                              positive_float)
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
 from fes_graph.realtime import (CPU_AFFINITY_ENV, PRIORITIES, RECORDER_LOCKSTEP_PRIORITY, RT_ENV, RT_MODES,
@@ -300,6 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="keep the CPUs from halting while the run lasts: dma-latency (hold /dev/cpu_dma_latency "
                          "at 0, bare metal) or idle-spinners (a SCHED_IDLE busy loop per CPU, also on a VM); "
                          "both cost a busy core's power (default off; docs/REALTIME.md)")
+    ap.add_argument("--wait-for-subscribers", type=nonnegative_int, default=0, metavar="N",
+                    help="the plant publishes tick 0 only once N subscribers besides the graph's own are matched "
+                         "on each of its state topics (joint_states and shoulder_state; plant/true_* with --sensors "
+                         "imu): an external monitor or logger that must see the run from its start; one that "
+                         "never comes delays the start by the plant's start_timeout_s (30 s), then the run goes "
+                         "on with a warning (default 0)")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node and, with --record, as long again from then for the "
                          f"recording to connect (default {GRAPH_UP_TIMEOUT_S:g})")
@@ -459,8 +466,8 @@ class Launch:
         post: list[str] = []      # what the launch options decide
         if key == "plant":
             imu = a.sensors == "imu"       # the plant's exact states go to plant/true_*, read by the recorder only
-            n_js = (not imu and "controller" in self.nodes) + bool(a.record)
-            n_sh = (not imu and "arm" in self.nodes) + bool(a.record)
+            n_js = (not imu and "controller" in self.nodes) + bool(a.record) + a.wait_for_subscribers
+            n_sh = (not imu and "arm" in self.nodes) + bool(a.record) + a.wait_for_subscribers
             post += ["-p", f"sensors:={a.sensors}", "-p", f"min_imu_subscribers:={imu + bool(a.record)}",
                      "-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"duration_s:={a.duration!r}",
                      "-p", f"log_path:={self.plant_log}", "-p", f"min_joint_states_subscribers:={n_js}",

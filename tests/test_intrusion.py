@@ -37,10 +37,6 @@ from test_safety_faults import wait_for
 RATE_HZ = 50.0
 TICK_NS = round(1e9 / RATE_HZ)
 DURATION_S = 1.0
-#: Lockstep runs ~8x faster than real time here (1 s took 0.12 s of wall): the stranger that only
-#: answers plant ticks (no blind flood) needs a run long enough that its reader is matched and its
-#: answers reach the controller before the end (CI: 1 s, 0 sent).
-ANSWERING_DURATION_S = 4.0
 
 
 class Stranger:
@@ -62,6 +58,8 @@ class Stranger:
         self.heard = 0                      # messages of `listen` received
         self._answer = answer
         self.node.create_subscription(T.msg_type(listen), listen, self._hear, qos_for(listen))
+        for state in {T.JOINT_STATES, T.SHOULDER_STATE} - {listen}:     # counted by --wait-for-subscribers
+            self.node.create_subscription(T.msg_type(state), state, lambda _m: None, qos_for(state))
         self.last = None                    # the last message heard (every_s: answered again on a timer)
         if every_s is not None:
             self.node.create_timer(every_s, lambda: self.last is not None and self._on(self.last))
@@ -102,11 +100,14 @@ class Stranger:
         self.node.destroy_node()
 
 
-def _lockstep(launch, tmp_path: Path, strategy: str, *extra: str,
-              duration_s: float = DURATION_S) -> tuple[int, str, Path]:
+def _lockstep(launch, tmp_path: Path, strategy: str, *extra: str) -> tuple[int, str, Path]:
+    """A lockstep run beside a Stranger: tick 0 waits for the stranger's readers (--wait-for-subscribers
+    1). The run takes 0.12-0.16 s of wall, and a stranger the plant matched later sent nothing that
+    the run saw (CI: 1228 sent, 0 refused, 0 sorted out during the run)."""
     ticks = tmp_path / "ticks.npz"
     proc = launch("--mode", "lockstep", "--strategy", strategy, "--rate-hz", str(RATE_HZ), "--duration",
-                  str(duration_s), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off", *extra)
+                  str(DURATION_S), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off",
+                  "--wait-for-subscribers", "1", *extra)
     try:
         code = proc.wait(120)
     except subprocess.TimeoutExpired:
@@ -152,7 +153,8 @@ def test_stranger_handle_wrench_2000_n_changes_nothing(launch, rclpy_context, tm
     stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
     plant = _final(tmp_path, "fes-plant-node")
     sys.stderr.write(f"\n[{trust}, stranger {name!r}] {rogue.sent} handle_wrench of 2000 N sent, plant refused "
-                     f"{stats['inputs_rejected']} ({stats['last_input_rejection'][:90]}); largest difference to "
+                     f"{stats['inputs_rejected']} ({stats['last_input_rejection'][:90]}), sorted out as stale "
+                     f"{stats['stale_inputs']}; largest difference to "
                      f"the in-process run {max(worst.values())}\n")
     assert rogue.sent > 0 and stats["inputs_rejected"] > 0 and stats["ticks"] == n
     why = "handle_wrench: unsigned" if trust == "signed" else "handle_wrench: implausible: handle load |F_y| = 2000 N"
@@ -183,12 +185,20 @@ def test_stranger_joint_states_one_tick_ahead_are_refused(launch, rclpy_context,
         s = c.joint_state_from_msg(msg)
         return c.joint_state_msg(s.angles_rad + np.array([0.0, 0.1, 0.0]), s.rates_rad_s, s.stamp_ns + TICK_NS)
 
+    def blind(i):                           # from the start, one tick ahead of tick i % 50
+        stamp = (i % round(DURATION_S * RATE_HZ) + 1) * TICK_NS
+        return c.joint_state_msg(np.radians([-20.0, 111.6, -99.7]), np.zeros(3), stamp)   # seated
+
     # every plant tick answered at once and again every 5 ms (so that it also reaches a controller
-    # whose subscription matched the stranger after the plant's first ticks)
-    with Stranger(rclpy_context, "rogue", T.JOINT_STATES, T.JOINT_STATES, ahead, every_s=0.005) as rogue:
-        code, out, ticks = _lockstep(launch, tmp_path, "pdmr", duration_s=ANSWERING_DURATION_S)
+    # whose subscription matched the stranger after the plant's first ticks), and a blind flood
+    # from the start: a 1-s run takes 0.12 s of wall, and on CI it ended before the stranger's
+    # reader was matched to the plant (0 sent); the flood needs only its writer matched to the
+    # controller, which the graph's start-up gives seconds for
+    with Stranger(rclpy_context, "rogue", T.JOINT_STATES, T.JOINT_STATES, ahead, every_s=0.005,
+                  flood=(0.005, blind)) as rogue:
+        code, out, ticks = _lockstep(launch, tmp_path, "pdmr")
     assert code == 0, out[-3000:]
-    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", ANSWERING_DURATION_S, RATE_HZ)
+    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", DURATION_S, RATE_HZ)
     ctl = _final(tmp_path, "fes-controller-node")
     refused = int(ctl["joint_states_rejected_unauthenticated"])
     sys.stderr.write(f"\n[joint_states one tick ahead] heard {rogue.heard}, {rogue.sent} sent, controller refused {refused} "

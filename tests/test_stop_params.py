@@ -154,3 +154,22 @@ def test_one_huge_rejected_message_keeps_a_bounded_text():
     assert len(drv.gate.status().last_rejection) <= KEPT_TEXT_MAX_CHARS + 40
     assert drv.gate.status().last_rejection.endswith(" characters)")
     assert guard.last_rejection is not None and len(guard.last_rejection) <= KEPT_TEXT_MAX_CHARS + 60
+
+
+@pytest.mark.parametrize("more, js, sh", [((), 1, 1), (("--wait-for-subscribers", "2"), 3, 3),
+                                          (("--wait-for-subscribers", "1", "--record", "x.mcap"), 3, 3),
+                                          (("--wait-for-subscribers", "1", "--sensors", "imu"), 1, 1)])
+def test_wait_for_subscribers_adds_to_what_the_plant_waits_for_on_its_state_topics(tmp_path, more, js, sh):
+    """--wait-for-subscribers N: tick 0 only once N more readers are matched on joint_states and
+    shoulder_state (with --sensors imu, plant/true_*: the graph's own readers there are none)."""
+    plant = next(c for c in _launch_in_process(tmp_path, *more).commands() if c.key == "plant")
+    args = list(plant.ros_args)
+    value = dict(a.split(":=", 1) for a in args if ":=" in a)        # the last -p of a name wins, as in rcl
+    assert (int(value["min_joint_states_subscribers"]), int(value["min_shoulder_state_subscribers"])) == (js, sh)
+
+
+@pytest.mark.parametrize("bad", ["-1", "1.5", "x"])
+def test_wait_for_subscribers_refuses_what_is_not_a_count(bad, capsys):
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["--wait-for-subscribers", bad])
+    assert exc.value.code == 2 and "--wait-for-subscribers" in capsys.readouterr().err
