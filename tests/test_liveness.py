@@ -175,6 +175,8 @@ class Stranger:
         self.pub = self.node.create_publisher(c.JointState, T.JOINT_STATES, qos_for(T.JOINT_STATES))
         self.node.create_subscription(c.JointState, T.JOINT_STATES, self._on_joints,
                                       subscription_qos(T.JOINT_STATES, sim_time, depth=1))    # the newest
+        self.node.create_subscription(T.msg_type(T.SHOULDER_STATE), T.SHOULDER_STATE,
+                                      lambda _m: None, qos_for(T.SHOULDER_STATE))   # --wait-for-subscribers counts it
         self.identified = False       # the controller named every publisher (this one too): /diagnostics
         self.node.create_subscription(c.DiagnosticArray, T.DIAGNOSTICS, self._on_diag, qos_for(T.DIAGNOSTICS))
         self.at_ns, self.ahead_ns = round(at_s * 1e9), round(ahead_s * 1e9)
@@ -226,7 +228,7 @@ def _with_stranger(launch, rclpy_context, tmp_path, mode: str, ahead_s: float, d
         # (CI: ignored as an old stamp, never judged ahead). The stamp check is the subject, not RT.
         proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration_s),
                       "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--params-file", str(trust),
-                      "--rt", "off")
+                      "--rt", "off", "--wait-for-subscribers", "1")     # tick 0 once the stranger is matched
         code = proc.wait(120)
     finally:
         stranger.stop.set()
@@ -242,7 +244,9 @@ def test_lockstep_one_joint_states_0p9_s_ahead_changes_nothing(launch, rclpy_con
     from fes_controller_node.strategies import make_strategy
     from fes_sim.runner import RunConfig, run
 
-    duration = 4.0          # lockstep runs faster than real time: time for the stranger's discovery
+    # lockstep runs ~8x faster than real time: the stranger sends only once the controller's
+    # /diagnostics (1 s period) say it is identified (CI: 4 s, never sent)
+    duration = 10.0
     proc, code, stranger, ticks, ctl = _with_stranger(launch, rclpy_context, tmp_path, "lockstep", 0.9, duration)
     assert code == 0, proc.output()[-3000:]
     assert len(stranger.sent) == 1, "the stranger never saw the controller's reader matched"
@@ -252,11 +256,11 @@ def test_lockstep_one_joint_states_0p9_s_ahead_changes_nothing(launch, rclpy_con
     sys.stderr.write(f"\nlockstep, joint_states 0.9 s ahead at t = 0.3 s: controller stamp_ahead "
                      f"{ctl['joint_states_rejected_stamp_ahead']} (held {ctl['joint_states_held_ahead']}), ignored {ctl['ignored_old_stamps']}, "
                      f"{stats['ticks']} ticks, republished {stats['republished']}, largest difference {worst} us\n")
-    # adopted, the fake would have made every plant tick up to 1.2 s old (45 ticks ignored, the
-    # graph stalled); PDMR does not read handle_wrench, so a republished tick's repeated wrench can
-    # come after the next tick was answered: at most one ignored per republish
+    # adopted, the fake would have made every plant tick up to 1.2 s old: none answered, the graph
+    # stalled (the old bug). Every tick answered is what the full, bit-identical run shows;
+    # ignored_old_stamps is no figure of it: it also counts each handle_wrench that reached the
+    # controller after the next joint_states was answered (PDMR does not wait for it; 0-9 seen)
     assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
-    assert int(ctl["ignored_old_stamps"]) <= stats["republished"]
     assert stats["finished"] and stats["ticks"] == round(duration * RATE_HZ)
     assert worst == 0.0
 
@@ -273,9 +277,10 @@ def test_realtime_one_joint_states_0p9_s_ahead_is_refused_and_no_tick_goes_unans
                      f"{ctl['joint_states_rejected_stamp_ahead']}, ignored {ctl['ignored_old_stamps']}, "
                      f"answered {ctl['answered']} of {stats['ticks']} plant ticks\n")
     assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
-    # adopted, the fake would make 0.9 s of plant ticks (45) older than the last answer; a
-    # handle_wrench answered late (PDMR does not wait for it) is one old stamp each
-    assert int(ctl["ignored_old_stamps"]) < 0.9 * RATE_HZ / 5
+    # adopted, the fake would make 0.9 s of plant ticks (45) older than the last answer, and none of
+    # them would be answered; ignored_old_stamps also counts each handle_wrench that came after its
+    # tick was answered (PDMR does not wait for it: 15 seen), so the answers are what is counted
+    assert stats["ticks"] - int(ctl["answered"]) < 0.9 * RATE_HZ / 5
 
 
 # ------------------------------------------------------------------ the stall watchdog (item 7)
