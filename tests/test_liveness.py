@@ -422,7 +422,7 @@ def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_tim
     from fes_launch.processes import python_module_argv
     from fes_sim.runner import RunConfig, run
 
-    duration = 2.0
+    duration = 10.0     # 2 s took 0.27 s of wall: the plant matched the flood after its run (CI: 0 rejected)
     flood = ros_domain.start(python_module_argv("fes_launch.flood", "publish", "--domain-id", str(ros_domain.domain_id),
                                                 "--seconds", "300"), name="flood")
     ticks = tmp_path / "ticks.npz"

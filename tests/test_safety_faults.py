@@ -202,7 +202,7 @@ def test_rogue_publisher_changes_nothing_the_plant_receives(launch, ros_domain, 
     from fes_controller_node.strategies import make_strategy
     from fes_sim.runner import RunConfig, run
 
-    duration = 3.0          # lockstep runs 3x faster than real time: long enough for the flood to be matched
+    duration = 10.0         # lockstep runs ~8x faster than real time: 3 s ended before the plant matched the flood (CI: 0 rejected)
     rogue = Rogue(rclpy_context, [round(k * 1e9 / RATE_HZ) for k in range(int(duration * RATE_HZ))],
                   b"\x01" * 32 if wrong_key else None)
     thread = threading.Thread(target=rogue.run, daemon=True)

@@ -118,10 +118,15 @@ class Probe:
         n = len(self.diags)
         self.last_control_text = text
         ref = f"{op} #{auth.parse_tag(auth.parse_control(text)[2])[0]}:"     # this message's answer
-        self.control_pub.publish(c.control_msg(text))
         mine = lambda: [d for d in self.diags[n:] if d.values.get("last_control", "").startswith(ref)]  # noqa: E731
-        assert self.spin_until(lambda: bool(mine()), 3.0)
-        return mine()[0].values["last_control"]
+        # sent again (the same text) every 2 s without an answer, at most 5 times: after a driver
+        # restart the match count can still hold the killed driver's reader, and the new one is
+        # matched later (CI: the one message went to the dead reader, no answer within 3 s)
+        for _ in range(5):
+            self.control_pub.publish(c.control_msg(text))
+            if self.spin_until(lambda: bool(mine()), 2.0):
+                return mine()[0].values["last_control"]
+        raise AssertionError(f"no answer to {ref} from the driver within 10 s")
 
     def close(self):
         self.ex.shutdown()
