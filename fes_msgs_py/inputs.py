@@ -94,6 +94,7 @@ class StampCheck:
         self.sim_time = sim_time
         self._offset_ns: int | None = None        # realtime: clock_ns - stamp_ns of the last accepted
         self._min_offset_ns: int | None = None    # realtime: the smallest clock_ns - stamp_ns accepted
+        self._ahead_run: list[int] = []           # realtime: offsets refused as ahead since the last accepted
 
     @classmethod
     def of(cls, policy: InputPolicy) -> "StampCheck":
@@ -137,13 +138,33 @@ class StampCheck:
         return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {(expected - stamp_ns) / NS_PER_S:.6g} s behind the "
                 f"expected {expected / NS_PER_S:.9f} s ({basis}; max_stamp_skew_s {self.max_skew_ns / NS_PER_S:g})")
 
+    def refused_ahead(self, stamp_ns: int, clock_ns: int) -> None:
+        """Record a stamp refused as ahead (realtime).  :data:`RELEARN_AHEAD_RUN` refused in a row,
+        no accepted one between them, whose offsets agree within ``max_stamp_ahead_s``, mean the
+        reference was learned from a late message (a first sample delivered 0.14 s late made
+        every prompt one after it 0.139 s "ahead", refused for good: 2467 of 2473 on CI): the
+        reference is re-learned from them (the smallest offset of the run).  A lone spoofed
+        stamp, or a burst the sender's own accepted stamps interrupt, moves nothing."""
+        if self.sim_time:
+            return
+        self._ahead_run.append(clock_ns - stamp_ns)
+        if len(self._ahead_run) >= RELEARN_AHEAD_RUN:
+            if max(self._ahead_run) - min(self._ahead_run) <= self.max_ahead_ns:
+                self._min_offset_ns = min(self._ahead_run)
+            self._ahead_run.clear()
+
     def accepted(self, stamp_ns: int, clock_ns: int) -> None:
         """Record an accepted stamp (realtime: it re-learns the offset, and lowers the smallest one)."""
+        self._ahead_run.clear()
         if not self.sim_time:
             self._offset_ns = clock_ns - stamp_ns
             if self._min_offset_ns is None or self._offset_ns < self._min_offset_ns:
                 self._min_offset_ns = self._offset_ns
 
+
+#: Stamps refused as ahead in a row (no accepted one between them) that re-learn the realtime
+#: ahead reference when their offsets agree (:meth:`StampCheck.refused_ahead`): 0.1 s at 100 Hz.
+RELEARN_AHEAD_RUN = 10
 
 #: Most inputs an :class:`InputGuard` holds ahead of the sim clock (5 ticks at 100 Hz fit in
 #: max_stamp_ahead_s; more is a flood of distinct future stamps: refused, counted).
@@ -198,6 +219,7 @@ class InputGuard:
         stamp = self._stamp_of(item)
         problem = self.stamps.ahead_problem(stamp, clock_ns)
         if problem is not None:
+            self.stamps.refused_ahead(stamp, clock_ns)
             self._reject("stamp_ahead", problem, steady_ns)
             return False
         if self.stamps.sim_time and self.stamps.ahead_ns(stamp, clock_ns) > 0:

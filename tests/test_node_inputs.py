@@ -481,3 +481,30 @@ def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_co
         ex.shutdown()
         sender.destroy_node()
         plant.destroy_node()
+
+
+def test_a_late_first_sample_does_not_lock_the_ahead_check_closed():
+    """Realtime: the first accepted stamp came 140 ms late (as the IMU estimator's first sample on
+    CI), every later one at once. They were refused as stamp_ahead for good (2467 of 2473); now
+    RELEARN_AHEAD_RUN agreeing refusals in a row re-learn the reference and the rest are accepted.
+    A lone stamp 0.9 s ahead is still refused and moves nothing."""
+    from fes_msgs_py.inputs import RELEARN_AHEAD_RUN, StampCheck
+    ms = 1_000_000
+    check = StampCheck(max_skew_s=0.5, sim_time=False, max_ahead_s=0.05)
+    wall = 1_797_892_824_000 * ms
+    check.accepted(wall - 140 * ms, wall)                              # the late first one
+    refused = []
+    for k in range(1, 60):                                             # prompt ones, 10 ms apart, 1 ms latency
+        now = wall + k * 10 * ms
+        if check.ahead_problem(now - ms, now) is None:
+            check.accepted(now - ms, now)
+        else:
+            check.refused_ahead(now - ms, now)
+            refused.append(k)
+    assert refused == list(range(1, RELEARN_AHEAD_RUN + 1))
+    now = wall + 700 * ms
+    assert check.ahead_problem(now + 900 * ms, now) is not None        # a spoofed one: refused
+    check.refused_ahead(now + 900 * ms, now)
+    check.accepted(now + 9 * ms, now + 10 * ms)                        # the sender's next: the run is broken
+    assert check.ahead_problem(now + 20 * ms, now + 21 * ms) is None
+    assert check.ahead_problem(now + 930 * ms, now + 30 * ms) is not None
