@@ -41,11 +41,11 @@ DURATION_S = 1.0
 
 class Stranger:
     """A node of its own name on the graph's domain, spun in a thread: each message of ``listen``
-    answered by ``answer(msg)`` (a message or None) on ``topic``; ``every_s``: the last one
+    answered by ``answer(msg)`` (a message or None) on ``topic`` (None: only listens); ``every_s``: the last one
     answered again at that period; ``flood``: (period [s], make(i)) publishes make(0), make(1), ...
     blind, from the start (so that something reaches a node that discovery matched late)."""
 
-    def __init__(self, ctx, name: str, listen: str, topic: str, answer, pub_qos=None,
+    def __init__(self, ctx, name: str, listen: str, topic: str | None, answer, pub_qos=None,
                  every_s: float | None = None, flood=None) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -53,7 +53,7 @@ class Stranger:
         self.node = rclpy.create_node(name, context=ctx)
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.node)
-        self.pub = self.node.create_publisher(T.msg_type(topic), topic, pub_qos or qos_for(topic))
+        self.pub = self.node.create_publisher(T.msg_type(topic), topic, pub_qos or qos_for(topic)) if topic else None
         self.sent = 0
         self.heard = 0                      # messages of `listen` received
         self._answer = answer
@@ -117,6 +117,19 @@ def _lockstep(launch, tmp_path: Path, strategy: str, *extra: str) -> tuple[int, 
 
 def _final(tmp_path: Path, prog: str) -> dict:
     return json.loads((tmp_path / "run" / f"{prog}.exit.json").read_text())["final"]
+
+
+def _fall_to_zero(total: np.ndarray) -> tuple[int, int]:
+    """(peak, zero_from): the fall of `total` that ends at the first of its final zeros (zero_from;
+    total.size when the last value is not zero), from where it began, never rising (peak)."""
+    nonzero = np.flatnonzero(total)
+    zero_from = int(nonzero[-1]) + 1 if nonzero.size else 0
+    if zero_from == total.size:
+        return zero_from, zero_from
+    peak = zero_from
+    while peak > 0 and total[peak - 1] >= total[peak]:
+        peak -= 1
+    return peak, zero_from
 
 
 def _heavy_wrench(msg):
@@ -318,20 +331,19 @@ def test_intrusion_at_the_controller_ramps_stimulation_down(ros_domain, rclpy_co
     params = _params(tmp_path, "controller", input_trust="publishers", input_publishers="plant,arm_model")
     launch, procs = start_graph(ros_domain, tmp_path, "pdmr", 6.0, launch_args=("--params-file", params))
     wait_for(lambda: "realtime ticks from now" in procs["plant"].output(), 120.0, "the plant's realtime ticks", procs)
-    time.sleep(1.2)
-    t_join, t_join_wall = time.monotonic_ns(), time.time()
-    with Stranger(rclpy_context, "rogue", T.SHOULDER_STATE, T.JOINT_STATES, lambda msg: None):
-        wait_for(launch.plant_log.exists, 60.0, "the plant's log (written when the run ends)", procs)
+    heard: list[float] = []                  # the driver's stimulation/applied, total pulse width [us]
+    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position)))):
+        time.sleep(1.2)
+        wait_for(lambda: len(heard) >= 10, 30.0, "the observer hearing the driver", procs)
+        t_join, t_join_wall = time.monotonic_ns(), time.time()
+        with Stranger(rclpy_context, "rogue", T.SHOULDER_STATE, T.JOINT_STATES, lambda msg: None):
+            wait_for(launch.plant_log.exists, 60.0, "the plant's log (written when the run ends)", procs)
     cols, stats = read_plant_log(str(launch.plant_log))
     k_join = int(tick_of(stats, t_join))
     total = cols["applied_pw_us"].sum(axis=1)
-    assert total[:k_join].any(), "no stimulation before the stranger came: the test saw nothing"
-    zero_from = next(k for k in range(k_join, len(total)) if not total[k:].any())
-    peak = zero_from                     # the start of the fall that ends at zero, never rising
-    while peak > 0 and total[peak - 1] >= total[peak]:
-        peak -= 1
-    falling = total[peak:zero_from + 1]
-    steps = int(np.count_nonzero(np.diff(falling) < 0))
+    peak, zero_from = _fall_to_zero(total)
+    assert zero_from < total.size, "the plant's stimulation never reached zero"
+    steps = int(np.count_nonzero(np.diff(total[peak:zero_from + 1]) < 0))
     procs["controller"].stop()
     ctl = _final(tmp_path, "fes-controller-node")
     latched = re.search(r"\[(\d+\.\d+)\] \[controller\]: intrusion", procs["controller"].output())
@@ -340,11 +352,18 @@ def test_intrusion_at_the_controller_ramps_stimulation_down(ros_domain, rclpy_co
                      f"later (the controller's log); stimulation falls from tick {peak} in {steps} steps to zero at "
                      f"tick {zero_from} ({(zero_from - peak) * TICK_MS:.0f} ms); {ctl['intrusion'][:110]}\n")
     assert ctl["intrusion_topic"] == T.JOINT_STATES and ctl["intrusion_node"] == "/rogue", ctl["intrusion"]
-    assert peak >= k_join - 1, "stimulation fell before the stranger came"
-    # the plant's log samples the driver's 25 ramp steps at its own realtime ticks, and a tick it
-    # misses under load skips a step (measured: 16 of 25 seen at 221 of 300 deadlines missed), or
-    # the ramp's start when the plant catches up late (340 ms of the 0.5 s seen at 194 of 300 missed,
-    # two busy loops beside the suite): the fall's length is a wall-clock figure of a starved plant.
-    # It is asserted where the device's own stamps give it, on the same watchdog ramp of a silent
-    # controller: the recorded stimulation/applied of tests/test_stop.py (>= 20 steps over >= 0.4 s).
-    assert steps >= 10, f"a step to zero, not a ramp: {falling}"
+    # PDMR's own output may already be falling when the stranger comes (seen: from 4 ticks before)
+    assert total[k_join] > 0 and zero_from > k_join, "stimulation was off before the stranger came"
+    # The plant's log samples the driver's 25 ramp steps at its own realtime ticks: a tick it misses
+    # under load skips a step, and a starved plant refuses the steps it reads late as stale
+    # (max_applied_age_s 0.25) and, a device timeout later, zeroes them (CI: 8 steps seen, then the
+    # held 1551 us for 25 ticks and 0; "rejected applied 6, device timeouts 1"), a safe fall of its
+    # own.  The driver's ramp is counted where it is sent: every stimulation/applied it published,
+    # as an observer in this process heard them (reliable, in order).
+    heard_peak, heard_zero = _fall_to_zero(np.array(heard))
+    assert heard_zero < len(heard), f"the driver's output never reached zero: {heard[-30:]}"
+    fall = np.array(heard[heard_peak:heard_zero + 1])
+    ramp_steps = int(np.count_nonzero(np.diff(fall) < 0))
+    sys.stderr.write(f"[intrusion at the controller, realtime] the driver's applied: {fall[0]:.0f} us -> 0 in "
+                     f"{ramp_steps} steps ({len(heard)} heard); the plant saw {steps} of them\n")
+    assert ramp_steps >= 20, f"a step to zero, not a ramp: {fall}"          # 25 steps of 20 ms over 0.5 s
