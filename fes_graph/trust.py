@@ -236,6 +236,51 @@ class InputTrust:
         return 0, "", values
 
 
+class ClockGuard:
+    """``/clock`` from one node, for a node on sim time that has no input trust of its own (the
+    stimulator driver: its watchdog and the age of the commands it takes are judged on sim time,
+    so a second ``/clock`` publisher could trip it, or keep a stale command fresh).
+    :meth:`trusted` before a command is taken: False while a publisher of ``/clock`` is not
+    identified, and for good once a second one, or another node, is seen (latched, as
+    :class:`InputTrust`'s intrusion); looked at every ``WATCH_PERIOD_S`` too."""
+
+    def __init__(self, node, clock_publisher: str) -> None:
+        self.node = node
+        self.watch = PublisherWatch(CLOCK, [clock_publisher], single=True)
+        self.intrusion: str | None = None
+        self.intrusion_node = ""
+        self.refused = 0
+        self._clean: int | None = None       # the number of /clock publishers, all expected, at the last look
+        self._timer = node.create_timer(WATCH_PERIOD_S, self.look, clock=_steady_clock())
+
+    def look(self) -> bool:
+        """Look at the publishers of /clock (the full list only when their number changed since
+        the last clean look); latch an intrusion.  True when every one is identified as expected."""
+        if self.intrusion is not None:
+            return False
+        if self._clean is not None and self.node.count_publishers(CLOCK) == self._clean:
+            return True
+        pubs = endpoints(self.node, CLOCK)
+        found, identified = self.watch.judge(pubs, time.monotonic_ns())
+        if found is not None:
+            self.intrusion, self.intrusion_node = found
+            self.node.get_logger().error(f"intrusion: {self.intrusion}: no command taken any more")
+            return False
+        self._clean = len(pubs) if identified else None
+        return identified
+
+    def trusted(self) -> bool:
+        """Whether a command may be taken now (False: counted in ``clock_refused``)."""
+        ok = self.look()
+        self.refused += not ok
+        return ok
+
+    def values(self) -> dict[str, str]:
+        """/diagnostics values (fes-launch names an intrusion from them)."""
+        return {"clock_refused": str(self.refused), "intrusion": self.intrusion or "-",
+                "intrusion_topic": CLOCK if self.intrusion else "-", "intrusion_node": self.intrusion_node or "-"}
+
+
 def _steady_clock():
     from rclpy.clock import Clock, ClockType
     return Clock(clock_type=ClockType.STEADY_TIME)

@@ -16,7 +16,8 @@ line: the messages sent per topic and the seconds it sent them in.  ``--wrong-ke
 stimulation messages are signed with a random key instead (each is MAC-checked, ``bad_mac``).
 
 ``compare``: leases a ROS domain, runs ``fes-launch`` (lockstep by default) once quiet and once
-beside a ``publish`` process, and prints one JSON line: each run's wall seconds (the plant's
+beside a ``publish`` process (when it floods both of the plant's inputs, the plant's tick 0 waits
+for its writers: ``fes-launch --wait-for-publishers 1``), and prints one JSON line: each run's wall seconds (the plant's
 ``wall_s``, from the end of the start handshake), the ratio flooded / quiet, what the flood sent,
 and from the flooded run's exit records the driver's and the plant's ``/diagnostics`` published
 per wall second, the driver's watchdog trips and its rejected commands; the load average before
@@ -81,13 +82,14 @@ def publish(topics: tuple[str, ...], seconds: float, stop: threading.Event, wron
     return {"sent": sent, "seconds": time.monotonic() - start}
 
 
-def _launch_run(domain_id: int, args: argparse.Namespace, tmp: str, name: str) -> dict:
-    """One fes-launch run; its summary, and the exit records of the driver and the plant."""
+def _launch_run(domain_id: int, args: argparse.Namespace, tmp: str, name: str, *more: str) -> dict:
+    """One fes-launch run (more: further fes-launch options); its summary, and the exit records of
+    the driver and the plant."""
     run_dir = os.path.join(tmp, name)
     summary = os.path.join(tmp, f"{name}.json")
     argv = [sys.executable, "-m", "fes_launch.launch", "--mode", args.mode, "--rate-hz", repr(args.rate_hz),
             "--strategy", args.strategy, "--duration", repr(args.duration), "--domain-id", str(domain_id),
-            "--rt", args.rt, "--log-dir", run_dir, "--summary-json", summary]
+            "--rt", args.rt, "--log-dir", run_dir, "--summary-json", summary, *more]
     proc = subprocess.run(argv, capture_output=True, text=True)
     if proc.returncode != 0 or not os.path.exists(summary):
         tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-6:])
@@ -121,7 +123,10 @@ def compare(args: argparse.Namespace) -> dict:
                                                    *(["--wrong-key"] if args.wrong_key else [])),
                                 env=env, name="flood", log_path=os.path.join(tmp, "flood.log"))
             try:
-                flooded = _launch_run(lease.domain_id, args, tmp, "flooded")
+                # tick 0 waits for the flood's writers on both of the plant's inputs, when it floods both
+                plant_inputs = {T.STIM_APPLIED, T.HANDLE_WRENCH} <= set(args.topics)
+                flooded = _launch_run(lease.domain_id, args, tmp, "flooded",
+                                      *(("--wait-for-publishers", "1") if plant_inputs else ()))
             finally:
                 flood.send_signal(signal.SIGINT)
                 flood.wait(30.0)

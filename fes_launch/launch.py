@@ -135,7 +135,8 @@ _KEY_OF = {ros_name: key for key, (_, _, ros_name) in _EXEC.items() if ros_name 
 #: (tests/test_stop_params.py checks it).
 LAUNCHER_OWNED: dict[str, tuple[str, ...]] = {
     "plant": ("use_sim_time", "sensors", "min_imu_subscribers", "mode", "rate_hz", "duration_s", "log_path",
-              "min_joint_states_subscribers", "min_shoulder_state_subscribers", "wait_for_recorder",
+              "min_joint_states_subscribers", "min_shoulder_state_subscribers", "min_handle_wrench_publishers",
+              "min_applied_publishers", "wait_for_recorder",
               "recorder_node", "recording_token", "patient", "auth_key_file"),
     "arm": ("use_sim_time", "seated_pose_from_patient", "patient", "auth_key_file"),
     "controller": ("use_sim_time", "strategy", "rate_hz", "patient", "auth_key_file"),
@@ -301,12 +302,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="keep the CPUs from halting while the run lasts: dma-latency (hold /dev/cpu_dma_latency "
                          "at 0, bare metal) or idle-spinners (a SCHED_IDLE busy loop per CPU, also on a VM); "
                          "both cost a busy core's power (default off; docs/REALTIME.md)")
-    ap.add_argument("--wait-for-subscribers", type=nonnegative_int, default=0, metavar="N",
-                    help="the plant publishes tick 0 only once N subscribers besides the graph's own are matched "
-                         "on each of its state topics (joint_states and shoulder_state; plant/true_* with --sensors "
-                         "imu): an external monitor or logger that must see the run from its start; one that "
-                         "never comes delays the start by the plant's start_timeout_s (30 s), then the run goes "
-                         "on with a warning (default 0)")
+    for option, who, where, why in (
+            ("--wait-for-subscribers", "subscribers", "its state topics (joint_states and shoulder_state; "
+             "plant/true_* with --sensors imu)", "an external monitor or logger that must see the run from its start"),
+            ("--wait-for-publishers", "publishers", "its inputs (handle_wrench and stimulation/applied)",
+             "a fault injector or replayer whose messages must reach the plant from its first tick")):
+        ap.add_argument(option, type=nonnegative_int, default=0, metavar="N",
+                        help=f"the plant publishes tick 0 only once N {who} besides the graph's own are matched on "
+                             f"each of {where}: {why}; one that never comes delays the start by the plant's "
+                             f"start_timeout_s (30 s), then the run goes on with a warning (default 0)")
     ap.add_argument("--graph-timeout", type=positive_float, default=GRAPH_UP_TIMEOUT_S,
                     help=f"seconds to wait for every node and, with --record, as long again from then for the "
                          f"recording to connect (default {GRAPH_UP_TIMEOUT_S:g})")
@@ -471,7 +475,9 @@ class Launch:
             post += ["-p", f"sensors:={a.sensors}", "-p", f"min_imu_subscribers:={imu + bool(a.record)}",
                      "-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate_hz!r}", "-p", f"duration_s:={a.duration!r}",
                      "-p", f"log_path:={self.plant_log}", "-p", f"min_joint_states_subscribers:={n_js}",
-                     "-p", f"min_shoulder_state_subscribers:={n_sh}"]
+                     "-p", f"min_shoulder_state_subscribers:={n_sh}",
+                     "-p", f"min_handle_wrench_publishers:={('arm' in self.nodes) + a.wait_for_publishers}",
+                     "-p", f"min_applied_publishers:={('stimulator' in self.nodes) + a.wait_for_publishers}"]
             if a.record:      # tick 0 only once the recorder has matched every publisher
                 post += ["-p", "wait_for_recorder:=true", "-p", f"recorder_node:={RECORDER_NODE}",
                          "-p", f"recording_token:={self.recording_token}"]

@@ -82,6 +82,10 @@ PARAMETERS: tuple[Param, ...] = (
           "subscribers (controller, recorder)", 0, 100),
     Param("min_shoulder_state_subscribers", 1, "start ticking once shoulder_state has this many "
           "subscribers (arm model, recorder)", 0, 100),
+    Param("min_handle_wrench_publishers", 0, "start ticking once handle_wrench has this many matched "
+          "publishers (the arm model; fes-launch --wait-for-publishers adds external ones)", 0, 100),
+    Param("min_applied_publishers", 0, "start ticking once stimulation/applied has this many matched "
+          "publishers (the driver; fes-launch --wait-for-publishers adds external ones)", 0, 100),
     Param("wait_for_recorder", False, "also wait for a recorder before tick 0: fes-launch's "
           "recording handshake (a subscriber on the hidden topic " + T.RECORDING_READY + "/<recording_token>) "
           "and, on every topic the plant publishes, the node recorder_node among the subscribers and every "
@@ -264,7 +268,7 @@ class PlantNode(Node):
                          and (now - self._plant_wait_start_ns) / 1e9 > self.params["start_timeout_s"])
             if self._graph_connected() or timed_out:
                 if not self._graph_connected():
-                    self.get_logger().warning("start timeout: starting without every subscriber")
+                    self.get_logger().warning("start timeout: starting without every subscriber and input publisher")
                 self._plant_started = True
                 if self.loop.mode == "realtime":       # stamps are ROS time from here
                     self.loop.start_stamps(time.time_ns())
@@ -276,13 +280,17 @@ class PlantNode(Node):
             self._publish_state()
 
     def _graph_connected(self) -> bool:
-        """Every needed subscriber is matched (DDS-matched counts of the plant's own writers,
-        not the graph cache: a subscriber the graph lists may not be matched yet)."""
+        """Every needed subscriber and input publisher is matched (DDS-matched counts of the
+        plant's own writers and readers, not the graph cache: a node the graph lists may not be
+        matched yet)."""
         p = self.params
         js, sh = self._state_topics
+        wrench, applied = self._plant_subs
         if (self._pubs[js].get_subscription_count() < p["min_joint_states_subscribers"]
                 or self._pubs[sh].get_subscription_count() < p["min_shoulder_state_subscribers"]
-                or any(self._pubs[i].get_subscription_count() < p["min_imu_subscribers"] for i in self._imu_topics)):
+                or any(self._pubs[i].get_subscription_count() < p["min_imu_subscribers"] for i in self._imu_topics)
+                or wrench.get_publisher_count() < p["min_handle_wrench_publishers"]
+                or applied.get_publisher_count() < p["min_applied_publishers"]):
             return False
         return not p["wait_for_recorder"] or self._recorder_ready()
 

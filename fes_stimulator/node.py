@@ -40,6 +40,7 @@ from fes_graph.counting import PublishCounts
 from fes_graph.main import run_node
 from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_params, declare_params, one_line, params_from_dataclass
 from fes_graph.run_records import RUN_DIR_ENV
+from fes_graph.trust import TRUST_PARAMS, ClockGuard
 from fes_msgs_py import auth
 
 from .backend import BACKENDS, make_backend
@@ -77,6 +78,7 @@ PARAMETERS: tuple[Param, ...] = params_from_dataclass(DeviceLimits) + params_fro
           "it must exceed the tick rate: fes-launch gives 4 x --rate-hz): beyond it a tagged command is dropped "
           "and counted (rate_limited), so a flood signed with a wrong key cannot stall the driver "
           "(fes_stimulator/check_budget.py)", 10.0, 100000.0),
+    *(p for p in TRUST_PARAMS if p.name == "clock_publisher"),     # use_sim_time: ClockGuard
     Param("estop_state_file", "", "file that keeps a latched emergency stop across driver restarts "
           "until an authorised reset; '' = <$FES_RUN_DIR or ~/.local/state/fes_standing_up>/<node>.estop"),
     # backend rehastim2 (fes_stimulator/rehastim2.py); limits are tightened to the device's
@@ -143,7 +145,7 @@ class StimulatorDriverNode(LifecycleNode):
         self._applied_pub = None
         self._drv_subs: list = []
         self._watchdog_timer = None
-        self._last_level: tuple[int, str] | None = None
+        self._last_level: tuple[int, str, bool] | None = None
         self._last_estop: tuple[bool, bool] | None = None
         self.configure_error = ""
         self._diag_pub = self.publish_counts.counted(self, self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
@@ -152,6 +154,9 @@ class StimulatorDriverNode(LifecycleNode):
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._control_sub = self.create_subscription(convert.String, T.STIM_CONTROL, self._on_control,
                                                      qos_for(T.STIM_CONTROL))
+        # on sim time the watchdog and the commands' age follow /clock: one publisher, the plant
+        self.clock_guard = (ClockGuard(self, str(self.params["clock_publisher"]))
+                            if self.get_parameter("use_sim_time").value else None)
 
     # -- helpers ----------------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -165,16 +170,21 @@ class StimulatorDriverNode(LifecycleNode):
 
     def _diagnostics_on_change(self, now_ns: int) -> None:
         h = self.driver.health(now_ns)
-        key = (h.level, h.message.split(":", 1)[0])
+        key = (h.level, h.message.split(":", 1)[0], self.clock_guard is not None and self.clock_guard.intrusion is not None)
         if key != self._last_level:
             self._last_level = key
             self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
-        status = convert.health_status(f"{self.get_name()}: stimulation safety", self.driver.health(self._now_ns()),
-                                       hardware_id=self.driver.backend.name)
-        status.values.append(convert.KeyValue(key="rate_limited", value=str(self.check_budget.limited)))
-        status.values.extend(convert.KeyValue(key=k, value=v) for k, v in self.publish_counts.subscriber_report(self).items())
+        h = self.driver.health(self._now_ns())
+        level, message = h.level, h.message
+        values = {**h.values, "rate_limited": self.check_budget.limited, **self.publish_counts.subscriber_report(self)}
+        if self.clock_guard is not None:
+            values.update(self.clock_guard.values())
+            if self.clock_guard.intrusion is not None:       # no command taken: the watchdog ramps down
+                level, message = convert.DIAG_ERROR, f"intrusion: {self.clock_guard.intrusion}"
+        status = convert.diagnostic_status(f"{self.get_name()}: stimulation safety", level, message, values,
+                                           hardware_id=self.driver.backend.name)
         self._diag_pub.publish(convert.diagnostic_array(self._now_ns(), [status]))
 
     # -- lifecycle --------------------------------------------------------------------------
@@ -226,7 +236,8 @@ class StimulatorDriverNode(LifecycleNode):
 
     def final_state(self) -> dict:
         """The exit record's final state: the driver's health values and the commands rate-limited."""
-        return {**self.driver.health(self._now_ns()).values, "rate_limited": str(self.check_budget.limited)}
+        return {**self.driver.health(self._now_ns()).values, "rate_limited": str(self.check_budget.limited),
+                **(self.clock_guard.values() if self.clock_guard is not None else {})}
 
     def stop_output(self) -> None:
         """Final zero (if active) and backend stop; safe to call more than once."""
@@ -274,6 +285,8 @@ class StimulatorDriverNode(LifecycleNode):
             return self.driver.on_unsigned_command(self._now_ns())
         if not self.check_budget.take(time.monotonic_ns()):
             return None
+        if self.clock_guard is not None and not self.clock_guard.trusted():
+            return self._diagnostics_on_change(self._now_ns())
         msg = convert.from_raw(raw, convert.JointState)
         fed = self.driver.on_command(convert.stim_command_from_msg(msg, check=False), self._now_ns(), convert.auth_tag(msg))
         if fed is not None and fed.accepted:

@@ -219,6 +219,8 @@ class SafetyGate:
             return self._zero(stamp_ns)
         pw = ramped_down(start.pulse_width_us, (now_ns - t_trip) / 1e9, self.ramps.ramp_down_s,
                          self.limits.pulse_width_min_nonzero_us)
+        if self._output.channels == start.channels:     # a clock run backwards never raises the ramp
+            pw = tuple(min(p, q) for p, q in zip(pw, self._output.pulse_width_us))
         self._output = StimulationCommand(*with_pulse_widths(pw, start.frequency_hz, start.current_ma), stamp_ns)
         return self._output
 

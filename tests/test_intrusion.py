@@ -241,7 +241,9 @@ def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
         return c.clock_msg(t_ns + 400_000_000)
 
     first_sent: list[float | None] = [None]
-    duration = 30.0         # lockstep runs 3x faster than real time: still running when the stranger joins
+    # lockstep runs ~8x faster than real time and a stranger in this process was named 3 s after its
+    # first /clock (CI): 120 s of plant time are still running when it is named
+    duration = 120.0
     ticks = tmp_path / "ticks.npz"
     proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration),
                   "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")

@@ -422,12 +422,15 @@ def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_tim
     from fes_launch.processes import python_module_argv
     from fes_sim.runner import RunConfig, run
 
-    duration = 10.0     # 2 s took 0.27 s of wall: the plant matched the flood after its run (CI: 0 rejected)
+    # 2 s took 0.27 s of wall: the plant matched the flood after its run (CI: 0 rejected); tick 0 now
+    # waits for the flood's writers on the plant's inputs, and 10 s gives the driver's reader time too
+    duration = 10.0
     flood = ros_domain.start(python_module_argv("fes_launch.flood", "publish", "--domain-id", str(ros_domain.domain_id),
                                                 "--seconds", "300"), name="flood")
     ticks = tmp_path / "ticks.npz"
     proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration),
-                  "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")
+                  "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off",
+                  "--wait-for-publishers", "1")
     code = proc.wait(180)
     flood.send_signal(signal.SIGINT)
     flood.wait(30)

@@ -12,6 +12,7 @@ import json
 import math
 import re
 import signal
+import sys
 import time
 
 import pytest
@@ -226,7 +227,7 @@ def test_driver_passes_only_valid_pulses(ros_domain, rclpy_context):
 
 
 def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
-    proc = start_driver(ros_domain, "use_sim_time:=true", "watchdog_s:=0.1", *INSTANT)
+    proc = start_driver(ros_domain, "use_sim_time:=true", "clock_publisher:=probe", "watchdog_s:=0.1", *INSTANT)
     probe = Probe(rclpy_context, ros_domain.key)
     try:
         probe.wait_connected(proc)
@@ -263,13 +264,72 @@ def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
         probe.close()
 
 
+def test_a_second_clock_publisher_stops_the_driver_taking_commands(ros_domain, rclpy_context):
+    """On sim time the watchdog and the commands' age follow /clock, which cannot be signed: the
+    driver takes commands only while its one publisher is clock_publisher (the probe here).  A
+    second /clock publisher (node rogue) is latched as an intrusion: /diagnostics ERROR naming
+    /clock and the node, every later valid command refused (counted), and the watchdog ramps the
+    output down to zero, never rising, while the rogue's /clock jumps the driver's time about."""
+    import rclpy
+
+    proc = start_driver(ros_domain, "use_sim_time:=true", "clock_publisher:=probe", "watchdog_s:=0.1",
+                        "ramp_down_s:=0.2", "ramp_up_s:=0.01", "rise_rate_max_us_per_s:=10000000.0")
+    probe = Probe(rclpy_context, ros_domain.key)
+    rogue = rclpy.create_node("rogue", context=rclpy_context)
+    try:
+        probe.wait_connected(proc)
+        assert probe.spin_until(lambda: probe.node.count_subscribers(T.CLOCK) > 0, 3.0, proc)
+        for k in range(1, 30):                 # 10-ms ticks on the probe's /clock, each commanded
+            probe.sim_ns = k * 10 * MS
+            probe.clock_pub.publish(c.clock_msg(probe.sim_ns))
+            probe.spin_until(lambda: False, 0.01)
+            probe.send(good(k, 300.0))
+        assert probe.spin_until(lambda: any(c.stim_command_from_msg(m).pulse_width_us[0] == 300.0
+                                            for m in probe.applied), 3.0, proc), proc.output()
+        rogue_clock = rogue.create_publisher(c.Clock, T.CLOCK, qos_for(T.CLOCK))
+        ex = probe.ex
+        ex.add_node(rogue)
+        named = lambda: [d for d in probe.diags if d.values.get("intrusion_topic") == T.CLOCK]  # noqa: E731
+        n_applied = len(probe.applied)
+        k = 30
+        while not named() and k < 3000:        # the graph goes on, and the rogue's /clock 0.4 s ahead
+            probe.sim_ns = k * 10 * MS
+            probe.clock_pub.publish(c.clock_msg(probe.sim_ns))
+            rogue_clock.publish(c.clock_msg(probe.sim_ns + 400 * MS))
+            probe.spin_until(lambda: False, 0.01)
+            probe.send(good(k, 300.0))
+            k += 1
+        assert named(), f"no intrusion reported in {k - 30} ticks:\n{proc.output()[-2000:]}"
+        d = named()[-1]
+        assert d.level == c.DIAG_ERROR and d.values["intrusion_node"] == "/rogue", d.values
+        refused_then = int(d.values["clock_refused"])
+        for j in range(k, k + 60):             # commands go on: refused; the output ramps down
+            probe.sim_ns = j * 10 * MS
+            probe.clock_pub.publish(c.clock_msg(probe.sim_ns))
+            rogue_clock.publish(c.clock_msg(probe.sim_ns - 300 * MS if j % 2 else probe.sim_ns + 400 * MS))
+            probe.spin_until(lambda: False, 0.01)
+            probe.send(good(j, 300.0))
+        assert probe.spin_until(lambda: int(probe.diags[-1].values["clock_refused"]) >= refused_then + 50, 3.0, proc)
+        after = [c.stim_command_from_msg(m).pulse_width_us[0] for m in probe.applied[n_applied:]]
+        first_low = next((i for i, pw in enumerate(after) if pw < 300.0), None)
+        assert first_low is not None and after[-1] == 0.0, after
+        falling = after[first_low:]
+        sys.stderr.write(f"\n[second /clock at the driver] named after {k - 30} ticks; {len(after)} applied after it "
+                         f"came, from {after[0]:.0f} us, ramp {falling[:6]}...; clock_refused "
+                         f"{probe.diags[-1].values['clock_refused']}\n")
+        assert all(b <= a for a, b in zip(falling, falling[1:])), falling      # never rising
+    finally:
+        rogue.destroy_node()
+        probe.close()
+
+
 def test_watchdog_trips_on_its_deadline_not_a_timer_period_later(ros_domain, rclpy_context):
     """The driver's 20-ms watchdog timer restarts with every accepted command, so it trips at
     the command + watchdog_s of the driver's clock.  On sim time, stepped by 1 ms from a command
     at 1.005 s (off the timer's 20-ms grid from its start): the trip's output (the ramp's start,
     at the deadline) is stamped 1.105 s, not 1.120 s as when the timer kept its own phase, and
     the (instant) ramp's zero follows one timer period later."""
-    proc = start_driver(ros_domain, "use_sim_time:=true", "watchdog_s:=0.1", *INSTANT)
+    proc = start_driver(ros_domain, "use_sim_time:=true", "clock_publisher:=probe", "watchdog_s:=0.1", *INSTANT)
     probe = Probe(rclpy_context, ros_domain.key)
     t_cmd = 1_005 * MS
     try:

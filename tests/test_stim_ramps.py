@@ -31,6 +31,20 @@ def test_ramp_params_validated():
             RampParams(**kw)
 
 
+def test_a_clock_run_backwards_never_raises_the_ramp_down():
+    """The ramp is timed by the driver's node clock, on sim time the /clock it hears: a clock
+    stepped back (a second /clock publisher, a replay) holds the ramp's level; it never rises."""
+    gate = SafetyGate(watchdog_s=0.1, ramps=RampParams(ramp_down_s=0.5, ramp_up_s=0.1))
+    gate.reset(0)
+    drive(gate, 400.0, 0, 200)
+    trip_ms = 190 + 100
+    clock_ms = [trip_ms, trip_ms + 200, trip_ms + 100, trip_ms - 300, trip_ms + 300, trip_ms + 250, trip_ms + 500]
+    out = [gate.tick(t * MS) for t in clock_ms]
+    levels = [o.pulse_width_us[0] for o in out if o is not None]
+    assert levels == pytest.approx([400.0, 240.0, 240.0, 240.0, 160.0, 160.0, 0.0])   # 400 us x (1 - elapsed / 0.5 s)
+    assert gate.output.is_zero()
+
+
 def test_start_ramps_up_at_pulse_width_max_per_ramp_up_s():
     gate = SafetyGate(ramps=RampParams(ramp_up_s=0.1))
     gate.reset(0)

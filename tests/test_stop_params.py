@@ -168,8 +168,20 @@ def test_wait_for_subscribers_adds_to_what_the_plant_waits_for_on_its_state_topi
     assert (int(value["min_joint_states_subscribers"]), int(value["min_shoulder_state_subscribers"])) == (js, sh)
 
 
+@pytest.mark.parametrize("more, wrench, applied", [((), 1, 1), (("--wait-for-publishers", "2"), 3, 3),
+                                                    (("--wait-for-publishers", "1", "--sensors", "imu"), 2, 2)])
+def test_wait_for_publishers_adds_to_what_the_plant_waits_for_on_its_inputs(tmp_path, more, wrench, applied):
+    """--wait-for-publishers N: tick 0 only once N writers besides the arm model's and the driver's
+    are matched on handle_wrench and stimulation/applied (with --sensors imu too: the arm model
+    still answers, from the estimator's shoulder_state)."""
+    plant = next(c for c in _launch_in_process(tmp_path, *more).commands() if c.key == "plant")
+    value = dict(a.split(":=", 1) for a in plant.ros_args if ":=" in a)
+    assert (int(value["min_handle_wrench_publishers"]), int(value["min_applied_publishers"])) == (wrench, applied)
+
+
+@pytest.mark.parametrize("option", ["--wait-for-subscribers", "--wait-for-publishers"])
 @pytest.mark.parametrize("bad", ["-1", "1.5", "x"])
-def test_wait_for_subscribers_refuses_what_is_not_a_count(bad, capsys):
+def test_wait_for_refuses_what_is_not_a_count(option, bad, capsys):
     with pytest.raises(SystemExit) as exc:
-        build_parser().parse_args(["--wait-for-subscribers", bad])
-    assert exc.value.code == 2 and "--wait-for-subscribers" in capsys.readouterr().err
+        build_parser().parse_args([option, bad])
+    assert exc.value.code == 2 and option in capsys.readouterr().err
