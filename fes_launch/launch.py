@@ -19,7 +19,8 @@ each from where ``ros2 run`` finds it when a colcon install is sourced (``lib/<p
 through the ament index, ``docs/WORKSPACE.md``), else the venv's console script, each in its own process group
 with the same ``ROS_DOMAIN_ID`` (leased unless given) and localhost-only discovery (unless
 ``--discovery subnet`` / ``--static-peer``); every child is killed if fes-launch dies, even by
-SIGKILL (``PR_SET_PDEATHSIG``).  Waits until every node reports on ``/diagnostics``, runs until
+SIGKILL (``PR_SET_PDEATHSIG``), but the stimulator driver, which gets SIGINT then: its controlled
+stop ramps the stimulation down before it exits.  Waits until every node reports on ``/diagnostics``, runs until
 the plant says it has simulated ``--duration`` seconds (without a plant: for ``--duration``
 wall seconds), stops everything - the stimulator driver first, waiting for its controlled stop
 (every channel ramps to zero over ``ramp_down_s``) while the plant and the recorder go on, then
@@ -537,8 +538,11 @@ class Launch:
                 "cpu_affinity": list(self.cpus) if self.cpus else None, "keep_awake": a.keep_awake}
 
     def _start(self, key: str, argv: list[str]) -> ManagedProcess:
+        # fes-launch killed (SIGKILL): the kernel sends every child SIGKILL, the driver SIGINT, so
+        # that it ramps the stimulation down (its controlled stop), then exits
+        death = signal.SIGINT if key == "stimulator" else signal.SIGKILL
         p = self.group.start(argv, env=self.base_env, name=key,
-                             log_path=self.run_dir / f"{key}.log")
+                             log_path=self.run_dir / f"{key}.log", death_signal=death)
         self.procs[key] = p
         program = argv[:3] if argv[1:2] == ["-m"] else argv[:1]     # python -m module, or the executable
         print(f"{PROG}: started {key} (pid {p.pid}): {' '.join(program)}", flush=True)

@@ -10,7 +10,8 @@
 * :class:`ManagedProcess` starts one command in its **own process group** (``setsid``) with its
   output going to a log file, and stops it by its own pgid: SIGINT (rclpy's clean shutdown),
   then SIGTERM, then SIGKILL, each after a timeout.  Nothing is ever signalled by name.  The
-  child dies with its parent (``PR_SET_PDEATHSIG`` = SIGKILL, :func:`_child_setup`), also when
+  child dies with its parent (``PR_SET_PDEATHSIG`` = SIGKILL, or SIGINT for a controlled stop
+  of its own: ``death_signal``, :func:`_child_setup`), also when
   the parent is killed by SIGKILL, and starts with SIGINT / SIGTERM at their defaults (a shell's
   background job inherits SIGINT ignored, and a Python child would then never stop on SIGINT),
   and on SCHED_OTHER whatever its parent's policy.
@@ -106,17 +107,18 @@ PR_SET_PDEATHSIG = 1       # <linux/prctl.h>
 _PRCTL = ctypes.CDLL(None, use_errno=True).prctl     # resolved here: the forked child only calls it
 
 
-def _child_setup(parent_pid: int) -> None:
-    """In the forked child before exec: default SIGINT / SIGTERM, SCHED_OTHER, SIGKILL when the parent thread
-    that started it exits, and exit at once if the parent already died before prctl took effect
-    (the child was then re-parented: getppid() differs).  Start children from the main thread:
-    the death signal follows the thread, not the process."""
+def _child_setup(parent_pid: int, death_signal: int) -> None:
+    """In the forked child before exec: default SIGINT / SIGTERM, SCHED_OTHER, death_signal (SIGKILL,
+    or SIGINT for a child that must stop in a controlled way: the stimulator driver ramps down)
+    when the parent thread that started it exits, and exit at once if the parent already died
+    before prctl took effect (the child was then re-parented: getppid() differs).  Start children
+    from the main thread: the death signal follows the thread, not the process."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
     # a real-time parent's child starts on the default scheduler (it schedules itself once
     # loaded, fes_graph.realtime): its imports must not run at SCHED_FIFO
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    _PRCTL(PR_SET_PDEATHSIG, death_signal, 0, 0, 0)
     if os.getppid() != parent_pid:
         os._exit(1)
 
@@ -135,12 +137,13 @@ class ManagedProcess:
 
     argv: the command; env: full environment (see :func:`ros_env`); name: label for logs;
     log_path: file receiving stdout+stderr (default: a new temp file), read with
-    :meth:`output`.  Call :meth:`start` (or use ``with``) then :meth:`stop`.
+    :meth:`output`; death_signal: what the child gets when its parent dies (default SIGKILL).
+    Call :meth:`start` (or use ``with``) then :meth:`stop`.
     """
 
     def __init__(self, argv: Sequence[str], *, env: Mapping[str, str] | None = None,
                  cwd: str | os.PathLike | None = None, name: str | None = None,
-                 log_path: str | os.PathLike | None = None) -> None:
+                 log_path: str | os.PathLike | None = None, death_signal: int = signal.SIGKILL) -> None:
         if not argv:
             raise ValueError("argv must not be empty")
         self.argv = [str(a) for a in argv]
@@ -151,6 +154,7 @@ class ManagedProcess:
         self._log: IO[bytes] | None = None
         self._popen: subprocess.Popen | None = None
         self.pgid: int | None = None
+        self.death_signal = int(death_signal)
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> "ManagedProcess":
@@ -165,7 +169,7 @@ class ManagedProcess:
         self._popen = subprocess.Popen(self.argv, env=self.env, cwd=self.cwd,
                                        stdin=subprocess.DEVNULL, stdout=self._log,
                                        stderr=subprocess.STDOUT, start_new_session=True,
-                                       preexec_fn=lambda: _child_setup(parent))
+                                       preexec_fn=lambda: _child_setup(parent, self.death_signal))
         self.pgid = self._popen.pid  # setsid: the child leads its own group and session
         return self
 
@@ -267,11 +271,11 @@ class ProcessGroup:
     def start(self, argv: Sequence[str], *, domain_id: int | None = None,
               env: Mapping[str, str] | None = None, name: str | None = None,
               cwd: str | os.PathLike | None = None,
-              log_path: str | os.PathLike | None = None) -> ManagedProcess:
+              log_path: str | os.PathLike | None = None, death_signal: int = signal.SIGKILL) -> ManagedProcess:
         """Start argv; with domain_id, the env is ``ros_env(domain_id, base=env)``."""
         if domain_id is not None:
             env = ros_env(domain_id, base=env)
-        proc = ManagedProcess(argv, env=env, cwd=cwd, name=name, log_path=log_path)
+        proc = ManagedProcess(argv, env=env, cwd=cwd, name=name, log_path=log_path, death_signal=death_signal)
         self.processes.append(proc)
         proc.start()
         return proc
