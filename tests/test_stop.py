@@ -306,6 +306,46 @@ def test_sigkill_of_fes_launch_still_ramps_the_stimulation_down(launch, rclpy_co
     assert fall[0] > 0 and steps >= MIN_STEPS, f"a step to zero, not a ramp: {fall}"
 
 
+def test_lockstep_controller_sigkill_ramps_down_on_the_drivers_steady_clock(launch, rclpy_context, tmp_path):
+    """Lockstep PDMR, the controller SIGKILLed during stimulation: sim time stops with the graph
+    (no command answers the plant's tick), so the driver's watchdog on sim time never trips;
+    fes-launch stops the driver first, whose controlled stop ramps on its steady clock.  Its
+    stimulation/applied, heard in this process in their order, fall to zero in >= 20 steps,
+    never rising; exit 1 naming the controller."""
+    import os
+
+    import numpy as np
+    from fes_msgs_py import topics as T
+    from test_intrusion import Stranger, _fall_to_zero
+
+    heard: list[float] = []                  # total pulse width [us] of each stimulation/applied
+    killed_at: list[int] = []                # len(heard) at the kill
+    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position)))):
+        proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", "120",
+                      "--log-dir", str(tmp_path / "run"))
+        _wait_for(proc, "graph up", 120.0)
+        deadline = time.monotonic() + 60.0
+        while sum(1 for total in heard if total > 0) < 10:        # into PDMR's stimulation, heard here
+            assert proc.running() and time.monotonic() < deadline, proc.output()[-3000:]
+            time.sleep(0.005)
+        killed_at.append(len(heard))
+        os.kill(launched_children(proc.output())["controller"], signal.SIGKILL)
+        code = _wait(proc, 60.0)
+        time.sleep(0.2)                      # the last messages in flight
+    out = proc.output()
+    assert code == 1 and "controller (pid" in out and "died" in out, out[-3000:]
+    assert "controlled stop" in out, out[-3000:]
+    after = np.array(heard[max(killed_at[0] - 1, 0):])
+    peak, zero_from = _fall_to_zero(after)
+    assert zero_from < after.size, f"stimulation never reached zero after the kill: {after[-30:]}"
+    fall = after[peak:zero_from + 1]
+    steps = int(np.count_nonzero(np.diff(fall) < 0))
+    sys.stderr.write(f"\nlockstep controller SIGKILL: the driver's stimulation/applied fall from {fall[0]:.0f} us (sum) "
+                     f"to zero in {steps} steps ({after.size} heard from the kill on, peak at {peak})\n")
+    assert peak <= 10, f"stimulation fell, rose, then fell again after the kill: {after[:40]}"
+    assert fall[0] > 0 and steps >= MIN_STEPS, f"a step to zero, not a ramp: {fall}"
+
+
 # ------------------------------------------------------------------------ fes-stim-control
 def test_stim_control_takes_only_the_drivers_own_answer_and_repeats_the_estop_until_acknowledged(
         ros_domain, rclpy_context):
