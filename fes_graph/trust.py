@@ -242,10 +242,12 @@ class ClockGuard:
     so a second ``/clock`` publisher could trip it, or keep a stale command fresh).
     :meth:`trusted` before a command is taken: False while a publisher of ``/clock`` is not
     identified, and for good once a second one, or another node, is seen (latched, as
-    :class:`InputTrust`'s intrusion); looked at every ``WATCH_PERIOD_S`` too."""
+    :class:`InputTrust`'s intrusion, then ``on_intrusion()`` is called once); looked at every
+    ``WATCH_PERIOD_S`` too."""
 
-    def __init__(self, node, clock_publisher: str) -> None:
+    def __init__(self, node, clock_publisher: str, on_intrusion: Callable[[], None] = lambda: None) -> None:
         self.node = node
+        self._on_intrusion = on_intrusion
         self.watch = PublisherWatch(CLOCK, [clock_publisher], single=True)
         self.intrusion: str | None = None
         self.intrusion_node = ""
@@ -265,6 +267,7 @@ class ClockGuard:
         if found is not None:
             self.intrusion, self.intrusion_node = found
             self.node.get_logger().error(f"intrusion: {self.intrusion}: no command taken any more")
+            self._on_intrusion()
             return False
         self._clean = len(pubs) if identified else None
         return identified

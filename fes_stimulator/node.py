@@ -155,7 +155,7 @@ class StimulatorDriverNode(LifecycleNode):
         self._control_sub = self.create_subscription(convert.String, T.STIM_CONTROL, self._on_control,
                                                      qos_for(T.STIM_CONTROL))
         # on sim time the watchdog and the commands' age follow /clock: one publisher, the plant
-        self.clock_guard = (ClockGuard(self, str(self.params["clock_publisher"]))
+        self.clock_guard = (ClockGuard(self, str(self.params["clock_publisher"]), self._stop_on_clock_intrusion)
                             if self.get_parameter("use_sim_time").value else None)
 
     # -- helpers ----------------------------------------------------------------------------
@@ -254,13 +254,26 @@ class StimulatorDriverNode(LifecycleNode):
         on the steady clock (in lockstep the sim clock stands still once a node is gone), one
         signed ``stimulation/applied`` per step (:func:`stop_step_s`); the executor keeps
         spinning, so an e-stop still zeroes at once.  Nothing to do when inactive or at zero."""
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.executor is None or not self.driver.begin_stop(steady.now().nanoseconds):
+        ramp = self._begin_stop_ramp("controlled stop") if self.executor is not None else None
+        if ramp is None:
             return
+        timer, done, steps = ramp
+        self.executor.spin_until_future_complete(done, timeout_sec=self.driver.gate.ramps.ramp_down_s
+                                                 + STOP_SPIN_MARGIN_S)
+        self.destroy_timer(timer)
+        self.get_logger().info(f"controlled stop: {steps[0]} steps, output "
+                               f"{'zero' if self.driver.gate.output.is_zero() else 'not zero yet: the final zero follows'}")
+
+    def _begin_stop_ramp(self, why: str):
+        """Begin the controlled stop's ramp on the steady clock: (its timer, a Future done at
+        zero, [steps so far]), or None when there is nothing to ramp."""
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if not self.driver.begin_stop(steady.now().nanoseconds):
+            return None
         if self._watchdog_timer is not None:
             self._watchdog_timer.cancel()              # the stop times the ramp now
-        self.get_logger().info(f"controlled stop: ramping to zero over {self.driver.gate.ramps.ramp_down_s:g} s")
-        done = Future()
+        self.get_logger().info(f"{why}: ramping to zero over {self.driver.gate.ramps.ramp_down_s:g} s")
+        done: Future = Future()
         steps = [0]
 
         def step() -> None:
@@ -270,13 +283,17 @@ class StimulatorDriverNode(LifecycleNode):
             if self.driver.stop_step(steady.now().nanoseconds, self._now_ns()).is_zero():
                 done.set_result(True)
 
-        ramp_s = self.driver.gate.ramps.ramp_down_s
-        timer = self.create_timer(stop_step_s(ramp_s), step, clock=steady)
+        timer = self.create_timer(stop_step_s(self.driver.gate.ramps.ramp_down_s), step, clock=steady)
         step()
-        self.executor.spin_until_future_complete(done, timeout_sec=ramp_s + STOP_SPIN_MARGIN_S)
-        self.destroy_timer(timer)
-        self.get_logger().info(f"controlled stop: {steps[0]} steps, output "
-                               f"{'zero' if self.driver.gate.output.is_zero() else 'not zero yet: the final zero follows'}")
+        return timer, done, steps
+
+    def _stop_on_clock_intrusion(self) -> None:
+        """A /clock intrusion: the controlled stop on the steady clock, since the sim clock the
+        watchdog would ramp on is the stranger's to move; its timer ends at zero."""
+        ramp = self._begin_stop_ramp("/clock intrusion")
+        if ramp is not None:
+            timer, done, _ = ramp
+            done.add_done_callback(lambda _f: timer.cancel())
 
     # -- callbacks (one line each) ----------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:

@@ -8,6 +8,7 @@ processes are stopped by PID at teardown, also on failure.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import re
@@ -264,26 +265,45 @@ def test_watchdog_runs_on_sim_time(ros_domain, rclpy_context):
         probe.close()
 
 
+@contextlib.contextmanager
+def _driver_on_the_probes_clock(ros_domain, rclpy_context, ramp_down_s: float):
+    """A driver on sim time whose clock_publisher is the probe (connected, hearing /clock), the
+    probe, and a node `rogue` of the test's own (no publisher yet); both nodes closed at the end."""
+    import rclpy
+
+    proc = start_driver(ros_domain, "use_sim_time:=true", "clock_publisher:=probe", "watchdog_s:=0.1",
+                        f"ramp_down_s:={ramp_down_s!r}", "ramp_up_s:=0.01", "rise_rate_max_us_per_s:=10000000.0")
+    probe = Probe(rclpy_context, ros_domain.key)
+    rogue = rclpy.create_node("rogue", context=rclpy_context)
+    try:
+        probe.wait_connected(proc)
+        assert probe.spin_until(lambda: probe.node.count_subscribers(T.CLOCK) > 0, 3.0, proc)
+        yield proc, probe, rogue
+    finally:
+        rogue.destroy_node()
+        probe.close()
+
+
+def _commanded_tick(probe, sim_ns: int, k: int, rogue_clock=None, rogue_ns: int = 0) -> None:
+    """One tick of the probe: its /clock at sim_ns (and a rogue's /clock at rogue_ns), about 10 ms
+    of wall spun, then command k (300 us on channel 0) signed at sim_ns."""
+    probe.sim_ns = sim_ns
+    probe.clock_pub.publish(c.clock_msg(sim_ns))
+    if rogue_clock is not None:
+        rogue_clock.publish(c.clock_msg(rogue_ns))
+    probe.spin_until(lambda: False, 0.01)
+    probe.send(good(k, 300.0))
+
+
 def test_a_second_clock_publisher_stops_the_driver_taking_commands(ros_domain, rclpy_context):
     """On sim time the watchdog and the commands' age follow /clock, which cannot be signed: the
     driver takes commands only while its one publisher is clock_publisher (the probe here).  A
     second /clock publisher (node rogue) is latched as an intrusion: /diagnostics ERROR naming
     /clock and the node, every later valid command refused (counted), and the watchdog ramps the
     output down to zero, never rising, while the rogue's /clock jumps the driver's time about."""
-    import rclpy
-
-    proc = start_driver(ros_domain, "use_sim_time:=true", "clock_publisher:=probe", "watchdog_s:=0.1",
-                        "ramp_down_s:=0.2", "ramp_up_s:=0.01", "rise_rate_max_us_per_s:=10000000.0")
-    probe = Probe(rclpy_context, ros_domain.key)
-    rogue = rclpy.create_node("rogue", context=rclpy_context)
-    try:
-        probe.wait_connected(proc)
-        assert probe.spin_until(lambda: probe.node.count_subscribers(T.CLOCK) > 0, 3.0, proc)
+    with _driver_on_the_probes_clock(ros_domain, rclpy_context, 0.2) as (proc, probe, rogue):
         for k in range(1, 30):                 # 10-ms ticks on the probe's /clock, each commanded
-            probe.sim_ns = k * 10 * MS
-            probe.clock_pub.publish(c.clock_msg(probe.sim_ns))
-            probe.spin_until(lambda: False, 0.01)
-            probe.send(good(k, 300.0))
+            _commanded_tick(probe, k * 10 * MS, k)
         assert probe.spin_until(lambda: any(c.stim_command_from_msg(m).pulse_width_us[0] == 300.0
                                             for m in probe.applied), 3.0, proc), proc.output()
         rogue_clock = rogue.create_publisher(c.Clock, T.CLOCK, qos_for(T.CLOCK))
@@ -293,22 +313,14 @@ def test_a_second_clock_publisher_stops_the_driver_taking_commands(ros_domain, r
         n_applied = len(probe.applied)
         k = 30
         while not named() and k < 3000:        # the graph goes on, and the rogue's /clock 0.4 s ahead
-            probe.sim_ns = k * 10 * MS
-            probe.clock_pub.publish(c.clock_msg(probe.sim_ns))
-            rogue_clock.publish(c.clock_msg(probe.sim_ns + 400 * MS))
-            probe.spin_until(lambda: False, 0.01)
-            probe.send(good(k, 300.0))
+            _commanded_tick(probe, k * 10 * MS, k, rogue_clock, k * 10 * MS + 400 * MS)
             k += 1
         assert named(), f"no intrusion reported in {k - 30} ticks:\n{proc.output()[-2000:]}"
         d = named()[-1]
         assert d.level == c.DIAG_ERROR and d.values["intrusion_node"] == "/rogue", d.values
         refused_then = int(d.values["clock_refused"])
         for j in range(k, k + 60):             # commands go on: refused; the output ramps down
-            probe.sim_ns = j * 10 * MS
-            probe.clock_pub.publish(c.clock_msg(probe.sim_ns))
-            rogue_clock.publish(c.clock_msg(probe.sim_ns - 300 * MS if j % 2 else probe.sim_ns + 400 * MS))
-            probe.spin_until(lambda: False, 0.01)
-            probe.send(good(j, 300.0))
+            _commanded_tick(probe, j * 10 * MS, j, rogue_clock, j * 10 * MS + (-300 * MS if j % 2 else 400 * MS))
         assert probe.spin_until(lambda: int(probe.diags[-1].values["clock_refused"]) >= refused_then + 50, 3.0, proc)
         after = [c.stim_command_from_msg(m).pulse_width_us[0] for m in probe.applied[n_applied:]]
         first_low = next((i for i, pw in enumerate(after) if pw < 300.0), None)
@@ -318,9 +330,40 @@ def test_a_second_clock_publisher_stops_the_driver_taking_commands(ros_domain, r
                          f"came, from {after[0]:.0f} us, ramp {falling[:6]}...; clock_refused "
                          f"{probe.diags[-1].values['clock_refused']}\n")
         assert all(b <= a for a, b in zip(falling, falling[1:])), falling      # never rising
-    finally:
-        rogue.destroy_node()
-        probe.close()
+
+
+def test_a_clock_intrusion_ramps_down_on_the_steady_clock_while_sim_time_stands_still(ros_domain, rclpy_context):
+    """Once a second /clock publisher is named, the driver's ramp no longer follows sim time (the
+    stranger's to move): its controlled stop ramps on the steady clock.  Sim time runs at a tenth
+    of the wall clock until the intrusion is reported, then stands still: the output still falls
+    to zero in >= 20 steps (ramp_down_s 0.5 s, 20-ms steps), never rising."""
+    with _driver_on_the_probes_clock(ros_domain, rclpy_context, 0.5) as (proc, probe, rogue):
+        k = 1
+        while not any(c.stim_command_from_msg(m).pulse_width_us[0] == 300.0 for m in probe.applied) and k < 300:
+            _commanded_tick(probe, k * 10 * MS, k)   # 10-ms ticks, each commanded, until the output is up
+            k += 1
+        assert k < 300, proc.output()[-2000:]
+        rogue_clock = rogue.create_publisher(c.Clock, T.CLOCK, qos_for(T.CLOCK))
+        probe.ex.add_node(rogue)
+        named = lambda: [d for d in probe.diags if d.values.get("intrusion_topic") == T.CLOCK]  # noqa: E731
+        n_applied, t0 = len(probe.applied), probe.sim_ns
+        for j in range(3000):                  # sim time at a tenth of the wall clock, the rogue's equal
+            if named():
+                break
+            _commanded_tick(probe, t0 + j * MS, k + j, rogue_clock, t0 + j * MS)
+        assert named(), proc.output()[-2000:]
+        sim_at_named = probe.sim_ns
+        assert probe.spin_until(lambda: c.stim_command_from_msg(probe.applied[-1]).is_zero(), 5.0, proc), \
+            "sim time stood still and the output did not ramp to zero"
+        after = [float(sum(c.stim_command_from_msg(m).pulse_width_us)) for m in probe.applied[n_applied:]]
+        start = max(i for i, v in enumerate(after) if i == 0 or after[i - 1] < v) if after else 0
+        fall = after[start:]
+        steps = sum(1 for a, b in zip(fall, fall[1:]) if b < a)
+        sys.stderr.write(f"\n[/clock intrusion, sim time standing still] {fall[0]:.0f} us -> 0 in {steps} steps; "
+                         f"sim time {(sim_at_named - t0) / 1e6:.0f} ms after the rogue came\n")
+        assert all(b <= a for a, b in zip(fall, fall[1:])), fall
+        assert steps >= 20, f"a step to zero, not a ramp: {fall}"
+        assert "/clock intrusion: ramping to zero" in proc.output()
 
 
 def test_watchdog_trips_on_its_deadline_not_a_timer_period_later(ros_domain, rclpy_context):
