@@ -66,9 +66,15 @@ def test_the_swap_recipe_runs_as_written(ros_domain, tmp_path):
         pw = np.array([cmd.pulse_width_us for cmd in cmds])
         print(f"\nswap recipe: {len(joints)} joint_states recorded, {len(cmds)} commands from chrelms, "
               f"pulse width max {pw.max():.0f} us, on in {int(np.count_nonzero(pw.max(axis=1) > 0))} commands")
-        # the controller answered the driver's samples, each with its stamp (CHRELMS: a pair)
+        # the controller answered the driver's samples, each with its stamp (CHRELMS: a pair); from
+        # the first sample the recorder holds: the driver publishes before the graph is up, and the
+        # recorder may match it after the controller does (CI: 80 commands of the first 0.8 s
+        # answered samples published before the recorder's reader matched)
         assert len(cmds) >= 100, len(cmds)
-        assert {cmd.stamp_ns for cmd in cmds} <= {j.stamp_ns for j in joints} & loads
+        recorded_from = max(min(j.stamp_ns for j in joints), min(loads))
+        answered = {cmd.stamp_ns for cmd in cmds if cmd.stamp_ns >= recorded_from}
+        print(f"swap recipe: {len(cmds) - len(answered)} commands answered samples before the recording's first")
+        assert len(answered) >= 100 and answered <= {j.stamp_ns for j in joints} & loads
         assert np.count_nonzero(pw.max(axis=1) > 0) >= 20 and pw.max() >= 50.0      # it stimulates the rise
         # every stamp and log time is ROS time (wall clock) within the run
         times = [t for items in msgs.values() for m, _ in items for t in (m.log_time_ns, m.publish_time_ns)]

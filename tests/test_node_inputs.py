@@ -326,8 +326,9 @@ class _Probe:
         self.out_topic = out_topic
         self.answers: list[int] = []
         self.diags: list = []
-        self.node.create_subscription(out_type, out_topic, lambda m: self.answers.append(c.time_to_ns(m.header.stamp)),
-                                      qos_for(out_topic))
+        self._sub = self.node.create_subscription(out_type, out_topic,
+                                                  lambda m: self.answers.append(c.time_to_ns(m.header.stamp)),
+                                                  qos_for(out_topic))
         self.node.create_subscription(c.DiagnosticArray, "/diagnostics", self._on_diag, qos_for("/diagnostics"))
         self.prefix = diag_prefix
 
@@ -346,8 +347,8 @@ class _Probe:
         self._pub.publish(signed.sign(self._signer, msg, time.time_ns()))
 
     def up(self) -> bool:
-        return (self._pub.get_subscription_count() > 0 and self.node.count_publishers(self.out_topic) > 0
-                and bool(self.diags))
+        """Both directions matched (DDS-matched counts, not the graph cache) and /diagnostics heard."""
+        return self._pub.get_subscription_count() > 0 and self._sub.get_publisher_count() > 0 and bool(self.diags)
 
 
 def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
@@ -359,9 +360,15 @@ def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
         """Plant-like stamps: 100 s + wall time since t0, on a 20 ms tick."""
         return (100 * S + round((time.monotonic() - t0) * 1e9)) // (20 * MS) * (20 * MS)
 
-    first = now_stamp()
-    probe.publish(valid_msg(first))
-    assert probe.spin_until(lambda: first in probe.answers, 5.0), probe.proc.output()[-3000:]
+    # the first valid one again (a new stamp) every 2 s until one is answered: a match seen from
+    # one side may not be complete on the other yet (CI: the first one went unanswered for 5 s)
+    firsts: list[int] = []
+    for _ in range(5):
+        firsts.append(now_stamp())
+        probe.publish(valid_msg(firsts[-1]))
+        if probe.spin_until(lambda: bool(set(firsts) & set(probe.answers)), 2.0):
+            break
+    assert set(firsts) & set(probe.answers), probe.proc.output()[-3000:]
     sent: dict[str, int] = {}
     for k, (make, reason) in enumerate(cases):
         probe.publish(make(now_stamp() + 1 + k))            # + k ns: never a valid tick's stamp
@@ -378,7 +385,8 @@ def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
     d = probe.diags[-1]
     assert d.level == 1 and f"{len(cases)} {topic} rejected" in d.message, d
     assert {r: int(d.values[f"{topic}_rejected_{r}"]) for r in REASONS} == {r: sent.get(r, 0) for r in REASONS}
-    assert probe.answers == [first] + valid                     # nothing answered a bad message
+    n_first = len(probe.answers) - len(valid)                 # nothing answered a bad message
+    assert probe.answers[n_first:] == valid and set(probe.answers[:n_first]) <= set(firsts), probe.answers
     assert probe.proc.running()
 
 
