@@ -145,7 +145,7 @@ class StimulatorDriverNode(LifecycleNode):
         self._applied_pub = None
         self._drv_subs: list = []
         self._watchdog_timer = None
-        self._last_level: tuple[int, str, bool] | None = None
+        self._last_level: tuple[int, str] | None = None
         self._last_estop: tuple[bool, bool] | None = None
         self.configure_error = ""
         self._diag_pub = self.publish_counts.counted(self, self.create_publisher(convert.DiagnosticArray, T.DIAGNOSTICS,
@@ -169,20 +169,27 @@ class StimulatorDriverNode(LifecycleNode):
         self._diagnostics_on_change(now)
 
     def _diagnostics_on_change(self, now_ns: int) -> None:
-        h = self.driver.health(now_ns)
-        key = (h.level, h.message.split(":", 1)[0], self.clock_guard is not None and self.clock_guard.intrusion is not None)
+        level, message, _ = self._health(now_ns)
+        key = (level, message.split(":", 1)[0])
         if key != self._last_level:
             self._last_level = key
             self.publish_diagnostics()
 
-    def publish_diagnostics(self) -> None:
-        h = self.driver.health(self._now_ns())
+    def _health(self, now_ns: int) -> tuple[int, str, dict[str, str]]:
+        """(level, message, values): the driver's health, the commands rate-limited and, on sim
+        time, the /clock guard's (an intrusion is ERROR: no command taken, the output ramps down)."""
+        h = self.driver.health(now_ns)
         level, message = h.level, h.message
-        values = {**h.values, "rate_limited": self.check_budget.limited, **self.publish_counts.subscriber_report(self)}
+        values = {**h.values, "rate_limited": str(self.check_budget.limited)}
         if self.clock_guard is not None:
             values.update(self.clock_guard.values())
-            if self.clock_guard.intrusion is not None:       # no command taken: the watchdog ramps down
+            if self.clock_guard.intrusion is not None:
                 level, message = convert.DIAG_ERROR, f"intrusion: {self.clock_guard.intrusion}"
+        return level, message, values
+
+    def publish_diagnostics(self) -> None:
+        level, message, values = self._health(self._now_ns())
+        values.update(self.publish_counts.subscriber_report(self))
         status = convert.diagnostic_status(f"{self.get_name()}: stimulation safety", level, message, values,
                                            hardware_id=self.driver.backend.name)
         self._diag_pub.publish(convert.diagnostic_array(self._now_ns(), [status]))
@@ -236,8 +243,7 @@ class StimulatorDriverNode(LifecycleNode):
 
     def final_state(self) -> dict:
         """The exit record's final state: the driver's health values and the commands rate-limited."""
-        return {**self.driver.health(self._now_ns()).values, "rate_limited": str(self.check_budget.limited),
-                **(self.clock_guard.values() if self.clock_guard is not None else {})}
+        return self._health(self._now_ns())[2]
 
     def stop_output(self) -> None:
         """Final zero (if active) and backend stop; safe to call more than once."""

@@ -267,41 +267,53 @@ def test_under_fes_launch_stimulation_ramps_down_after_a_fault_or_sigterm(launch
     assert fall_s >= MIN_FALL_S, f"the fall took {fall_s:.3f} s"
 
 
+def _stop_heard(launch, rclpy_context, tmp_path, mode: str, duration: str, kill):
+    """A PDMR run (mode, duration) beside an observer of the driver's stimulation/applied in this
+    process; once 10 stimulating ones are heard, kill(proc) (its value is returned).  Then the fall
+    heard from the kill on: (proc, kill's value, the values [us, sum of the channels] from the one
+    before the kill, the fall's start in them, the fall to the first final zero, its strict steps)."""
+    import numpy as np
+    from fes_msgs_py import topics as T
+    from test_intrusion import Stranger, _fall_to_zero
+
+    heard: list[float] = []                  # total pulse width [us] of each stimulation/applied, in order
+    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position)))):
+        proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", duration,
+                      "--log-dir", str(tmp_path / "run"))
+        _wait_for(proc, "graph up", 120.0)
+        deadline = time.monotonic() + 60.0
+        while sum(1 for total in heard if total > 0) < 10:        # into PDMR's stimulation, heard here
+            assert proc.running() and time.monotonic() < deadline, proc.output()[-3000:]
+            time.sleep(0.005)
+        killed_at = len(heard)
+        result = kill(proc)
+        time.sleep(0.2)                      # the last messages in flight
+    after = np.array(heard[max(killed_at - 1, 0):])
+    peak, zero_from = _fall_to_zero(after)
+    assert zero_from < after.size, f"stimulation never reached zero after the kill: {after[-30:]}"
+    fall = after[peak:zero_from + 1]
+    return proc, result, after, peak, fall, int(np.count_nonzero(np.diff(fall) < 0))
+
+
 def test_sigkill_of_fes_launch_still_ramps_the_stimulation_down(launch, rclpy_context, tmp_path):
     """fes-launch SIGKILLed during PDMR's stimulation (realtime): the kernel sends every child its
     parent-death signal, SIGKILL, but the driver SIGINT, so it runs its controlled stop.  Its
     stimulation/applied, as an observer in this process hears them (the recorder dies with the
     launcher), falls to zero in >= 20 steps, never rising, and the orphaned driver exits."""
-    import numpy as np
     from fes_launch.processes import pid_alive
-    from fes_msgs_py import topics as T
-    from test_intrusion import Stranger, _fall_to_zero
 
-    heard: list[tuple[int, float]] = []     # (wall time of hearing [ns], total pulse width [us])
-    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None,
-                  lambda msg: heard.append((time.time_ns(), float(sum(msg.position))))):
-        proc = launch("--mode", "realtime", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", "6",
-                      "--log-dir", str(tmp_path / "run"))
-        _wait_for(proc, "graph up", 120.0)
-        deadline = time.monotonic() + 60.0
-        while sum(1 for _, total in heard if total > 0) < 10:      # into PDMR's stimulation, heard here
-            assert proc.running() and time.monotonic() < deadline, proc.output()[-3000:]
-            time.sleep(0.02)
+    def kill(proc) -> int:
         driver = launched_children(proc.output())["stimulator"]
-        t_kill = time.time_ns()
         proc.send_signal(signal.SIGKILL)
         deadline = time.monotonic() + 30.0
         while pid_alive(driver) and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(0.2)                      # the last messages in flight
+        return driver
+
+    _, driver, after, peak, fall, steps = _stop_heard(launch, rclpy_context, tmp_path, "realtime", "6", kill)
     assert not pid_alive(driver), "the orphaned driver did not exit"
-    after = np.array([total for t, total in heard if t >= t_kill])
-    peak, zero_from = _fall_to_zero(after)
-    assert zero_from < after.size, f"stimulation never reached zero after the kill: {after[-30:]}"
-    fall = after[peak:zero_from + 1]
-    steps = int(np.count_nonzero(np.diff(fall) < 0))
     sys.stderr.write(f"\nfes-launch SIGKILL: the driver's stimulation/applied after it falls from {fall[0]:.0f} us "
-                     f"(sum) to zero in {steps} steps ({after.size} heard after the kill); the driver exited\n")
+                     f"(sum) to zero in {steps} steps ({after.size} heard from the kill on); the driver exited\n")
     assert peak <= 10, f"stimulation fell, rose, then fell again after the kill: {after[:40]}"
     assert fall[0] > 0 and steps >= MIN_STEPS, f"a step to zero, not a ramp: {fall}"
 
@@ -314,32 +326,14 @@ def test_lockstep_controller_sigkill_ramps_down_on_the_drivers_steady_clock(laun
     never rising; exit 1 naming the controller."""
     import os
 
-    import numpy as np
-    from fes_msgs_py import topics as T
-    from test_intrusion import Stranger, _fall_to_zero
-
-    heard: list[float] = []                  # total pulse width [us] of each stimulation/applied
-    killed_at: list[int] = []                # len(heard) at the kill
-    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position)))):
-        proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", "120",
-                      "--log-dir", str(tmp_path / "run"))
-        _wait_for(proc, "graph up", 120.0)
-        deadline = time.monotonic() + 60.0
-        while sum(1 for total in heard if total > 0) < 10:        # into PDMR's stimulation, heard here
-            assert proc.running() and time.monotonic() < deadline, proc.output()[-3000:]
-            time.sleep(0.005)
-        killed_at.append(len(heard))
+    def kill(proc) -> int:
         os.kill(launched_children(proc.output())["controller"], signal.SIGKILL)
-        code = _wait(proc, 60.0)
-        time.sleep(0.2)                      # the last messages in flight
+        return _wait(proc, 60.0)
+
+    proc, code, after, peak, fall, steps = _stop_heard(launch, rclpy_context, tmp_path, "lockstep", "120", kill)
     out = proc.output()
     assert code == 1 and "controller (pid" in out and "died" in out, out[-3000:]
     assert "controlled stop" in out, out[-3000:]
-    after = np.array(heard[max(killed_at[0] - 1, 0):])
-    peak, zero_from = _fall_to_zero(after)
-    assert zero_from < after.size, f"stimulation never reached zero after the kill: {after[-30:]}"
-    fall = after[peak:zero_from + 1]
-    steps = int(np.count_nonzero(np.diff(fall) < 0))
     sys.stderr.write(f"\nlockstep controller SIGKILL: the driver's stimulation/applied fall from {fall[0]:.0f} us (sum) "
                      f"to zero in {steps} steps ({after.size} heard from the kill on, peak at {peak})\n")
     assert peak <= 10, f"stimulation fell, rose, then fell again after the kill: {after[:40]}"
