@@ -100,9 +100,9 @@ from fes_sim.argtypes import (FOXGLOVE_HOST, FOXGLOVE_PORT, domain_id, nonnegati
                               positive_float)
 from fes_graph.counting import RECORDER_ENV
 from fes_graph.params import ConfigError
-from fes_graph.realtime import (CPU_AFFINITY_ENV, PRIORITIES, RECORDER_LOCKSTEP_PRIORITY, RT_ENV, RT_MODES,
+from fes_graph.realtime import (CPU_AFFINITY_ENV, DEFAULT_RT, PRIORITIES, RECORDER_LOCKSTEP_PRIORITY, RT_ENV, RT_MODES,
                                 RTTIME_SOFT_US, RealtimeUnavailable, Scheduling, missing_privileges, parse_cpus,
-                                schedule_process, unschedule)
+                                rt_mode, schedule_process, unschedule)
 from fes_graph.run_records import (RUN_DIR_ENV, exit_record_name, read_record, read_scheduling,
                                    scheduling_record_name, write_record)
 from fes_graph.spin import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS, StopSignals, make_executor
@@ -292,11 +292,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--executor", choices=EXECUTORS, default=os.environ.get(EXECUTOR_ENV) or DEFAULT_EXECUTOR,
                     help=f"the rclpy executor of every node and of fes-launch (${EXECUTOR_ENV} of the children; "
                          f"default ${EXECUTOR_ENV} or {DEFAULT_EXECUTOR}; single_threaded: the fallback)")
-    ap.add_argument("--rt", choices=RT_MODES, default="auto",
-                    help="real-time scheduling of every node, the recorder and fes-launch (SCHED_FIFO at "
-                         "fes_graph.realtime.PRIORITIES, memory locked, RLIMIT_RTTIME guard): auto (default) falls "
-                         "back to the default scheduler with one warning line naming the missing privilege, "
-                         "required refuses with exit 2 without it, off never asks (docs/REALTIME.md)")
+    ap.add_argument("--rt", choices=RT_MODES, default=None,
+                    help=f"real-time scheduling of every node, the recorder and fes-launch (SCHED_FIFO at "
+                         f"fes_graph.realtime.PRIORITIES, memory locked, RLIMIT_RTTIME guard): auto falls "
+                         f"back to the default scheduler with one warning line naming the missing privilege, "
+                         f"required refuses with exit 2 without it, off never asks (default ${RT_ENV}, else "
+                         f"{DEFAULT_RT}; docs/REALTIME.md)")
     ap.add_argument("--cpu-affinity", metavar="CPUS", default=None,
                     help="pin every process of the graph to these CPUs (e.g. 1 or 0-1; default: every CPU)")
     ap.add_argument("--keep-awake", choices=KEEP_AWAKE, default="off",
@@ -399,6 +400,10 @@ class Launch:
             self.cpus = parse_cpus(args.cpu_affinity)
         except ValueError as exc:
             raise LaunchError(f"--cpu-affinity: {exc}", 2) from None
+        try:
+            args.rt = rt_mode(args.rt)           # --rt, else $FES_RT, else auto
+        except ValueError as exc:
+            raise LaunchError(f"--rt: {exc}", 2) from None
         #: what --rt auto lacks (nothing asked for with off); --rt required refuses it here, before anything starts
         self.rt_missing = missing_privileges(max(PRIORITIES.values())) if args.rt != "off" else ()
         if self.rt_missing and args.rt == "required":

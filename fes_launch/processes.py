@@ -222,6 +222,10 @@ class ManagedProcess:
              sigkill_timeout_s: float = 2.0, sigint_sent: bool = False) -> int | None:
         """Stop the child: SIGINT, then SIGTERM, then SIGKILL to its pgid; returns its code.
 
+        SIGCONT follows the SIGINT and the SIGTERM (as systemd does): a stopped process (SIGSTOP,
+        a debugger's halt) acts on neither until it runs again, and would wait out both timeouts
+        to be killed instead of stopping cleanly (the driver's controlled stop).
+
         sigint_sent: the caller already sent the SIGINT (never a second one: a SIGINT that
         arrives while a Python node is finalising kills it with -2 instead of its exit code);
         sigint_timeout_s is then what is left of the caller's wait.  Idempotent.  After the
@@ -238,6 +242,8 @@ class ManagedProcess:
                     break
                 if not (sig == signal.SIGINT and sigint_sent):
                     self._signal_group(sig)
+                if sig != signal.SIGKILL:
+                    self._signal_group(signal.SIGCONT)
                 try:
                     self._popen.wait(timeout)
                     break

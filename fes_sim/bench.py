@@ -316,14 +316,14 @@ def _scheduling_brief(scheduling: dict[str, dict]) -> dict[str, str]:
 
 
 def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, executor: str | None,
-                rt: str = "auto", load: int = 0, keep_awake: str = "off") -> dict:
-    """One fes-launch run (executor None: fes-launch's default; rt, keep_awake: its --rt,
+                rt: str | None = None, load: int = 0, keep_awake: str = "off") -> dict:
+    """One fes-launch run (executor, rt None: fes-launch's default; rt, keep_awake: its --rt,
     --keep-awake) beside `load` busy loops; RuntimeError with its last output lines if it failed."""
     with tempfile.TemporaryDirectory(prefix="fes-bench-graph-") as tmp:
         summary_path = os.path.join(tmp, "summary.json")
         argv = [sys.executable, "-m", "fes_launch.launch", "--mode", mode, "--rate-hz", repr(rate_hz),
                 "--strategy", strategy, "--duration", repr(duration_s), "--summary-json", summary_path,
-                "--rt", rt, "--keep-awake", keep_awake, *(["--executor", executor] if executor else [])]
+                "--keep-awake", keep_awake, *(["--rt", rt] if rt else []), *(["--executor", executor] if executor else [])]
         load_before = loadavg()
         with BusyLoad(load, duration_s * 20 + LOAD_MARGIN_S):
             start = time.perf_counter()
@@ -337,7 +337,7 @@ def bench_graph(mode: str, rate_hz: float, strategy: str, duration_s: float, exe
             summary = json.load(f)
     g = summary["graph"]
     return {"benchmark": "graph", "mode": mode, "rate_hz": rate_hz, "strategy": strategy,
-            "executor": summary["executor"], "rt": rt, "keep_awake": keep_awake, "scheduling": _scheduling_brief(g["scheduling"]),
+            "executor": summary["executor"], "rt": summary["rt"], "keep_awake": keep_awake, "scheduling": _scheduling_brief(g["scheduling"]),
             "load": load, "loadavg": {"before": load_before, "after": load_after},
             "simulated_s": g["t_s"], "wall_s": g["wall_s"], "realtime_factor": g["realtime_factor"],
             "ticks": g["ticks"], "deadline_misses": g["deadline_misses"],
@@ -427,8 +427,9 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--duration", type=positive_float, default=5.0, help="simulated seconds (default 5)")
     g.add_argument("--executor", metavar="{events,single_threaded}",
                    help="the nodes' rclpy executor, passed to fes-launch --executor (default: fes-launch's)")
-    g.add_argument("--rt", choices=RT_CHOICES, default="auto",
-                   help="fes-launch --rt: real-time scheduling of the graph (default auto, as fes-launch)")
+    g.add_argument("--rt", choices=RT_CHOICES, default=None,
+                   help="fes-launch --rt: real-time scheduling of the graph (default as fes-launch: $FES_RT, "
+                        "else auto)")
     g.add_argument("--load", type=int, default=0, metavar="N",
                    help="N busy-loop processes at normal priority for the length of each run (default 0)")
     g.add_argument("--keep-awake", choices=("off", "dma-latency", "idle-spinners"), default="off",
@@ -503,7 +504,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.which == "graph":
         if args.load < 0:
             ap.error(f"--load must be >= 0, got {args.load}")
-        if args.compare_rt and args.rt != "auto":
+        if args.compare_rt and args.rt is not None:
             ap.error("--compare-rt runs --rt off and --rt auto itself; --rt is not for it")
         if args.repeat is not None and not args.compare_rt:
             ap.error("--repeat is the number of pairs of --compare-rt")

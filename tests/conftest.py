@@ -89,6 +89,18 @@ class RosIsolation:
         return load_key(self.key_file)
 
 
+@pytest.fixture(autouse=True)
+def _realtime_only_where_marked(request, monkeypatch):
+    """Every process a test starts runs on the default scheduler (``$FES_RT`` off: fes-launch's
+    and every node's default), unless the test is marked ``realtime``: a SCHED_FIFO graph would
+    take the cores from the other tests of a parallel run (scripts/test.sh runs the marked ones
+    alone, after the rest)."""
+    if request.node.get_closest_marker("realtime") is None:
+        monkeypatch.setenv("FES_RT", "off")
+    else:
+        monkeypatch.delenv("FES_RT", raising=False)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _kill_leftovers_at_session_end():
     yield

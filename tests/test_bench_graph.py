@@ -33,6 +33,7 @@ def test_bench_graph_lockstep_json(ros_domain):
     assert 0 < r["graph_up_s"] < r["launch_wall_s"]
 
 
+@pytest.mark.realtime
 def test_bench_graph_compare_rt_json(ros_domain):
     """--compare-rt --repeat 1 --load 1: a run with --rt off then one with --rt auto, each beside
     one busy loop; how each process was scheduled, the load average and the pair's ratios."""

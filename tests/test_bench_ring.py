@@ -55,6 +55,7 @@ def test_bench_ring_refuses_bad_options(ros_domain, args, message):
     assert message in proc.output()
 
 
+@pytest.mark.realtime
 def test_bench_ring_rt_schedules_the_members_as_the_nodes_they_stand_for(ros_domain):
     """--rt auto: member 0 (the plant's place) SCHED_FIFO 60 with its memory locked; the
     members 1, 2 of a ring of 3 get the controller's and the driver's priorities."""

@@ -12,12 +12,12 @@ stopped by the ``ros_domain`` / ``launch`` fixtures, also on failure.
 from __future__ import annotations
 
 import json
-import math
 import re
 import struct
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from websockets.exceptions import ConnectionClosed, InvalidStatus
@@ -125,12 +125,16 @@ def test_launch_foxglove_serves_joint_states_and_markers(launch, tmp_path):
     port = int(re.search(r"serving \d+ topics on ws://127\.0\.0\.1:(\d+)", log.read_text()).group(1))
     channels, got = _receive(port, 20, 45.0)
     assert {"/joint_states", "/plant/stick_figure", "/diagnostics"} <= set(channels)
+    # strategy none, seated, lifted by the arms at most part of the way: every pose the client got lies
+    # in the envelope of the same 6 s run in process, widened by 0.1 rad (a realtime run with deadline
+    # misses is not the same run; the client's 20 samples may come from any part of it on a busy machine)
+    from fes_controller_node.strategies import make_strategy
+    from fes_sim.runner import RunConfig, run
+    angles = run(make_strategy("none", rate_hz=100.0), RunConfig(6.0, 100.0)).series(lambda o: o.joint_angle_rad)
+    lo, hi = angles.min(axis=0) - 0.1, angles.max(axis=0) + 0.1
     for _, msg in got["/joint_states"]:
         js = c.joint_state_from_msg(msg)                       # the contract's own checks
-        ankle, knee, hip = js.angles_rad
-        # strategy none, seated (shank 15 deg forward, thigh horizontal: knee 105 deg, hip -90 deg)
-        # and lifted by the arms at most part of the way
-        assert -0.5 < ankle < 0.5 and 0.0 < knee < math.radians(120) and -math.radians(130) < hip < 0.2, js
+        assert np.all((lo < js.angles_rad) & (js.angles_rad < hi)), (js, lo, hi)
     for _, msg in got["/plant/stick_figure"]:
         assert len(msg.markers) == 5 and {m.header.frame_id for m in msg.markers} == {"ground"}
         body, _ = c.stick_figure_from_msg(msg)

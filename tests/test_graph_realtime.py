@@ -14,6 +14,8 @@ import os
 import re
 import sys
 
+import pytest
+
 
 from fes_graph.realtime import PRIORITIES, RTTIME_SOFT_US
 from fes_launch.launch import launched_children
@@ -29,6 +31,7 @@ def _launch_as(ros_domain, prefix: tuple[str, ...], *args: str):
                                                    str(ros_domain.domain_id), *args)], name="fes-launch")
 
 
+@pytest.mark.realtime      # SCHED_FIFO processes: alone, after the parallel part
 def test_rt_auto_schedules_every_process_and_the_summary_and_bag_say_so(launch, tmp_path):
     summary = tmp_path / "summary.json"
     bag = tmp_path / "run.mcap"
@@ -62,7 +65,7 @@ def test_rt_auto_without_cap_sys_nice_warns_once_and_runs(ros_domain, tmp_path):
     summary = tmp_path / "summary.json"
     run = tmp_path / "run"
     proc = _launch_as(ros_domain, NO_SYS_NICE, *QUICK, "--duration", "1", "--summary-json", str(summary),
-                      "--log-dir", str(run))
+                      "--log-dir", str(run), "--rt", "auto")
     assert _wait(proc, 120) == 0, proc.output()[-3000:]
     for key, prio in (("plant", 60), ("arm", 52), ("controller", 56), ("stimulator", 58)):   # each node: one line
         lines = [ln for ln in (run / f"{key}.log").read_text().splitlines() if "warning" in ln]
@@ -102,6 +105,7 @@ if any("fes_controller_node" in a or a.endswith("fes-controller-node") for a in 
 '''
 
 
+@pytest.mark.realtime      # SCHED_FIFO processes: alone, after the parallel part
 def test_a_spinning_realtime_node_is_stopped_by_rlimit_rttime_and_named(ros_domain, tmp_path):
     site = tmp_path / "site"
     site.mkdir()
@@ -143,6 +147,7 @@ rclpy.try_shutdown()
 """
 
 
+@pytest.mark.realtime      # SCHED_FIFO processes: alone, after the parallel part
 def test_the_events_executor_workaround_never_spins_at_realtime_priority(ros_domain):
     """StopSignals.spin on the EventsExecutor, nothing to do, SCHED_FIFO under the RTTIME guard,
     the per-call timeout shortened to 50 ms (60 calls in 3 s): it sleeps (the guard would kill a

@@ -20,6 +20,8 @@ import pytest
 from fes_graph.realtime import (PRIORITIES, RTTIME_HARD_US, RTTIME_SOFT_US, parse_cpus, rt_mode,
                                 warning_line, schedule_process)
 
+pytestmark = pytest.mark.realtime      # SCHED_FIFO processes: alone, after the parallel part
+
 #: A user's laptop: no CAP_SYS_NICE / CAP_IPC_LOCK, rtprio limit 0, memlock 8 MiB.
 UNPRIVILEGED = ("setpriv", "--inh-caps=-sys_nice,-ipc_lock", "--bounding-set=-sys_nice,-ipc_lock",
                 "prlimit", "--rtprio=0", f"--memlock={8 << 20}")

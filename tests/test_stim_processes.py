@@ -42,6 +42,25 @@ def test_sigint_stops_cleanly_and_env_reaches_child(tmp_path):
     assert p.returncode == 0 and "bye" in p.output()
 
 
+def test_a_stopped_child_is_continued_and_stops_on_its_sigint():
+    """SIGSTOPped (a hung node, a debugger's halt): the SIGINT is followed by SIGCONT, so the child
+    acts on it (exit 0 from its handler) instead of sitting out both timeouts to be SIGKILLed."""
+    p = ManagedProcess(_py("""
+        import time
+        print('ready', flush=True)
+        try:
+            time.sleep(30)
+        except KeyboardInterrupt:
+            print('bye', flush=True)
+        """), name="stopped").start()
+    try:
+        assert wait_for_output(p, "ready")
+        assert p.send_signal(signal.SIGSTOP)
+        assert p.stop(sigint_timeout_s=20.0, sigterm_timeout_s=0.3) == 0 and "bye" in p.output()
+    finally:
+        p.stop(0.1, 0.1)
+
+
 def test_escalates_to_sigterm_then_sigkill():
     ignore_int = ManagedProcess(_py("""
         import signal, time

@@ -14,6 +14,8 @@ import threading
 import time
 
 import dask
+import distributed  # noqa: F401  (its config defaults loaded before a dask.config.set of a distributed.* key:
+#                     leaving that block would drop the whole "distributed" section, and every later LocalCluster fails)
 import numpy as np
 import pytest
 

@@ -29,6 +29,8 @@ from fes_launch.processes import ros_env
 from floors import _cycles
 from lockstep_compare import differences_from_runner
 
+pytestmark = pytest.mark.xdist_group("workspace")    # one worker builds the workspace once (module fixture)
+
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.prefix) / "bin"
 #: the node packages whose executables the issue names, and those executables
