@@ -26,6 +26,7 @@ def test_bench_graph_lockstep_json(ros_domain):
     assert {k: r[k] for k in ("benchmark", "mode", "rate_hz", "strategy", "executor")} == {
         "benchmark": "graph", "mode": "lockstep", "rate_hz": 50.0, "strategy": "none", "executor": "events"}
     assert r["ticks"] == 25 and r["simulated_s"] == 0.5
+    assert r["rt"] == "off" and set(r["scheduling"].values()) == {"OTHER"}     # fes-launch's default: $FES_RT (conftest)
     assert r["deadline_misses"] == 0 and r["deadline_miss_fraction"] == 0.0     # lockstep waits for inputs
     assert 0 < r["wall_s"] and abs(r["realtime_factor"] - r["simulated_s"] / r["wall_s"]) < 0.2 * r["realtime_factor"]
     lat = r["latency_ms"]

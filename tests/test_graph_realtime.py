@@ -166,6 +166,20 @@ def test_bad_cpu_affinity_is_refused(launch):
                                                               "'999': CPUs must be among")
 
 
+def test_fes_rt_is_the_default_of_rt_and_a_bad_one_is_refused(launch):
+    """$FES_RT gives --rt its default (a bad value: exit 2 naming the choices, nothing started); a
+    given --rt wins over it (the run gets as far as the next check, the patient)."""
+    proc = launch(*QUICK, "--duration", "1", extra_env={"FES_RT": "always"})
+    assert _wait(proc, 60) == 2
+    assert proc.output().strip().splitlines() == [
+        "fes-launch: error: --rt: FES_RT 'always': must be one of auto, off, required"], proc.output()
+    proc = launch(*QUICK, "--duration", "1", "--rt", "off", "--patient", "nobody", extra_env={"FES_RT": "always"})
+    assert _wait(proc, 60) == 2
+    last = proc.output().strip().splitlines()[-1]
+    assert last.startswith("fes-launch: error: ") and "nobody" in last and "FES_RT" not in last, last
+    assert launched_children(proc.output()) == {}
+
+
 def _children_of(pid: int) -> list[int]:
     out = []
     for d in os.listdir("/proc"):
