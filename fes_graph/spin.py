@@ -129,12 +129,12 @@ class StopSignals:
                 if self.signum is None:
                     self.signum = got[0]
                 futures = list(self._futures)
-            self.event.set()
             for ex, f in futures:
                 if ex is None:
                     _complete(f)
                 else:     # completed in the executor's own thread (see the module doc)
                     ex.create_task(_complete, f)
+            self.event.set()      # after the hand-over: whoever saw the event, the spins' tasks are queued
 
     def future(self, executor: Any = None) -> Any:
         """An rclpy Future completed when a signal comes (at once when one came already; by a

@@ -79,6 +79,9 @@ def test_callbacks_run_until_the_signal_and_not_after(rclpy_context, kind):
         ticks.append(time.monotonic())
         if len(ticks) == 5:
             os.kill(os.getpid(), signal.SIGINT)
+            # the watcher thread hands the spin its stop: on a busy machine it ran after the next
+            # timer callback had started (6 callbacks); the event says the hand-over is done
+            assert stop.event.wait(30.0)
 
     node.create_timer(0.01, on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
     before = signal.getsignal(signal.SIGINT)
