@@ -210,17 +210,20 @@ def test_watchdog_and_estop_reach_the_device(fake, backend_for):
     period_ms = fake.main_interval_ms
 
     def stream(seconds):
-        t_last = None
+        """Commands of 100-140 us every 20 ms; (time [s] the last was given on the driver's clock,
+        its pulse width [us])."""
+        t_last = pw = None
         end = time.monotonic() + seconds
         k = 0
         while time.monotonic() < end:
-            drv.on_command(cmd([100 + 10 * (k % 5)] * 5), now_ns())
-            t_last = time.monotonic()
+            pw, t = 100 + 10 * (k % 5), now_ns()
+            drv.on_command(cmd([pw] * 5), t)
+            t_last = t / 1e9
             k += 1
             time.sleep(0.02)
-        return t_last
+        return t_last, pw
 
-    t_last = stream(0.3)
+    t_last, pw_last = stream(0.3)
     zero_at = None
     while time.monotonic() - t_last < 0.7:       # the node's timer: ticks every watchdog_s / 5
         drv.on_tick(now_ns())
@@ -238,8 +241,11 @@ def test_watchdog_and_estop_reach_the_device(fake, backend_for):
     print(f"\nrehastim2 in-process: watchdog 100 ms + ramp {1000 * ramp_down_s:.0f} ms -> device zero "
           f"{watchdog_ms:.1f} ms after the last command in {len(ramp)} updates "
           f"(bound {100 + 1000 * ramp_down_s + 20 + period_ms:.1f}); e-stop -> device zero {estop_ms:.1f} ms")
-    # pulses of 100-140 us fall below the device's 20-us floor (then 0) before the ramp's end
-    assert 100 + 1000 * ramp_down_s * (1 - 20 / 150) <= watchdog_ms <= 100 + 1000 * ramp_down_s + 20 + period_ms
+    # the ramp starts at the watchdog's deadline (100 ms after the last command, on the driver's clock)
+    # and its pulses fall below the device's 20-us floor (then 0) at (1 - 20 / pw_last) of it: no
+    # zero can reach the device earlier (the bound was 1 - 20 / 150: 1.7 ms too late for a last
+    # command of 140 us, which a busy run met at 358.3 ms)
+    assert 100 + 1000 * ramp_down_s * (1 - 20 / pw_last) <= watchdog_ms <= 100 + 1000 * ramp_down_s + 20 + period_ms
     assert len(ramp) >= 5                         # a ramp of updates, not one step
     assert estop_ms <= 20 + period_ms
     assert fake.output_at(-1) == {e: (0, 0) for e in fake.active}
