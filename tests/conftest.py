@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from fes_graph.realtime import RT_ENV  # noqa: E402
 from fes_launch.launch import launched_children  # noqa: E402
 from fes_launch.processes import (DOMAIN_ID_MAX, DOMAIN_ID_MIN, DomainLease,  # noqa: E402
                                ManagedProcess, ProcessGroup, pid_alive, ros_env, script_argv)
@@ -96,9 +97,9 @@ def _realtime_only_where_marked(request, monkeypatch):
     take the cores from the other tests of a parallel run (scripts/test.sh runs the marked ones
     alone, after the rest)."""
     if request.node.get_closest_marker("realtime") is None:
-        monkeypatch.setenv("FES_RT", "off")
+        monkeypatch.setenv(RT_ENV, "off")
     else:
-        monkeypatch.delenv("FES_RT", raising=False)
+        monkeypatch.delenv(RT_ENV, raising=False)
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -16,7 +16,6 @@ import sys
 
 import pytest
 
-
 from fes_graph.realtime import PRIORITIES, RTTIME_SOFT_US
 from fes_launch.launch import launched_children
 from fes_launch.processes import pid_alive, script_argv
