@@ -136,7 +136,6 @@ class ControlPlane:
         #: table[i, j] = F(grid[i], grid[j]) [-], deviation along axis 0, velocity along axis 1.
         self.table = raw / self.raw_peak
         self._half = 0.5 * grid_intervals
-        self._last_cell = grid_intervals - 1
         self._rows = self.table.tolist()
 
     def direct(self, deviation: float, velocity: float) -> float:
@@ -153,33 +152,40 @@ class ControlPlane:
         if deviation != deviation or velocity != velocity:  # NaN
             raise ValueError(f"ControlPlane inputs must not be NaN, got deviation={deviation!r}, "
                              f"velocity={velocity!r}")
-        # Table cell (i, j) and fractions (fi, fj) in it; inputs clipped to [-1, 1] (the
-        # saturation). Comparisons instead of min/max calls: this is the arm model's hot path.
-        n, last = self.grid_intervals, self._last_cell
-        u = (deviation + 1.0) * self._half
-        if u <= 0.0:
-            i, fi = 0, 0.0
-        elif u >= n:
-            i, fi = last, 1.0
-        else:
-            i = int(u)
-            fi = u - i
-        w = (velocity + 1.0) * self._half
-        if w <= 0.0:
-            j, fj = 0, 0.0
-        elif w >= n:
-            j, fj = last, 1.0
-        else:
-            j = int(w)
-            fj = w - j
-        row0, row1 = self._rows[i], self._rows[i + 1]
-        low = row0[j] + fj * (row0[j + 1] - row0[j])
-        out = low + fi * (row1[j] + fj * (row1[j + 1] - row1[j]) - low)
-        if out > 1.0:
-            return 1.0
-        if out < -1.0:
-            return -1.0
-        return out
+        return lookup(self._rows, self._half, self.grid_intervals, deviation, velocity)
+
+
+def lookup(rows, half: float, n: int, deviation: float, velocity: float) -> float:
+    """The bilinear look-up of ControlPlane.__call__ [-] in rows (rows[i][j] = the table at grid
+    point i of the deviation, j of the velocity; n intervals per axis, half = n / 2), inputs
+    clipped to [-1, 1] (the saturation), the result to [-1, 1].  Plain Python that numba also
+    compiles (arm_model_node.kernels: the same source, so the compiled run's plane is this one).
+    Comparisons instead of min/max calls: this is the arm model's hot path."""
+    last = n - 1
+    u = (deviation + 1.0) * half
+    if u <= 0.0:
+        i, fi = 0, 0.0
+    elif u >= n:
+        i, fi = last, 1.0
+    else:
+        i = int(u)
+        fi = u - i
+    w = (velocity + 1.0) * half
+    if w <= 0.0:
+        j, fj = 0, 0.0
+    elif w >= n:
+        j, fj = last, 1.0
+    else:
+        j = int(w)
+        fj = w - j
+    row0, row1 = rows[i], rows[i + 1]
+    low = row0[j] + fj * (row0[j + 1] - row0[j])
+    out = low + fi * (row1[j] + fj * (row1[j + 1] - row1[j]) - low)
+    if out > 1.0:
+        return 1.0
+    if out < -1.0:
+        return -1.0
+    return out
 
 
 @cache

@@ -29,11 +29,14 @@ inflate), and the same for the run's ticks in one compiled call (`hold`: Plant.h
 oracle-tested equivalent of the per-tick loop).
 
 `loop`: one in-process closed loop (`fes_sim.runner.run`, as `fes-sim`) after a short warm-up
-run (compiled kernels loaded or compiled outside the timing), new and old integrator as for
-`plant` (3 interleaved runs each, the best, the ratio); reports simulated seconds per wall
-second (and per CPU second of the thread, the whole run() call) and the strategy's time per tick
-(mean, p50, p99 [µs]).  `--python` runs CHRELMS and
-PDMR on their Python implementation (the oracle of the compiled tick) instead.
+run of each column (compiled kernels loaded or compiled outside the timing), in three columns,
+3 interleaved runs each, the best of each and the ratios: "new", the default (the whole run
+compiled, fes_sim.loop_kernel, at the default integrator); "python", the Python loop that is its
+oracle, at the same integrator; "old", the first build's Python loop at RK4 1 ms.  Reports
+simulated seconds per wall second (of the loop; per CPU second of the thread: the whole run()
+call) and, in the Python loops, the strategy's time per tick (mean, p50, p99 [µs]).  `--python`
+runs CHRELMS and PDMR on their Python implementation (the oracle of the compiled tick): the
+kernel does not cover it, so "new" is the Python loop too.
 
 `convergence`: the integrator's convergence study (fes_sim/convergence.py, docs/INTEGRATOR.md):
 every candidate scheme and step against the same scheme at 1/8 of the step, every strategy and
@@ -203,23 +206,28 @@ class _TimedStrategy:
         return stim
 
 
-def _loop_once(strategy: str, duration_s: float, rate_hz: float, options: dict, integrator) -> dict:
+def _loop_once(strategy: str, duration_s: float, rate_hz: float, options: dict, integrator, compiled: bool) -> dict:
+    """One run() of the closed loop; the strategy's time per tick is measured in the Python loop
+    only (the compiled run has no Python call per tick to time)."""
     from fes_controller_node.strategies import make_strategy
     from fes_sim.runner import RunConfig, run
 
-    timed = _TimedStrategy(make_strategy(strategy, **options))
+    made = make_strategy(strategy, **options)
+    timed = None if compiled else _TimedStrategy(made)
     cpu_start = time.thread_time()
-    trace = run(timed, RunConfig(duration_s, rate_hz), integrator=integrator)
+    trace = run(timed or made, RunConfig(duration_s, rate_hz), integrator=integrator, compiled=compiled)
     cpu = time.thread_time() - cpu_start             # the whole run() call, its set-up included
-    tick_us = np.array(timed.tick_ns) * 1e-3
     simulated = len(trace.outputs) / rate_hz
     used = _integrator_for(integrator, rate_hz)
-    return {"scheme": used.scheme, "internal_step_s": used.step_s,
+    controller = None
+    if timed is not None:
+        tick_us = np.array(timed.tick_ns) * 1e-3
+        controller = {"mean": float(tick_us.mean()), "p50": float(np.percentile(tick_us, 50)),
+                      "p99": float(np.percentile(tick_us, 99))}
+    return {"scheme": used.scheme, "internal_step_s": used.step_s, "loop": trace.loop,
             "simulated_s": simulated, "wall_s": trace.wall_s, "realtime_factor": simulated / trace.wall_s,
-            "cpu_s": cpu, "cpu_realtime_factor": simulated / cpu,
-            "ticks": len(trace.outputs),
-            "controller_us": {"mean": float(tick_us.mean()), "p50": float(np.percentile(tick_us, 50)),
-                              "p99": float(np.percentile(tick_us, 99))}}
+            "cpu_s": cpu, "cpu_realtime_factor": simulated / cpu, "ticks": len(trace.outputs),
+            "controller_us": controller}
 
 
 def _integrator_for(integrator, rate_hz: float):
@@ -229,27 +237,36 @@ def _integrator_for(integrator, rate_hz: float):
     return integrator or default_integrator(1.0 / rate_hz, PlantParams().activation.t_delay_s)
 
 
+#: bench_loop's columns: (name, the old integrator or the default, the compiled run or the Python loop)
+LOOP_COLUMNS = (("old", True, False), ("python", False, False), ("new", False, True))
+
+
 def bench_loop(strategy: str, duration_s: float, rate_hz: float, python: bool = False,
                warmup_s: float = 0.1) -> dict:
-    """The default integrator and the old one, BENCH_REPEATS interleaved runs each (after a short
-    warm-up run of each: kernels compiled or loaded outside the timing), the best and the ratio."""
+    """Three columns, BENCH_REPEATS interleaved runs each (after a short warm-up run of each:
+    kernels compiled or loaded outside the timing), the best of each and the ratios: "new" the
+    default run (the compiled run, fes_sim.loop_kernel, at the default integrator), "python" the
+    Python loop (its oracle) at the default integrator, "old" the first build's Python loop at
+    RK4 1 ms.  With `python` the strategy's Python implementation: no column is compiled."""
     from fes_controller_node.strategies import make_strategy
     from fes_plant_node.integrator import Integrator
     from fes_sim.runner import RunConfig, run
 
     options = {"rate_hz": rate_hz, "compiled": False} if python and strategy in ("chrelms", "pdmr") else {}
     old = Integrator(OLD_SCHEME, OLD_STEP_S)
-    for integ in (old, None):
-        run(make_strategy(strategy, **options), RunConfig(warmup_s, rate_hz), integrator=integ)
+    for _, is_old, compiled in LOOP_COLUMNS:
+        run(make_strategy(strategy, **options), RunConfig(warmup_s, rate_hz), integrator=old if is_old else None,
+            compiled=compiled)
     load_before = loadavg()
-    runs: dict[str, list[dict]] = {"old": [], "new": []}
+    runs: dict[str, list[dict]] = {name: [] for name, _, _ in LOOP_COLUMNS}
     for _ in range(BENCH_REPEATS):
-        runs["old"].append(_loop_once(strategy, duration_s, rate_hz, options, old))
-        runs["new"].append(_loop_once(strategy, duration_s, rate_hz, options, None))
-    old_best, new_best = _best(runs["old"]), _best(runs["new"])
+        for name, is_old, compiled in LOOP_COLUMNS:
+            runs[name].append(_loop_once(strategy, duration_s, rate_hz, options, old if is_old else None, compiled))
+    best = {name: _best(r) for name, r in runs.items()}
     return {"benchmark": "loop", "strategy": strategy, "controller": "python" if options else "compiled",
-            "rate_hz": rate_hz, "repeats": BENCH_REPEATS, "new": new_best, "old": old_best,
-            "speedup": new_best["realtime_factor"] / old_best["realtime_factor"],
+            "rate_hz": rate_hz, "repeats": BENCH_REPEATS, **best,
+            "speedup": best["new"]["realtime_factor"] / best["old"]["realtime_factor"],
+            "compiled_over_python": best["new"]["realtime_factor"] / best["python"]["realtime_factor"],
             "loadavg": {"before": load_before, "after": loadavg()}}
 
 
@@ -546,16 +563,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        for k in ("new", "old"):
+        for k, _, _ in LOOP_COLUMNS:
             r = result[k]
             c = r["controller_us"]
-            print(f"loop {result['strategy']} ({result['controller']}) {k} ({r['scheme']} at "
-                  f"{r['internal_step_s'] * 1e3:g} ms): {r['simulated_s']:.2f} s simulated in {r['wall_s']:.3f} s wall "
-                  f"-> real-time factor {r['realtime_factor']:.0f} (per CPU second {r['cpu_realtime_factor']:.0f}); "
-                  f"controller {c['mean']:.0f} us per tick "
-                  f"(p50 {c['p50']:.0f}, p99 {c['p99']:.0f})")
-        print(f"new / old: {result['speedup']:.2f}x (best of {result['repeats']} interleaved runs each; load "
-              f"average {result['loadavg']['before']:.2f} -> {result['loadavg']['after']:.2f})")
+            per_tick = "" if c is None else (f"; controller {c['mean']:.0f} us per tick (p50 {c['p50']:.0f}, "
+                                             f"p99 {c['p99']:.0f})")
+            print(f"loop {result['strategy']} ({result['controller']} controller) {k}: the {r['loop']} loop, "
+                  f"{r['scheme']} at {r['internal_step_s'] * 1e3:g} ms: {r['simulated_s']:.2f} s simulated in "
+                  f"{r['wall_s']:.3f} s wall -> real-time factor {r['realtime_factor']:.0f} (per CPU second "
+                  f"{r['cpu_realtime_factor']:.0f}){per_tick}")
+        print(f"new / old: {result['speedup']:.2f}x, new / python: {result['compiled_over_python']:.2f}x (best of "
+              f"{result['repeats']} interleaved runs each; load average {result['loadavg']['before']:.2f} -> "
+              f"{result['loadavg']['after']:.2f})")
     return 0
 
 if __name__ == "__main__":

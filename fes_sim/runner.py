@@ -11,6 +11,7 @@ The tick order is ARCHITECTURE.md's, so a lockstep run of the node graph reprodu
 from __future__ import annotations
 
 from collections.abc import Sequence
+import copy
 import time
 from typing import Callable
 
@@ -21,15 +22,21 @@ from arm_model_node.core import reference_from_seated_pose
 from arm_model_node.reference import MinJerkReference, Reference, ReferenceParams
 from fes_controller_node.strategy import Measurement, Strategy
 from fes_msgs_py.shoulder import ShoulderLoad
+from fes_plant_node import integrate as I, layout as L
 from fes_plant_node.integrator import Integrator, default_integrator
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
 from fes_plant_node.seated_pose import seated_pose
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
 from fes_msgs_py.timebase import tick_ns, tick_seconds
+from fes_sim import compiled_run
 from fes_sim.run_config import RunConfig
 from fes_stimulator.safety import SafetyGate
 
+
+# columns of the plant's output record (fes_plant_node.integrate.W_*) in the compiled run's rows
+_REC_X, _REC_AUX = slice(I.W_X, I.W_X + L.N_STATE), slice(I.W_AUX, I.W_AUX + L.N_AUX)
+_REC_DPW, _REC_DFR = slice(I.W_DPW, I.W_DPW + I.N_CH), slice(I.W_DFR, I.W_DFR + I.N_CH)
 
 #: The strategies' per-tick debug entries a Trace keeps (each (3,) per joint [N m]; metrics, figures).
 TRACE_DEBUG_KEYS = ("moment_deficit_nm", "required_moment_nm")
@@ -71,6 +78,10 @@ class Trace:
         self.wall_s = 0.0
         #: commands the SafetyGate rejected during the run (GateStatus.rejected)
         self.gate_rejected = 0
+        #: which loop made it: "compiled" (fes_sim.loop_kernel) or "python"
+        self.loop = "compiled"
+        #: why the compiled run stopped and the Python loop made the trace ("" when it did not)
+        self.compiled_stop = ""
         self._chain_m: tuple[float, float, float] | None = None
         self._t_s = np.empty(capacity)
         self._load = np.empty((capacity, 3))
@@ -111,6 +122,24 @@ class Trace:
                     values = np.asarray(debug[key], dtype=float).ravel()[:3]
                     self._debug[key][k, :values.size] = values
         self.n = k + 1
+
+    def adopt(self, arrays: dict[str, np.ndarray], chain_m: tuple[float, float, float]) -> None:
+        """Take a whole run's arrays from the compiled run (compiled_run.run_compiled), one row per
+        tick: the same values `add` would have stored."""
+        records, n = arrays["records"], arrays["records"].shape[0]
+        if n != self.capacity:
+            raise ValueError(f"the compiled run has {n} ticks, the trace {self.capacity}")
+        self._chain_m = chain_m
+        self._t_s, self._load, self._desired = arrays["t_s"], arrays["load"], arrays["desired"]
+        for name, cols in (("state", _REC_X), ("aux", _REC_AUX), ("out_pw_us", _REC_DPW), ("out_f_hz", _REC_DFR)):
+            self._arrays[name] = np.ascontiguousarray(records[:, cols])
+        for name in ("commanded_pw_us", "applied_pw_us", "applied_f_hz"):
+            self._arrays[name] = arrays[name]
+        for key in TRACE_DEBUG_KEYS:
+            if key in arrays:
+                self._debug[key] = arrays[key]
+                self._debug_present[key][:] = True
+        self.n = n
 
     def _array(self, name: str) -> np.ndarray:
         arr = self._arrays.get(name)
@@ -172,11 +201,19 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
         arm_params: ArmParams | None = None, reference: Reference | None = None,
         sensor: Callable[[Measurement], Measurement] | None = None,
         progress: Callable[[int, int], None] | None = None,
-        reference_params: ReferenceParams | None = None, integrator: Integrator | None = None) -> Trace:
+        reference_params: ReferenceParams | None = None, integrator: Integrator | None = None,
+        compiled: bool = True) -> Trace:
     """Run the closed loop; `sensor` may corrupt the measurement (noise studies).  Without a
     `reference`, the default one from the seated pose with `reference_params`' timing and lean.
     The plant integrates by `integrator` (default: the convergence study's scheme and step for
-    this tick, fes_plant_node.integrator.default_integrator)."""
+    this tick, fes_plant_node.integrator.default_integrator).
+
+    With `compiled` (default) a run the compiled kernel covers (`compiled_run`: the built-in
+    strategies, no sensor model) runs in it, the same bits as the Python loop; a run it does not
+    cover, or one it stops (a refused LP, a command the gate rejects, a diverged plant), runs in
+    the Python loop from the start (`Trace.loop` says which; `Trace.compiled_stop` why).
+    `progress(k, ticks)` is called every tick in the Python loop, every simulated second in the
+    kernel."""
     pp = plant_params or PlantParams()
     integ = integrator or default_integrator(1.0 / config.rate_hz, pp.activation.t_delay_s)
     plant = Plant(pp, dt_s=integ.step_s, scheme=integ.scheme)
@@ -184,7 +221,32 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
         reference = default_reference(plant, reference_params)
     arm = make_arm(plant, arm_params, reference)
     gate = SafetyGate(watchdog_s=max(0.1, 3.0 / config.rate_hz))
+    parts = compiled_run.covered(strategy, arm, gate) if compiled and sensor is None else None
+    stop = ""
+    if parts is not None:
+        before = copy.deepcopy(strategy.__dict__)          # the state to start again from if the kernel stops
+        start = time.perf_counter()
+        arrays, stopped, stop = compiled_run.run_compiled(strategy, parts, plant, arm, gate, config.rate_hz,
+                                                          config.ticks, progress)
+        if stopped < 0:
+            trace = Trace(config.rate_hz, strategy.name, config.ticks)
+            trace.adopt(arrays, plant.output().chain_m)
+            trace.wall_s = time.perf_counter() - start
+            return trace
+        stop = f"tick {stopped}: {stop}"
+        strategy.__dict__.update(before)
+        plant = Plant(pp, dt_s=integ.step_s, scheme=integ.scheme)
+    trace = _python_loop(strategy, config, plant, arm, gate, sensor, progress)
+    trace.compiled_stop = stop
+    return trace
+
+
+def _python_loop(strategy: Strategy, config: RunConfig, plant: Plant, arm: ArmModel, gate: SafetyGate,
+                 sensor: Callable[[Measurement], Measurement] | None,
+                 progress: Callable[[int, int], None] | None) -> Trace:
+    """The closed loop tick by tick in Python (the compiled run's oracle)."""
     trace = Trace(config.rate_hz, strategy.name, config.ticks)
+    trace.loop = "python"
     dt = 1.0 / config.rate_hz
     out = plant.output()
     start = time.perf_counter()

@@ -17,14 +17,16 @@ import numpy as np
 
 
 def warm_up_all() -> float:
-    """Run the plant one tick, ask every registered strategy once and solve the arm model's seated
-    pose and fuzzy plane (``fes_plant_node.solution_cache``); returns wall seconds."""
+    """Run the plant one tick, ask every registered strategy once, run the compiled closed loop
+    (``fes_sim.loop_kernel``) a few ticks and solve the arm model's seated pose and fuzzy plane
+    (``fes_plant_node.solution_cache``); returns wall seconds."""
     from arm_model_node.fuzzy import default_plane
-    from fes_controller_node.strategies import strategy_names, warm_up
+    from fes_controller_node.strategies import make_strategy, strategy_names, warm_up
     from fes_msgs_py.shoulder import ShoulderLoad
     from fes_plant_node.params import PlantParams
     from fes_plant_node.plant import Plant
     from fes_plant_node.seated_pose import patient_seated_pose
+    from fes_sim.runner import RunConfig, run
 
     start = time.perf_counter()
     Plant().step(np.full(5, 300.0), np.full(5, 30.0), ShoulderLoad(0.0, 100.0, 0.0), 0.01)
@@ -32,6 +34,7 @@ def warm_up_all() -> float:
         warm_up(name, plant_params=PlantParams())
     patient_seated_pose(PlantParams())
     default_plane()
+    run(make_strategy("pdmr"), RunConfig(0.03))
     return time.perf_counter() - start
 
 

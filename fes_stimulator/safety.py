@@ -174,6 +174,11 @@ class SafetyGate:
 
     # -- state ------------------------------------------------------------------------------
     @property
+    def extra_check(self) -> Callable[[StimulationCommand], list[str]] | None:
+        """The extra reasons to reject given at construction (None: only the limits)."""
+        return self._extra_check
+
+    @property
     def output(self) -> StimulationCommand:
         """What is being delivered now (always valid or zero)."""
         return self._output

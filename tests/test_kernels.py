@@ -97,13 +97,19 @@ def test_bench_loop_reports_rates_and_controller_times(capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["benchmark"] == "loop" and result["strategy"] == "pdmr" and result["controller"] == "compiled"
     assert (result["new"]["scheme"], result["new"]["internal_step_s"]) == (DEFAULT_SCHEME, DEFAULT_STEP_S)
+    assert (result["python"]["scheme"], result["python"]["internal_step_s"]) == (DEFAULT_SCHEME, DEFAULT_STEP_S)
     assert (result["old"]["scheme"], result["old"]["internal_step_s"]) == ("rk4", 0.001)
-    for r in (result["new"], result["old"]):
+    assert [result[k]["loop"] for k in ("new", "python", "old")] == ["compiled", "python", "python"]
+    for r in (result["new"], result["python"], result["old"]):
         assert r["ticks"] == 10 and r["simulated_s"] == pytest.approx(0.1)
         assert r["realtime_factor"] > 0
+    assert result["new"]["controller_us"] is None            # no Python call per tick to time
+    for r in (result["python"], result["old"]):
         c = r["controller_us"]
         assert set(c) == {"mean", "p50", "p99"} and 0 < c["p50"] <= c["p99"]
     assert result["speedup"] == pytest.approx(result["new"]["realtime_factor"] / result["old"]["realtime_factor"])
+    assert result["compiled_over_python"] == pytest.approx(result["new"]["realtime_factor"]
+                                                           / result["python"]["realtime_factor"])
 
 
 def test_bench_plant_reports_the_run_and_one_right_hand_side(capsys):

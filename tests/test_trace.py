@@ -17,6 +17,8 @@ from fes_sim.runner import TRACE_DEBUG_KEYS, RunConfig, Trace, run
 
 
 def test_trace_arrays_equal_the_per_tick_records_bit_for_bit(monkeypatch):
+    """The Python loop's records through Trace.add (the compiled run's Trace.adopt is held to the
+    same arrays in tests/test_loop_kernel.py)."""
     seen = []
     add = Trace.add
 
@@ -25,7 +27,7 @@ def test_trace_arrays_equal_the_per_tick_records_bit_for_bit(monkeypatch):
         add(self, out, load, desired, commanded, applied, debug)
 
     monkeypatch.setattr(Trace, "add", spy)
-    tr = run(make_strategy("pdmr"), RunConfig(0.5, 100.0))
+    tr = run(make_strategy("pdmr"), RunConfig(0.5, 100.0), compiled=False)     # the loop that calls add()
     assert len(tr.outputs) == len(tr.loads) == len(seen) == tr.capacity == 50
     for k, (out, load, desired, commanded, applied, debug) in enumerate(seen):
         o = tr.outputs[k]
