@@ -267,7 +267,7 @@ def test_a_study_made_with_other_options_is_refused(tmp_path, capsys):
     out = tmp_path / "tune"
     assert cli.main(["pdmr", "--trials", "1", "--out", str(out), *SMALL]) in (0, 1)
     capsys.readouterr()
-    assert cli.main(["pdmr", "--trials", "2", "--out", str(out), "--aggregate", "worst", *SMALL]) == 2
+    assert cli.main(["pdmr", "--trials", "2", "--out", str(out), "--aggregate", "mean", *SMALL]) == 2
     assert "made with another aggregate" in capsys.readouterr().err
 
 

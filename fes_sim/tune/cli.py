@@ -54,8 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="narrow or fix options: {option: [choices] | {low, high, log} | value}")
     p.add_argument("--objective", choices=MODES, default="weighted",
                    help="weighted: one weighted sum J (TPE); pareto: four objectives (NSGA-II, Pareto front)")
-    p.add_argument("--aggregate", choices=AGGREGATES, default="mean",
-                   help="objectives over the scenarios: mean or worst case (constraints: always the worst)")
+    p.add_argument("--aggregate", choices=AGGREGATES, default="worst",
+                   help="objectives over the scenarios: worst case (default: a configuration is as good as its "
+                        "worst scenario, the cautious choice for a patient) or mean (constraints: always the worst)")
     p.add_argument("--scenarios", type=positive_int, default=len(TUNING), metavar="K",
                    help=f"the first K of the {len(TUNING)} tuning scenarios a trial is judged on (default all)")
     p.add_argument("--held-out", type=positive_int, default=len(HELD_OUT), metavar="K",
