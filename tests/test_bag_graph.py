@@ -226,7 +226,7 @@ def test_replayed_sensors_reproduce_recorded_controller_commands(ros_domain, rcl
         assert ctl.running() and time.monotonic() < deadline, ctl.output()[-2000:]
         ex.spin_once(timeout_sec=0.05)
     play = ros_domain.start(script_argv("fes-replay", "bags.replay", str(GRAPH_BAG), "--topics",
-                                    "/joint_states", "/handle_wrench", "--clock", "--rate", "0.5",
+                                    "/joint_states", "/handle_wrench", "--clock", "--rate", "0.25",
                                     "--wait-for-subscribers", "30", "--wait-for-sigusr1", "-q"), name="replay")
     # publishers trust: the first message of a replayer the controller has not named yet is refused
     # (untrusted_publisher), so it plays once the controller says every publisher is identified

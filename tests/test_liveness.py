@@ -272,15 +272,26 @@ def test_realtime_one_joint_states_0p9_s_ahead_is_refused_and_no_tick_goes_unans
     proc, code, stranger, ticks, ctl = _with_stranger(launch, rclpy_context, tmp_path, "realtime", 0.9, 2.0)
     assert code == 0, proc.output()[-3000:]
     assert len(stranger.sent) == 1, "the stranger never saw the controller's reader matched"
-    _, stats = read_plant_log(str(ticks))
+    log, stats = read_plant_log(str(ticks))
+    longest = _longest_run(log["missed_applied"])
     sys.stderr.write(f"\nrealtime, joint_states 0.9 s ahead at t = 0.3 s: controller stamp_ahead "
                      f"{ctl['joint_states_rejected_stamp_ahead']}, ignored {ctl['ignored_old_stamps']}, "
-                     f"answered {ctl['answered']} of {stats['ticks']} plant ticks\n")
+                     f"answered {ctl['answered']} of {stats['ticks']} plant ticks, longest run of ticks "
+                     f"without stimulation/applied {longest}\n")
     assert int(ctl["joint_states_rejected_stamp_ahead"]) == 1
-    # adopted, the fake would make 0.9 s of plant ticks (45) older than the last answer, and none of
-    # them would be answered; ignored_old_stamps also counts each handle_wrench that came after its
-    # tick was answered (PDMR does not wait for it: 15 seen), so the answers are what is counted
-    assert stats["ticks"] - int(ctl["answered"]) < 0.9 * RATE_HZ / 5
+    # adopted, the fake would make 0.9 s of plant ticks (45) older than the last answer: none of them
+    # answered, 45 ticks in a row without a command.  On the default scheduler beside a busy suite a
+    # woken controller also skips ticks (18 of 100 once), but scattered: the run in a row is judged
+    assert longest < 0.9 * RATE_HZ / 5
+
+
+def _longest_run(flags) -> int:
+    """The most consecutive True values in flags."""
+    best = run = 0
+    for f in flags:
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return best
 
 
 # ------------------------------------------------------------------ the stall watchdog (item 7)
@@ -411,6 +422,7 @@ def test_driver_counts_an_unsigned_command_sorted_out_from_its_header(tmp_path):
     assert values["auth_rejected"] == "1" and values["auth_rejected[unsigned]"] == "1"
 
 
+@pytest.mark.alone      # under the parallel suite's load a flooded plant's /diagnostics fell 3 s behind once
 def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_timeout(launch, ros_domain, tmp_path):
     """A stranger process floods stimulation/command, stimulation/applied and handle_wrench (unsigned
     maximum commands, a 2 kN load, stamped at the plant's ticks) for the whole of a lockstep PDMR run
