@@ -20,7 +20,7 @@ from fes_controller_node.strategy import H_CHOICES, NoStimulation, OpenLoop, Str
 from fes_msgs_py.channels import N_CHANNELS
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.timebase import tick_ns, tick_seconds
-from fes_plant_node import integrate as I
+from fes_plant_node import integrate as I, layout as L
 from fes_plant_node.plant import Plant
 from fes_sim import gate_kernel
 from fes_stimulator.safety import SafetyGate
@@ -83,13 +83,15 @@ def run_compiled(strategy: Strategy, parts: tuple, plant: Plant, arm: ArmModel, 
     kind, sf, si, pattern, h_state, a_est, inv = parts
     t_ns = np.array([tick_ns(k, rate_hz) for k in range(ticks)], dtype=np.int64)
     plant._prepare(_OFF, _OFF, ShoulderLoad(), 1.0 / rate_hz)              # the steps per tick
-    arrays = {"t_s": np.empty(ticks), "records": np.empty((ticks, I.W_RECORD)), "load": np.empty((ticks, 3)),
+    arrays = {"t_s": np.empty(ticks), "state": np.empty((ticks, L.N_STATE)), "aux": np.empty((ticks, L.N_AUX)),
+              "out_pw_us": np.empty((ticks, N_CHANNELS)), "out_f_hz": np.empty((ticks, N_CHANNELS)),
+              "load": np.empty((ticks, 3)),
               "commanded_pw_us": np.empty((ticks, N_CHANNELS)), "applied_pw_us": np.empty((ticks, N_CHANNELS)),
               "applied_f_hz": np.empty((ticks, N_CHANNELS)), "debug": np.full((ticks, 3), np.nan),
               "desired": np.array([tuple(arm.reference.desired(tick_seconds(t))) for t in t_ns.tolist()],
                                   dtype=np.float64).reshape(ticks, 6)}
-    trace = tuple(arrays[k] for k in ("t_s", "records", "load", "commanded_pw_us", "applied_pw_us", "applied_f_hz",
-                                      "debug"))
+    trace = tuple(arrays[k] for k in ("t_s", "state", "aux", "out_pw_us", "out_f_hz", "load", "commanded_pw_us",
+                                      "applied_pw_us", "applied_f_hz", "debug"))
     plant_arrays = (plant._ws, plant._bufs, plant._iv, plant.dt_s, plant._pv, plant._mus, plant._ma, plant._gch,
                     plant._ab, np.array(plant._chain, dtype=np.float64))
     arm_arrays = arm_kernels.packed(arm)

@@ -90,11 +90,12 @@ def run_ticks(k0: int, k1: int, t_ns, desired, plant, arm, kind: int, sf, si, pa
     STOP_*).  t_ns (n,) int64 tick stamps [ns]; desired (n, 6) the reference at each tick;
     plant = (ws, bufs, iv, dt_s, pv, mus, ma, gch, ab, chain) as Plant holds them (ws holds tick
     k0's output record); arm = (controllers, plain, table, half, intervals) of arm_model_node.kernels.packed;
-    inv: the CompiledInverse arrays; lim, gate_st: gate_kernel's; trace = (t_s, records, load,
-    commanded_pw, applied_pw, applied_f, debug) rows per tick."""
+    inv: the CompiledInverse arrays; lim, gate_st: gate_kernel's; trace = (t_s, state, aux, delayed pulse
+    widths, delayed frequencies (the output record's parts), load, commanded_pw, applied_pw, applied_f,
+    debug): rows per tick."""
     ws, bufs, iv, dt, pv_p, mus_p, ma_p, gch_p, ab, chain = plant
     ctl_arm, plain, table, half, intervals = arm
-    t_out, records, load_out, commanded, applied_pw, applied_f, debug = trace
+    t_out, state, aux, dpw, dfr, load_out, commanded, applied_pw, applied_f, debug = trace
     n_ch = I.N_CH
     shoulder = np.empty(6)
     load = np.empty(3)
@@ -111,7 +112,10 @@ def run_ticks(k0: int, k1: int, t_ns, desired, plant, arm, kind: int, sf, si, pa
     for k in range(k0, k1):
         t_s = t_ns[k] * 1e-9
         t_out[k] = (k * n_steps) * dt
-        records[k, :] = ws[:I.W_RECORD]
+        state[k, :] = ws[I.W_X:I.W_X + state.shape[1]]
+        aux[k, :] = ws[I.W_AUX:I.W_AUX + aux.shape[1]]
+        dpw[k, :] = ws[I.W_DPW:I.W_DPW + n_ch]
+        dfr[k, :] = ws[I.W_DFR:I.W_DFR + n_ch]
         x = ws[I.W_X:I.W_X + 6]
         if not shoulder_state(x, chain, shoulder) or not arm_load(shoulder, desired[k], ctl_arm, plain, table,
                                                                   half, intervals, load):

@@ -22,7 +22,6 @@ from arm_model_node.core import reference_from_seated_pose
 from arm_model_node.reference import MinJerkReference, Reference, ReferenceParams
 from fes_controller_node.strategy import Measurement, Strategy
 from fes_msgs_py.shoulder import ShoulderLoad
-from fes_plant_node import integrate as I, layout as L
 from fes_plant_node.integrator import Integrator, default_integrator
 from fes_plant_node.params import PlantParams
 from fes_plant_node.plant import Plant, PlantOutput
@@ -33,10 +32,6 @@ from fes_sim import compiled_run
 from fes_sim.run_config import RunConfig
 from fes_stimulator.safety import SafetyGate
 
-
-# columns of the plant's output record (fes_plant_node.integrate.W_*) in the compiled run's rows
-_REC_X, _REC_AUX = slice(I.W_X, I.W_X + L.N_STATE), slice(I.W_AUX, I.W_AUX + L.N_AUX)
-_REC_DPW, _REC_DFR = slice(I.W_DPW, I.W_DPW + I.N_CH), slice(I.W_DFR, I.W_DFR + I.N_CH)
 
 #: The strategies' per-tick debug entries a Trace keeps (each (3,) per joint [N m]; metrics, figures).
 TRACE_DEBUG_KEYS = ("moment_deficit_nm", "required_moment_nm")
@@ -126,14 +121,12 @@ class Trace:
     def adopt(self, arrays: dict[str, np.ndarray], chain_m: tuple[float, float, float]) -> None:
         """Take a whole run's arrays from the compiled run (compiled_run.run_compiled), one row per
         tick: the same values `add` would have stored."""
-        records, n = arrays["records"], arrays["records"].shape[0]
+        n = arrays["t_s"].shape[0]
         if n != self.capacity:
             raise ValueError(f"the compiled run has {n} ticks, the trace {self.capacity}")
         self._chain_m = chain_m
         self._t_s, self._load, self._desired = arrays["t_s"], arrays["load"], arrays["desired"]
-        for name, cols in (("state", _REC_X), ("aux", _REC_AUX), ("out_pw_us", _REC_DPW), ("out_f_hz", _REC_DFR)):
-            self._arrays[name] = np.ascontiguousarray(records[:, cols])
-        for name in ("commanded_pw_us", "applied_pw_us", "applied_f_hz"):
+        for name in ("state", "aux", "out_pw_us", "out_f_hz", "commanded_pw_us", "applied_pw_us", "applied_f_hz"):
             self._arrays[name] = arrays[name]
         for key in TRACE_DEBUG_KEYS:
             if key in arrays:

@@ -259,3 +259,17 @@ def test_the_measurement_the_kernel_builds_is_the_plants_joint_convention():
     m = Measurement(0.0, out.joint_angle_tuple_rad, out.joint_rate_tuple_rad_s, trace.loads[0])
     first = make_strategy("pdmr").command(m)
     assert trace.commanded_pw_us[0].tobytes() == np.asarray(first.pulse_width_us, float).tobytes()
+
+
+def test_the_compiled_runs_trace_holds_what_the_python_loops_holds():
+    """The kernel writes the trace's own arrays (no record copies kept beside them): the same
+    arrays, shapes and bytes as the Python loop's Trace (1.1 kB per tick, memory sized by the run)."""
+    def held(trace) -> dict[str, tuple]:
+        arrays = {**trace._arrays, "t_s": trace._t_s, "load": trace._load, "desired": trace._desired,
+                  **{f"debug {k}": v for k, v in trace._debug.items()}}
+        return {k: (v.shape, v.dtype) for k, v in arrays.items()}
+
+    a = run(make_strategy("pdmr"), RunConfig(1.0))
+    b = run(make_strategy("pdmr"), RunConfig(1.0), compiled=False)
+    assert held(a) == held(b)
+    assert sum(v.nbytes for v in a._arrays.values()) == sum(v.nbytes for v in b._arrays.values())
