@@ -18,14 +18,13 @@ import numpy as np
 from arm_model_node.arm import ArmParams
 from arm_model_node.reference import ReferenceParams
 from fes_controller_node.strategies import make_strategy
-from fes_controller_node.strategy import Measurement
-from fes_msgs_py.shoulder import ShoulderLoad
 from fes_plant_node.integrator import Integrator
 from fes_plant_node.params import PlantParams
 from fes_plant_node.patients import other_individual
 from fes_sim.engine import failed, run_cases
 from fes_sim.metrics import RunArrays, compute_metrics, reflexion
 from fes_sim.runner import RunConfig, run
+from fes_sim.sensor_noise import NoisySensor
 
 #: Every study run: its simulated duration [s] and control rate [Hz].
 
@@ -44,37 +43,6 @@ def perturbed(params: PlantParams, level: float, seed: int) -> PlantParams:
     muscles = tuple(replace(m, f_max_n=m.f_max_n * a, l_opt_m=m.l_opt_m * b)
                     for m, a, b in zip(params.muscles, fmax, lopt))
     return params.with_(segments=seg, muscles=muscles)
-
-
-class NoisySensor:
-    """Sensor noise as a real system sees it (MODEL.md "Findings already measured"), seeded.
-
-    * joint angles: goniometer noise, Gaussian, sigma `angle_deg` [deg];
-    * joint rates: differentiated from the noisy angles as a real controller does: backward
-      difference at the control rate, optionally followed by a first-order low-pass at
-      `rate_filter_hz` (None: none) - the plant's true rates are not used;
-    * handle loads (CHRELMS's input): each component times (1 + e), e Gaussian with sigma
-      `load_fraction` [-].
-    """
-
-    def __init__(self, angle_deg: float, load_fraction: float, seed: int, rate_hz: float = 100.0,
-                 rate_filter_hz: float | None = None) -> None:
-        self.rng = np.random.default_rng(seed)
-        self.angle, self.load = math.radians(angle_deg), float(load_fraction)
-        self.dt = 1.0 / rate_hz
-        self.alpha = 0.0 if rate_filter_hz is None else math.exp(-2.0 * math.pi * rate_filter_hz * self.dt)
-        self.previous: np.ndarray | None = None
-        self.rate = np.zeros(3)
-
-    def __call__(self, m: Measurement) -> Measurement:
-        a = np.asarray(m.joint_angle_rad) + self.rng.normal(0.0, self.angle, 3)
-        raw = np.zeros(3) if self.previous is None else (a - self.previous) / self.dt
-        self.previous = a
-        self.rate = self.alpha * self.rate + (1.0 - self.alpha) * raw
-        h = m.handle
-        e = 1.0 + self.rng.normal(0.0, self.load, 3)
-        handle = ShoulderLoad(h.force_x_n * e[0], h.force_y_n * e[1], h.moment_nm * e[2])
-        return Measurement(m.t_s, tuple(a), tuple(self.rate), handle)
 
 
 def case_plant(case: dict) -> PlantParams:

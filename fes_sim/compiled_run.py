@@ -2,9 +2,10 @@
 their parts once, running the kernel and handing its arrays to the Trace.
 
 Covered: the built-in strategies ``none``, ``open_loop`` and PDMR / CHRELMS with their compiled
-tick, the default arm model (ArmModel with a ControlPlane, any reference) and the runner's gate
-(no update period, no extra check), with no sensor model.  Anything else (a plug-in strategy,
-``compiled=False``, a sensor model) runs in `runner.run`'s Python loop.
+tick, the default arm model (ArmModel with a ControlPlane, any reference), the runner's gate
+(no update period, no extra check), and no sensor model or the study's (NoisySensor).  Anything
+else (a plug-in strategy, ``compiled=False``, another sensor model) runs in `runner.run`'s Python
+loop.
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from fes_plant_node.plant import Plant
 from fes_sim import gate_kernel
 from fes_stimulator.safety import SafetyGate
 from fes_sim import loop_kernel as K
+from fes_sim.sensor_noise import NoisySensor
 
 _OFF = np.zeros(N_CHANNELS)
 #: The Trace's debug entry (runner.TRACE_DEBUG_KEYS) each compiled strategy writes per tick.
@@ -66,17 +68,34 @@ def strategy_parts(strategy: Strategy) -> tuple | None:
     return K.K_CHRELMS, sf, si, pattern, strategy.integral_nm, strategy.activation_estimate, inv
 
 
-def covered(strategy: Strategy, arm: ArmModel, gate: SafetyGate) -> tuple | None:
-    """strategy_parts, or None when the strategy, the arm model or the gate is not covered."""
+def covered(strategy: Strategy, arm: ArmModel, gate: SafetyGate, sensor: object = None) -> tuple | None:
+    """strategy_parts, or None when the strategy, the arm model, the gate or the sensor model (None
+    or a NoisySensor) is not covered."""
     if type(arm) is not ArmModel or type(arm.plane) is not ControlPlane:
+        return None
+    if sensor is not None and type(sensor) is not NoisySensor:
         return None
     if gate.limits.min_update_period_ns != 0 or gate.extra_check is not None:
         return None
     return strategy_parts(strategy)
 
 
+def _sensor_arrays(sensor: NoisySensor | None, ticks: int) -> tuple:
+    """loop_kernel.run_ticks' sensor tuple: the NoisySensor's draws and state (off: placeholders)."""
+    if sensor is None:
+        return (np.zeros(2, dtype=np.int64), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(2), np.zeros((2, 3)))
+    angle, factor = sensor.draws(ticks)
+    state = np.zeros((2, 3))
+    if sensor.previous is not None:
+        state[0] = sensor.previous
+    state[1] = sensor.rate
+    flags = np.array([1, sensor.previous is not None], dtype=np.int64)
+    return flags, angle, factor, np.array([sensor.alpha, sensor.dt]), state
+
+
 def run_compiled(strategy: Strategy, parts: tuple, plant: Plant, arm: ArmModel, gate: SafetyGate, rate_hz: float,
-                 ticks: int, progress: Callable[[int, int], None] | None) -> tuple[dict[str, np.ndarray], int, str]:
+                 ticks: int, progress: Callable[[int, int], None] | None,
+                 sensor: NoisySensor | None = None) -> tuple[dict[str, np.ndarray], int, str]:
     """Run `ticks` ticks at rate_hz in the kernel (in chunks of 1 s of ticks when `progress` is
     given, else in one call); returns (the trace arrays, the tick it stopped at or -1, the reason).
     The strategy's state ends as its own ticks would leave it (PDMR's standing latch is set here)."""
@@ -95,18 +114,21 @@ def run_compiled(strategy: Strategy, parts: tuple, plant: Plant, arm: ArmModel, 
     plant_arrays = (plant._ws, plant._bufs, plant._iv, plant.dt_s, plant._pv, plant._mus, plant._ma, plant._gch,
                     plant._ab, np.array(plant._chain, dtype=np.float64))
     arm_arrays = arm_kernels.packed(arm)
+    sensed = _sensor_arrays(sensor, ticks)
     lim, gate_st, status = gate_kernel.packed(gate), np.zeros(gate_kernel.N_ST, dtype=np.int64), np.zeros(1, np.int64)
     chunk = max(1, round(rate_hz)) if progress else max(1, ticks)
     for k0 in range(0, ticks, chunk):
         k1 = min(ticks, k0 + chunk)
-        stopped = K.run_ticks(k0, k1, t_ns, arrays["desired"], plant_arrays, arm_arrays, kind, sf, si, pattern,
-                              h_state, a_est, inv, lim, gate_st, trace, status)
+        stopped = K.run_ticks(k0, k1, t_ns, arrays["desired"], plant_arrays, arm_arrays, sensed, kind, sf, si,
+                              pattern, h_state, a_est, inv, lim, gate_st, trace, status)
         if stopped >= 0:
             return arrays, stopped, K.STOP_REASONS[int(status[0])]
         if progress:
             progress(k1, ticks)
     if kind == K.K_PDMR:
         strategy.standing = bool(si[K.SI_STANDING])
+    if sensor is not None:
+        sensor.adopt(sensed[4][0] if sensed[0][1] else None, sensed[4][1])
     if kind in _DEBUG_KEY:
         arrays[_DEBUG_KEY[kind]] = arrays.pop("debug")
     plant._step_count += ticks * int(plant._iv[I.I_STEPS])

@@ -9,6 +9,8 @@ kernel, tick after tick, in `runner.run`'s order (ARCHITECTURE.md's tick):
 4. the safety gate's valid-command path (``fes_sim.gate_kernel``);
 5. the plant integrates [t_k, t_k+1) (``fes_plant_node.integrate.plant_tick``).
 
+With a sensor model (fes_sim.sensor_noise.NoisySensor, the study's) the strategy measures the
+noisy angles, rates and handle loads (its random numbers drawn before, in the per-tick order).
 Every piece is the same floating-point arithmetic as its Python counterpart, so the compiled run
 gives the same bits as the Python loop (``runner.run(..., compiled=False)``, its oracle;
 ``tests/test_loop_kernel.py``).  Whatever the kernel does not cover stops it and is answered by
@@ -84,12 +86,31 @@ def _strategy(kind: int, t_s: float, phi, phid, load, sf, si, pattern, h_state, 
 
 
 @njit(cache=True, error_model="numpy")
-def run_ticks(k0: int, k1: int, t_ns, desired, plant, arm, kind: int, sf, si, pattern, h_state, a_est, inv,
-              lim, gate_st, trace, status) -> int:
+def _sensed(k: int, phi, load, sensor, m_phi, m_phid, m_load) -> None:
+    """fes_sim.sensor_noise.NoisySensor.__call__ at tick k into m_phi, m_phid, m_load (the rates are
+    differentiated from the noisy angles, not the plant's)."""
+    flags, angle, factor, coef, state = sensor
+    alpha, dt = coef[0], coef[1]
+    for c in range(3):
+        a = phi[c] + angle[k, c]
+        raw = 0.0 if flags[1] == 0 else (a - state[0, c]) / dt
+        state[0, c] = a
+        state[1, c] = alpha * state[1, c] + (1.0 - alpha) * raw
+        m_phi[c] = a
+        m_phid[c] = state[1, c]
+        m_load[c] = load[c] * factor[k, c]
+    flags[1] = 1
+
+
+@njit(cache=True, error_model="numpy")
+def run_ticks(k0: int, k1: int, t_ns, desired, plant, arm, sensor, kind: int, sf, si, pattern, h_state, a_est,
+              inv, lim, gate_st, trace, status) -> int:
     """Ticks k0 .. k1 - 1 of a run; -1 when all are done, else the tick it stopped at (status[0]:
     STOP_*).  t_ns (n,) int64 tick stamps [ns]; desired (n, 6) the reference at each tick;
     plant = (ws, bufs, iv, dt_s, pv, mus, ma, gch, ab, chain) as Plant holds them (ws holds tick
     k0's output record); arm = (controllers, plain, table, half, intervals) of arm_model_node.kernels.packed;
+    sensor = (flags [on, has a previous sample], angle noise (n, 3), load factors (n, 3), (alpha, dt),
+    state (previous angles, rates)) of `_sensed` (flags[0] = 0: the strategy measures the plant's values);
     inv: the CompiledInverse arrays; lim, gate_st: gate_kernel's; trace = (t_s, state, aux, delayed pulse
     widths, delayed frequencies (the output record's parts), load, commanded_pw, applied_pw, applied_f,
     debug): rows per tick."""
@@ -101,6 +122,9 @@ def run_ticks(k0: int, k1: int, t_ns, desired, plant, arm, kind: int, sf, si, pa
     load = np.empty(3)
     phi = np.empty(3)
     phid = np.empty(3)
+    m_phi = np.empty(3)
+    m_phid = np.empty(3)
+    m_load = np.empty(3)
     pw = np.empty(n_ch)
     f = np.empty(n_ch)
     out_pw = np.zeros(n_ch)
@@ -128,7 +152,13 @@ def run_ticks(k0: int, k1: int, t_ns, desired, plant, arm, kind: int, sf, si, pa
         phid[0] = -x[3]
         phid[1] = x[3] - x[4]
         phid[2] = x[4] - x[5]
-        if not _strategy(kind, t_s, phi, phid, load, sf, si, pattern, h_state, a_est, inv, pw, f, debug[k]):
+        if sensor[0][0] != 0:
+            _sensed(k, phi, load, sensor, m_phi, m_phid, m_load)
+        else:
+            m_phi[:] = phi
+            m_phid[:] = phid
+            m_load[:] = load
+        if not _strategy(kind, t_s, m_phi, m_phid, m_load, sf, si, pattern, h_state, a_est, inv, pw, f, debug[k]):
             status[0] = STOP_STRATEGY
             return k
         commanded[k] = pw

@@ -202,7 +202,7 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
     this tick, fes_plant_node.integrator.default_integrator).
 
     With `compiled` (default) a run the compiled kernel covers (`compiled_run`: the built-in
-    strategies, no sensor model) runs in it, the same bits as the Python loop; a run it does not
+    strategies, no sensor model or the study's NoisySensor) runs in it, the same bits as the Python loop; a run it does not
     cover, or one it stops (a refused LP, a command the gate rejects, a diverged plant), runs in
     the Python loop from the start (`Trace.loop` says which; `Trace.compiled_stop` why).
     `progress(k, ticks)` is called every tick in the Python loop, every simulated second in the
@@ -214,20 +214,22 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
         reference = default_reference(plant, reference_params)
     arm = make_arm(plant, arm_params, reference)
     gate = SafetyGate(watchdog_s=max(0.1, 3.0 / config.rate_hz))
-    parts = compiled_run.covered(strategy, arm, gate) if compiled and sensor is None else None
+    parts = compiled_run.covered(strategy, arm, gate, sensor) if compiled else None
     stop = ""
     if parts is not None:
-        before = copy.deepcopy(strategy.__dict__)          # the state to start again from if the kernel stops
+        # the states to start again from if the kernel stops (the sensor's generator included)
+        before = [copy.deepcopy(x.__dict__) for x in (strategy, sensor) if x is not None]
         start = time.perf_counter()
         arrays, stopped, stop = compiled_run.run_compiled(strategy, parts, plant, arm, gate, config.rate_hz,
-                                                          config.ticks, progress)
+                                                          config.ticks, progress, sensor)  # type: ignore[arg-type]
         if stopped < 0:
             trace = Trace(config.rate_hz, strategy.name, config.ticks)
             trace.adopt(arrays, plant.output().chain_m)
             trace.wall_s = time.perf_counter() - start
             return trace
         stop = f"tick {stopped}: {stop}"
-        strategy.__dict__.update(before)
+        for x, state in zip((x for x in (strategy, sensor) if x is not None), before):
+            x.__dict__.update(state)
         plant = Plant(pp, dt_s=integ.step_s, scheme=integ.scheme)
     trace = _python_loop(strategy, config, plant, arm, gate, sensor, progress)
     trace.compiled_stop = stop

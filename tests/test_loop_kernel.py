@@ -123,17 +123,22 @@ def test_a_command_the_gate_rejects_runs_the_python_loop_from_the_start():
     assert_same_run(a, b)
 
 
+def stop_kernel_at(monkeypatch, tick: int, reason: int) -> None:
+    """The kernel runs to `tick`, then answers that it stopped there for `reason` (STOP_*)."""
+    real = loop_kernel.run_ticks
+
+    def stopping(k0, k1, *args):
+        done = real(k0, min(k1, tick), *args)
+        args[-1][0] = reason
+        return tick if done < 0 else done
+
+    monkeypatch.setattr(compiled_run.K, "run_ticks", stopping)
+
+
 def test_a_stopped_kernel_leaves_the_strategy_as_the_python_loop_would(monkeypatch):
     """The kernel stopped half-way (after mutating the strategy's calcium state): the run starts
     again from the strategy's state before it, so trace and state are the Python loop's."""
-    real = loop_kernel.run_ticks
-
-    def stop_at_150(k0, k1, *args):
-        done = real(k0, min(k1, 150), *args)
-        args[-1][0] = loop_kernel.STOP_PLANT
-        return 150 if done < 0 else done
-
-    monkeypatch.setattr(compiled_run.K, "run_ticks", stop_at_150)
+    stop_kernel_at(monkeypatch, 150, loop_kernel.STOP_PLANT)
     fast, slow = make_strategy("chrelms", h="integrator"), make_strategy("chrelms", h="integrator")
     a = run(fast, RunConfig(3.0))
     b = run(slow, RunConfig(3.0), compiled=False)
@@ -152,7 +157,7 @@ def test_a_sensor_model_or_a_strategy_outside_the_kernel_runs_the_python_loop():
         def command(self, m):
             return self.inner.command(m)
 
-    assert run(make_strategy("pdmr"), RunConfig(0.2), sensor=lambda m: m).loop == "python"
+    assert run(make_strategy("pdmr"), RunConfig(0.2), sensor=lambda m: m).loop == "python"   # not NoisySensor
     assert run(Wrapped(), RunConfig(0.2)).loop == "python"
     assert run(make_strategy("pdmr", compiled=False), RunConfig(0.2)).loop == "python"
 
@@ -273,3 +278,34 @@ def test_the_compiled_runs_trace_holds_what_the_python_loops_holds():
     b = run(make_strategy("pdmr"), RunConfig(1.0), compiled=False)
     assert held(a) == held(b)
     assert sum(v.nbytes for v in a._arrays.values()) == sum(v.nbytes for v in b._arrays.values())
+
+
+@pytest.mark.parametrize("name, filter_hz", [("pdmr", None), ("chrelms", 8.0), ("open_loop", None)])
+def test_the_studys_sensor_noise_runs_compiled_with_the_python_loops_bits(name, filter_hz):
+    """NoisySensor (1 deg, 10 % handle loads, seeded): the kernel draws the same numbers in the same
+    order and measures what the per-tick calls measure; the sensor ends in the same state."""
+    from fes_sim.sensor_noise import NoisySensor
+
+    fast, slow = (NoisySensor(1.0, 0.1, seed=7, rate_filter_hz=filter_hz) for _ in range(2))
+    a = run(make_strategy(name), RunConfig(3.0), sensor=fast)
+    b = run(make_strategy(name), RunConfig(3.0), sensor=slow, compiled=False)
+    assert (a.loop, b.loop) == ("compiled", "python")
+    assert_same_run(a, b)
+    assert fast.previous.tobytes() == slow.previous.tobytes() and fast.rate.tobytes() == slow.rate.tobytes()
+    assert fast.rng.bit_generator.state == slow.rng.bit_generator.state
+    quiet = run(make_strategy(name), RunConfig(3.0))
+    assert name == "open_loop" or a.commanded_pw_us.tobytes() != quiet.commanded_pw_us.tobytes()   # it measured noise
+
+
+def test_a_stopped_kernel_leaves_the_sensor_as_the_python_loop_would(monkeypatch):
+    """The kernel stops after drawing a whole run's noise: the sensor's generator and state are put
+    back, so the Python loop draws from the start again."""
+    from fes_sim.sensor_noise import NoisySensor
+
+    stop_kernel_at(monkeypatch, 80, loop_kernel.STOP_GATE)
+    fast, slow = NoisySensor(1.0, 0.1, seed=2), NoisySensor(1.0, 0.1, seed=2)
+    a = run(make_strategy("pdmr"), RunConfig(2.0), sensor=fast)
+    b = run(make_strategy("pdmr"), RunConfig(2.0), sensor=slow, compiled=False)
+    assert a.loop == "python" and a.compiled_stop.startswith("tick 80")
+    assert_same_run(a, b)
+    assert fast.rng.bit_generator.state == slow.rng.bit_generator.state

@@ -33,19 +33,25 @@ def test_driver_process_drives_the_emulated_device(ros_domain, rclpy_context, tm
         assert fake.main_interval_ms == 33.5 and fake.active == (1, 2, 3, 5, 8)
         period_ms = fake.main_interval_ms
 
-        def stream(n: int, k0: int) -> float:
-            t_last = 0.0
+        def stream(n: int, k0: int) -> tuple[float, float]:
+            """Send n commands; the test's clock just before and just after the last send."""
+            before = after = 0.0
             for k in range(k0, k0 + n):
                 pw = [0.0 if (k + j) % 4 == 0 else 50.0 + (37 * k + 11 * j) % 450 for j in range(len(CHANNELS))]
+                before = time.monotonic()
                 probe.send(cmd(pw).with_stamp(k * 10_000_000))
-                t_last = time.monotonic()
+                after = time.monotonic()
                 probe.spin_until(lambda: False, 0.04)
-            return t_last
+            return before, after
 
         n = 30
-        t_last = stream(n, 1)
+        t_sending, t_last = stream(n, 1)
         probe.spin_until(lambda: fake.first_zero_after(t_last) is not None, 1.0, proc)
         watchdog_ms = 1000 * (fake.first_zero_after(t_last) - t_last)
+        # the earliest zero the watchdog allows, from the moment the last command was sent (the
+        # driver cannot have it before): a busy machine that delays this process after the send
+        # moves t_last, not the driver (99.1 ms from t_last once, under load)
+        earliest_ms = 1000 * (fake.first_zero_after(t_last) - t_sending)
         sent_stamps = {k * 10_000_000 for k in range(1, n + 1)}
         probe.spin_until(lambda: probe.applied and c.stim_command_from_msg(probe.applied[-1]).is_zero(), 1.0, proc)
         applied = [c.stim_command_from_msg(m) for m in probe.applied]
@@ -60,7 +66,7 @@ def test_driver_process_drives_the_emulated_device(ros_domain, rclpy_context, tm
         assert all(any(g == e for e in it) for g in got), (got, expected)
         nonzero_in = len({tuple(on_device(a).items()) for a in applied if not a.is_zero()})
 
-        t_stream = stream(10, 100)
+        t_stream = stream(10, 100)[1]
         t_estop = time.monotonic()
         probe.estop_pub.publish(c.estop_msg(True))
         probe.spin_until(lambda: fake.first_zero_after(t_estop) is not None, 1.0, proc)
@@ -78,7 +84,7 @@ def test_driver_process_drives_the_emulated_device(ros_domain, rclpy_context, tm
         assert len(got) >= nonzero_in + 1 and got[-1] == {e: (0, 0) for e in fake.active}
         assert fake.out_of_limits == [] and fake.bad_frames == 0
         assert pulses and all(20 <= pw <= 500 and i in {mx for _, mx in CAL.values()} for _, _, pw, i in pulses)
-        assert WATCHDOG_MS <= watchdog_ms <= WATCHDOG_MS + period_ms
+        assert WATCHDOG_MS <= earliest_ms and watchdog_ms <= WATCHDOG_MS + period_ms
         assert estop_ms <= 20 + period_ms
         proc.send_signal(signal.SIGINT)
         probe.spin_until(lambda: not proc.running(), 5.0)
