@@ -4,9 +4,7 @@
 # marked `realtime` on pytest-xdist workers (one more than the CPUs, at most 6: a graph test
 # waits on discovery and its processes a quarter of its time; each test on its own ROS domain,
 # every process on the default scheduler), then the `realtime` ones alone (they take SCHED_FIFO,
-# which would take the cores from a parallel test) and the `alone` ones (a flood's effect on a
-# node's timers: the busy parallel part would be the test's subject).  Arguments go to one plain
-# pytest run.
+# which would take the cores from a parallel test).  Arguments go to one plain pytest run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -22,7 +20,7 @@ workers=$(( $(nproc) + 1 ))
 workers=$(( workers > 6 ? 6 : workers ))
 start=$SECONDS
 rc=0
-.venv/bin/python -m pytest -n "$workers" --dist loadgroup -m "not realtime and not alone" || rc=$?
-.venv/bin/python -m pytest -m "realtime or alone" || rc=$?
-echo "test.sh: the suite took $(( (SECONDS - start) / 60 )) min $(( (SECONDS - start) % 60 )) s ($workers workers, then the realtime and alone tests one at a time); exit $rc"
+.venv/bin/python -m pytest -n "$workers" --dist loadgroup -m "not realtime" || rc=$?
+.venv/bin/python -m pytest -m realtime || rc=$?
+echo "test.sh: the suite took $(( (SECONDS - start) / 60 )) min $(( (SECONDS - start) % 60 )) s ($workers workers, then the realtime tests alone); exit $rc"
 exit "$rc"

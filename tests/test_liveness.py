@@ -422,7 +422,6 @@ def test_driver_counts_an_unsigned_command_sorted_out_from_its_header(tmp_path):
     assert values["auth_rejected"] == "1" and values["auth_rejected[unsigned]"] == "1"
 
 
-@pytest.mark.alone      # under the parallel suite's load a flooded plant's /diagnostics fell 3 s behind once
 def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_timeout(launch, ros_domain, tmp_path):
     """A stranger process floods stimulation/command, stimulation/applied and handle_wrench (unsigned
     maximum commands, a 2 kN load, stamped at the plant's ticks) for the whole of a lockstep PDMR run
