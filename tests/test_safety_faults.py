@@ -218,7 +218,10 @@ def test_rogue_publisher_changes_nothing_the_plant_receives(launch, ros_domain, 
         # plant's check went untested; on the default scheduler the flood competes with the graph.
         proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration",
                       str(duration), "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")
-        code = proc.wait(90)
+        # fes-launch ends the run itself: finished, or stalled when no tick came for --stall-timeout
+        # (5 s); a wrong-key flood slows a progressing run 21-49x (docs/SAFETY.md, "Floods"), more
+        # on a busy machine (over 90 s once, in a fresh clone), so this only guards against a hang
+        code = proc.wait(600)
     finally:
         rogue.stop.set()
         thread.join(5)
