@@ -220,6 +220,11 @@ class Plant:
         return self._step_count * self.dt_s
 
     @property
+    def chain_m(self) -> tuple[float, float, float]:
+        """l_shank, l_thigh, l_hip->shoulder [m] (every PlantOutput's chain_m)."""
+        return self._chain
+
+    @property
     def state(self) -> np.ndarray:
         """A copy of the continuous state (layout.py) for tests and diagnostics."""
         return self._x.copy()

@@ -75,7 +75,7 @@ def covered(strategy: Strategy, arm: ArmModel, gate: SafetyGate, sensor: object 
         return None
     if sensor is not None and type(sensor) is not NoisySensor:
         return None
-    if gate.limits.min_update_period_ns != 0 or gate.extra_check is not None:
+    if not gate_kernel.covers(gate):
         return None
     return strategy_parts(strategy)
 
@@ -112,7 +112,7 @@ def run_compiled(strategy: Strategy, parts: tuple, plant: Plant, arm: ArmModel, 
     trace = tuple(arrays[k] for k in ("t_s", "state", "aux", "out_pw_us", "out_f_hz", "load", "commanded_pw_us",
                                       "applied_pw_us", "applied_f_hz", "debug"))
     plant_arrays = (plant._ws, plant._bufs, plant._iv, plant.dt_s, plant._pv, plant._mus, plant._ma, plant._gch,
-                    plant._ab, np.array(plant._chain, dtype=np.float64))
+                    plant._ab, np.array(plant.chain_m, dtype=np.float64))
     arm_arrays = arm_kernels.packed(arm)
     sensed = _sensor_arrays(sensor, ticks)
     lim, gate_st, status = gate_kernel.packed(gate), np.zeros(gate_kernel.N_ST, dtype=np.int64), np.zeros(1, np.int64)
@@ -128,7 +128,8 @@ def run_compiled(strategy: Strategy, parts: tuple, plant: Plant, arm: ArmModel, 
     if kind == K.K_PDMR:
         strategy.standing = bool(si[K.SI_STANDING])
     if sensor is not None:
-        sensor.adopt(sensed[4][0] if sensed[0][1] else None, sensed[4][1])
+        flags, state = sensed[0], sensed[4]
+        sensor.adopt(state[0] if flags[1] else None, state[1])
     if kind in _DEBUG_KEY:
         arrays[_DEBUG_KEY[kind]] = arrays.pop("debug")
     plant._step_count += ticks * int(plant._iv[I.I_STEPS])

@@ -29,11 +29,15 @@ S_STARTED, S_RESUME_NS, S_SHAPED_NS = range(3)
 N_ST = 3
 
 
+def covers(gate: SafetyGate) -> bool:
+    """Whether `gate_pass` is this gate's valid path: no update period, no extra check."""
+    return gate.limits.min_update_period_ns == 0 and gate.extra_check is None
+
+
 def packed(gate: SafetyGate) -> np.ndarray:
-    """The limits vector of `gate_pass` for a fresh gate with no update period and no extra check;
-    ValueError for a gate this kernel does not cover."""
+    """The limits vector of `gate_pass` for a fresh gate it `covers`; ValueError for another."""
     lim, ramps = gate.limits, gate.ramps
-    if lim.min_update_period_ns != 0 or gate.extra_check is not None:
+    if not covers(gate):
         raise ValueError("gate_kernel covers a gate without update period and extra check only")
     out = np.zeros(N_LIM)
     out[[G_PW_MAX, G_PW_FLOOR, G_I_MAX, G_F_MIN, G_F_MAX, G_CURRENT, G_RISE, G_RAMP_UP_RATE, G_RAMP_UP_NS]] = (

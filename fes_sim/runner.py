@@ -218,17 +218,18 @@ def run(strategy: Strategy, config: RunConfig = RunConfig(), plant_params: Plant
     stop = ""
     if parts is not None:
         # the states to start again from if the kernel stops (the sensor's generator included)
-        before = [copy.deepcopy(x.__dict__) for x in (strategy, sensor) if x is not None]
+        stateful = [x for x in (strategy, sensor) if x is not None]
+        before = [copy.deepcopy(x.__dict__) for x in stateful]
         start = time.perf_counter()
         arrays, stopped, stop = compiled_run.run_compiled(strategy, parts, plant, arm, gate, config.rate_hz,
                                                           config.ticks, progress, sensor)  # type: ignore[arg-type]
         if stopped < 0:
             trace = Trace(config.rate_hz, strategy.name, config.ticks)
-            trace.adopt(arrays, plant.output().chain_m)
+            trace.adopt(arrays, plant.chain_m)
             trace.wall_s = time.perf_counter() - start
             return trace
         stop = f"tick {stopped}: {stop}"
-        for x, state in zip((x for x in (strategy, sensor) if x is not None), before):
+        for x, state in zip(stateful, before):
             x.__dict__.update(state)
         plant = Plant(pp, dt_s=integ.step_s, scheme=integ.scheme)
     trace = _python_loop(strategy, config, plant, arm, gate, sensor, progress)
