@@ -31,7 +31,9 @@ class ArmCore:
     ``fes_msgs_py.inputs``; in lockstep one just ahead is held, :meth:`on_clock`) is counted per
     reason and never reaches the arm model, so no handle_wrench answers it; :meth:`status` is
     ERROR after ``policy.sensor_timeout_s`` without a valid one.  The arm model's time is the
-    run time of the stamp (``fes_msgs_py.timebase.RunStart``: from the first stamp answered).
+    run time of the stamp (``fes_msgs_py.timebase.RunStart``: from the start the plant's tag
+    announces, else the first stamp answered); the arm model is stateless, so a restamped copy of
+    tick 0 is answered again at run time 0.
     """
 
     def __init__(self, arm: ArmModel, policy: InputPolicy | None = None, start_steady_ns: int = 0) -> None:
@@ -44,7 +46,8 @@ class ArmCore:
                                       policy, start_steady_ns)
 
     def on_shoulder_input(self, item: Any, clock_ns: int, steady_ns: int) -> tuple[ShoulderLoad, int] | None:
-        """item: a decoded shoulder_state ((ShoulderState, stamp_ns)) or its InputError; clock_ns:
+        """item: a decoded shoulder_state ((ShoulderState, stamp_ns, announced run start [ns] or
+        None): ``convert.with_run_start``) or its InputError; clock_ns:
         the node clock [ns], steady_ns: the steady clock [ns].  The load to publish, or None."""
         return self.on_shoulder(*item) if self.shoulder_in.admit(item, clock_ns, steady_ns) else None
 
@@ -61,11 +64,12 @@ class ArmCore:
                                 "last_stamp_ns": "-" if self.last_stamp_ns is None else self.last_stamp_ns,
                                 **values}
 
-    def on_shoulder(self, state: ShoulderState, stamp_ns: int) -> tuple[ShoulderLoad, int]:
+    def on_shoulder(self, state: ShoulderState, stamp_ns: int,
+                    start_ns: int | None = None) -> tuple[ShoulderLoad, int]:
         self.answered += 1
         self.last_stamp_ns = stamp_ns
-        return self.arm.load(self.run.seconds(stamp_ns), state), stamp_ns
+        return self.arm.load(self.run.seconds(stamp_ns, start_ns), state), stamp_ns
 
 
-def _stamp(item: tuple[ShoulderState, int]) -> int:
-    return item[1]
+def _stamp(item: tuple[Any, ...]) -> int:
+    return int(item[1])

@@ -2,7 +2,8 @@
 
 Subscribes ``shoulder_state``; answers every message with ``handle_wrench`` carrying the
 *same* stamp (the load for that tick), computed by ``arm_model_node.arm.ArmModel`` at
-t_s = (stamp - the first stamp answered) * 1e-9 (``fes_msgs_py.timebase.RunStart``).  The learned reference starts at the seated pose it is given (``seated_*``,
+t_s = (stamp - the run's start) * 1e-9 (``fes_msgs_py.timebase.RunStart``: the start the plant's tag
+announces, else the first stamp answered).  The learned reference starts at the seated pose it is given (``seated_*``,
 fes-launch computes it from the patient) or the patient's seated equilibrium, exactly as
 ``fes_sim.runner.run`` builds it.  Publishes ``/diagnostics``.  Stateless: a repeated
 stamp gets the same answer.
@@ -54,6 +55,8 @@ from fes_graph.params import ConfigError, RT_PRIORITY, Param, dataclass_from_par
 from fes_graph.trust import TRUST_PARAMS, InputTrust
 
 _DEFAULTS = ArmParams()
+#: shoulder_state decoded with the run's start the plant's tag announces (fes_msgs_py.timebase.RunStart)
+_SHOULDER = convert.with_run_start(convert.shoulder_state_from_msg)
 PARAMETERS: tuple[Param, ...] = tuple(
     Param(f.name, getattr(_DEFAULTS, f.name), f"ArmParams.{f.name} (see arm_model_node/arm.py)",
           choices=VELOCITY_INPUTS) if f.name == "velocity_input" else
@@ -101,8 +104,7 @@ class ArmModelNode(Node):
         self.get_logger().info(f"ready: velocity_input={arm_params.velocity_input}")
 
     def _on_shoulder(self, msg) -> None:
-        self._send(self.core.on_shoulder_input(self.trust.checked(T.SHOULDER_STATE, convert.shoulder_state_from_msg,
-                                                                  msg), *clocks(self)))
+        self._send(self.core.on_shoulder_input(self.trust.checked(T.SHOULDER_STATE, _SHOULDER, msg), *clocks(self)))
 
     def _on_clock(self, clock_ns: int, steady: int) -> None:
         for answer in self.core.on_clock(clock_ns, steady):

@@ -23,9 +23,11 @@ tick, also the ones a realtime plant catches up after a late timer callback, so 
 ``fes-launch --record`` the ticks are evenly spaced; a gap ("uneven tick interval") means
 lost messages, and the metrics then use the first interval as the tick length.  Times [s] are
 the stamps since the run's start: 0 in a lockstep run's bag (``run_config`` ``mode`` lockstep:
-the stamps are sim time, 0 at the seated start), else the earliest ``joint_states`` stamp
-(a realtime run's stamps are ROS time, the wall clock; ``fes-launch --record`` records from
-tick 0 on); ``source`` gives it as ``stamp_origin_ns``.
+the stamps are sim time, 0 at the seated start), else the start the plant's signed tags announce
+(a realtime run's stamps are ROS time, the wall clock, and the plant restamps each copy of tick 0
+it republishes: the copies before the answered one are left out, ``source["restamped_copies"]``),
+else the earliest ``joint_states`` stamp (``fes-launch --record`` records from tick 0 on);
+``source`` gives it as ``stamp_origin_ns``.
 
 Patient: the bag's run configuration ``patient`` (the whole parameter set, recorded by
 ``fes-launch``); a bag without one is reported for the paper's patient, with a warning.
@@ -158,6 +160,16 @@ def _decode_all(reader: BagReader, topics: dict[str, str]) -> dict[str, dict[int
     return out
 
 
+def _run_origin(joint_states: dict, stamps: list[int], lockstep: bool) -> tuple[int, int]:
+    """(the run's start [ns], how many of the sorted stamps precede it).  The start is the newest
+    the plant's signed tags announce (``convert.JointSample.run_start_ns``: a realtime plant
+    restamps each copy of tick 0 it republishes, and the copies before the one answered are
+    superseded, not ticks); without an announced start 0 in lockstep, else the earliest stamp."""
+    announced = [j.run_start_ns for j in joint_states.values() if j.run_start_ns is not None]
+    origin = max(announced) if announced else (0 if lockstep or not stamps else stamps[0])
+    return origin, sum(1 for s in stamps if s < origin)
+
+
 def _load_reference(path: str | os.PathLike):
     from arm_model_node.reference import load_reference_csv
     try:
@@ -218,7 +230,10 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     topics = resolve_topics(reader, namespace)
     data = _decode_all(reader, topics)
 
+    rc = reader.run_config()
     stamps = sorted(data["joint_states"])
+    origin, copies = _run_origin(data["joint_states"], stamps, rc.get("mode") == "lockstep")
+    stamps = stamps[copies:]
     ticks = [s for s in stamps if all(s in data[n] for n in REQUIRED_TOPICS)]
     dropped = len(stamps) - len(ticks)
     if dropped:
@@ -234,8 +249,6 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     if gaps:
         warnings.append(f"{gaps} uneven tick interval(s) (median {step_ns / 1e6:g} ms); metrics "
                         f"use the first interval as the tick length")
-    rc = reader.run_config()
-    origin = 0 if rc.get("mode") == "lockstep" else stamps[0]    # the run's start [ns]
     if ticks[0] != origin:
         warnings.append(f"the first complete tick is at t = {(ticks[0] - origin) / 1e9:g} s, not 0: the "
                         f"metrics miss the start of the run")
@@ -321,7 +334,7 @@ def arrays_from_bag(reader: BagReader, namespace: str | None = None,
     source = {
         "bag": os.path.abspath(reader.path), "complete": reader.complete,
         "problem": reader.problem, "topics": topics, "ticks": len(ticks),
-        "dropped_ticks": dropped, "stamp_origin_ns": origin, "first_stamp_s": (ticks[0] - origin) / 1e9,
+        "dropped_ticks": dropped, "restamped_copies": copies, "stamp_origin_ns": origin, "first_stamp_s": (ticks[0] - origin) / 1e9,
         "last_stamp_s": (ticks[-1] - origin) / 1e9, "tick_s": step_ns / 1e9, "reference": ref_source,
         "patient": patient,
     }

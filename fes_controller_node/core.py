@@ -10,7 +10,7 @@ from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_sta
 from fes_msgs_py.plausible import HandleLoadPlausible, JointStatesPlausible, Plausibility
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, stimulation_command
-from fes_msgs_py.timebase import RunStart
+from fes_msgs_py.timebase import RunStart, tick_seconds
 
 
 class ControllerCore:
@@ -19,7 +19,9 @@ class ControllerCore:
     False: none, open_loop, pdmr) answers from joint_states alone, a hop earlier.
 
     The strategy is asked once per stamp, in stamp order; a stamp seen again (the plant
-    republishes a tick nobody answered) gets the cached command again; stamps older than the
+    republishes a tick nobody answered) gets the cached command again, and so does a newer stamp
+    of the same run time (a realtime plant restamps a republished tick 0 with the wall clock and
+    announces the new start in its tag: the cached command, stamped anew); stamps older than the
     last answered one are ignored (counted).  Partial pairs older than the newest answered
     stamp are dropped.  The strategy's time ``Measurement.t_s`` is the run time of the stamp
     (``fes_msgs_py.timebase.RunStart``: from the first stamp answered), so a time-triggered
@@ -43,9 +45,10 @@ class ControllerCore:
                  plausibility: Plausibility | None = None) -> None:
         self.strategy = strategy
         self.needs_load = bool(strategy.uses_handle_load)
-        self._joints: dict[int, tuple[tuple[float, float, float], tuple[float, float, float]]] = {}
+        self._joints: dict[int, tuple[tuple[float, float, float], tuple[float, float, float], int | None]] = {}
         self._loads: dict[int, ShoulderLoad] = {}
         self._cache: tuple[int, StimulationCommand] | None = None
+        self._cache_run_ns = 0           # the run time [ns] of the cached answer's stamp
         self.answered = 0
         self.repeated = 0
         self.ignored = 0
@@ -84,7 +87,7 @@ class ControllerCore:
 
     def on_joints(self, sample: Any) -> StimulationCommand | None:
         """sample: fes_msgs_py.convert.JointSample."""
-        self._joints[sample.stamp_ns] = (tuple(sample.angles_rad), tuple(sample.rates_rad_s))
+        self._joints[sample.stamp_ns] = (tuple(sample.angles_rad), tuple(sample.rates_rad_s), sample.run_start_ns)
         return self._try(sample.stamp_ns)
 
     def on_load(self, load: ShoulderLoad, stamp_ns: int) -> StimulationCommand | None:
@@ -107,13 +110,19 @@ class ControllerCore:
             return None
         if not both:
             return None
-        angles, rates = self._joints.pop(stamp)
+        angles, rates, start = self._joints.pop(stamp)
         load = self._loads.pop(stamp, ShoulderLoad())
-        m = Measurement(self.run.seconds(stamp), angles, rates, load)
-        stim = self.strategy.command(m)
-        cmd = stimulation_command(stim.pulse_width_us, stim.frequency_hz, stamp)
+        run_ns = self.run.run_ns(stamp, start)
+        if self._cache is not None and run_ns <= self._cache_run_ns:     # tick 0 restamped: answered
+            self.repeated += 1
+            cmd = self._cache[1].with_stamp(stamp)
+        else:
+            m = Measurement(tick_seconds(run_ns), angles, rates, load)
+            stim = self.strategy.command(m)
+            cmd = stimulation_command(stim.pulse_width_us, stim.frequency_hz, stamp)
+            self._cache_run_ns = run_ns
+            self.answered += 1
         self._cache = (stamp, cmd)
-        self.answered += 1
         self._joints = {s: v for s, v in self._joints.items() if s > stamp}
         self._loads = {s: v for s, v in self._loads.items() if s > stamp}
         return cmd

@@ -2,7 +2,7 @@
 
 Subscribes ``joint_states`` and ``handle_wrench``; once joint_states of stamp t_k (and, for a
 strategy that reads the handle load, i.e. chrelms, handle_wrench of t_k) are there, asks the strategy (``make_strategy(strategy, ...)``) with
-t_s = (t_k - the first stamp) * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
+t_s = (t_k - the run's start) * 1e-9 and publishes ``stimulation/command`` stamped t_k (current 100 mA on active
 channels, as ``fes_sim.runner``), signed with the run's key (``auth_key_file``,
 ``fes_msgs_py.auth``: seq, the node clock's time of sending, HMAC) - the driver takes nothing else.  A repeated stamp gets the cached answer (a stateful strategy
 is asked once per tick).  Publishes ``/diagnostics``.  Pairing logic: ``fes_controller_node.core.ControllerCore``.
@@ -19,7 +19,9 @@ are ROS time (the plant's, or a sensor driver's wall clock) and are compared aga
 wall clock - offset, the offset (wall - stamp) learned from the first accepted stamp and
 re-learned from each accepted one (this follows the start handshake's republished tick 0 and
 a sender's clock offset; a jump beyond the skew is rejected).  The strategy's time t_s counts
-from the first stamp answered (``fes_msgs_py.timebase.RunStart``).  QoS of the sensor inputs:
+from the start the plant's signed tag announces (its tick-0 stamp; a realtime plant moves it
+when it restamps a republished tick 0, whose copies get the cached answer), else from the first
+stamp answered (``fes_msgs_py.timebase.RunStart``).  QoS of the sensor inputs:
 ``fes_msgs_py.qos.subscription_qos`` (best-effort in realtime: a driver publishing with
 ``qos_profile_sensor_data`` is received).  No valid joint_states for ``sensor_timeout_s`` (steady
 clock) is an ERROR ("no valid joint_states for X s"); no command is published until valid

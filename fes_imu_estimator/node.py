@@ -88,7 +88,8 @@ class ImuEstimatorNode(Node):
 
     def _callback(self, segment: str):
         def on_imu(msg) -> None:
-            item = self.trust.checked(T.IMU_TOPICS[segment], lambda m: convert.imu_from_msg(m, segment), msg)
+            item = self.trust.checked(T.IMU_TOPICS[segment],
+                                      convert.with_run_start(lambda m: convert.imu_from_msg(m, segment)), msg)
             self._send(self.core.on_imu_input(segment, item, *clocks(self)))
         return on_imu
 
@@ -98,11 +99,11 @@ class ImuEstimatorNode(Node):
 
     def _send(self, answer) -> None:
         if answer is not None and self.trust.intrusion is None:       # after an intrusion: no estimate, ever
-            est, stamp = answer
+            est, stamp, start = answer          # the run's start the plant announced, passed on
             now = self.get_clock().now().nanoseconds
             for topic, msg in ((T.JOINT_STATES, convert.joint_state_msg(est.joint_angle_rad, est.joint_rate_rad_s, stamp)),
                                (T.SHOULDER_STATE, convert.shoulder_state_msg(est.shoulder, stamp))):
-                self._pubs[topic].publish(signed.sign(self._signers[topic], msg, now))
+                self._pubs[topic].publish(signed.sign(self._signers[topic], msg, now, start))
 
     def _status(self) -> tuple[int, str, dict]:
         return self.trust.with_status(self.core.status(steady_ns()))

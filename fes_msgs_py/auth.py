@@ -14,9 +14,13 @@ any topic.  Authority is therefore carried in the messages themselves (``docs/SA
     clock in ns (:func:`initial_seq`), so a restarted sender continues above its old numbers;
   - ``sent``: the sender's clock [ns] when it signed (the node clock: sim time in lockstep,
     wall time in realtime), so the receiver judges the age on the same time base;
+  - ``start`` (optional, between ``sent`` and ``mac``: ``"... sent=<ns> start=<ns> mac=..."``):
+    the stamp [ns] that run time 0 has in the sender's time base - the plant's tick-0 stamp,
+    which a realtime plant moves to the wall clock each time it republishes tick 0, so the
+    nodes count the run from it (``fes_msgs_py.timebase.RunStart``) and not from an earlier copy;
   - ``mac``: HMAC-SHA256 with a key derived per purpose (:func:`purpose_key`: the topic), over
-    purpose, header stamp, seq, sent, names and every value as IEEE-754 float64 (the message's
-    own type, so the check is exact).
+    purpose, header stamp, seq, sent, start (when given), names and every value as IEEE-754
+    float64 (the message's own type, so the check is exact).
 
 * A :class:`Verifier` rejects, with one reason each, an ``unsigned`` message, a ``malformed``
   tag, a ``bad_mac``, a ``replayed`` one (seq not above the last accepted), a ``stale`` one
@@ -45,7 +49,7 @@ from fes_msgs_py.stimulation import StimulationCommand
 
 TAG_PREFIX = "fes-auth1"
 KEY_BYTES = 32
-_TAG = re.compile(r"^fes-auth1 seq=(\d{1,20}) sent=(-?\d{1,20}) mac=([0-9a-f]{64})$")
+_TAG = re.compile(r"^fes-auth1 seq=(\d{1,20}) sent=(-?\d{1,20})(?: start=(-?\d{1,20}))? mac=([0-9a-f]{64})$")
 
 #: Purposes (one derived key each): the two stimulation topics and the driver's control topic.
 COMMAND = "stimulation/command"
@@ -105,9 +109,11 @@ def initial_seq() -> int:
 
 
 def _payload(purpose: str, stamp_ns: int, seq: int, sent_ns: int, names: Sequence[str],
-             arrays: Sequence[Sequence[float]]) -> bytes:
+             arrays: Sequence[Sequence[float]], start_ns: int | None = None) -> bytes:
     parts = [purpose.encode(), str(int(stamp_ns)).encode(), str(int(seq)).encode(), str(int(sent_ns)).encode(),
              "\x1f".join(names).encode()]
+    if start_ns is not None:                # a tag without start authenticates exactly as before
+        parts.append(f"start={int(start_ns)}".encode())
     for values in arrays:
         vals = list(values)
         parts.append(struct.pack(f"<{len(vals)}d", *vals))
@@ -115,18 +121,35 @@ def _payload(purpose: str, stamp_ns: int, seq: int, sent_ns: int, names: Sequenc
 
 
 def mac_hex(pkey: bytes, purpose: str, stamp_ns: int, seq: int, sent_ns: int, names: Sequence[str],
-            arrays: Sequence[Sequence[float]]) -> str:
-    return hmac.new(pkey, _payload(purpose, stamp_ns, seq, sent_ns, names, arrays), hashlib.sha256).hexdigest()
+            arrays: Sequence[Sequence[float]], start_ns: int | None = None) -> str:
+    return hmac.new(pkey, _payload(purpose, stamp_ns, seq, sent_ns, names, arrays, start_ns),
+                    hashlib.sha256).hexdigest()
 
 
-def format_tag(seq: int, sent_ns: int, mac: str) -> str:
-    return f"{TAG_PREFIX} seq={seq} sent={sent_ns} mac={mac}"
+def format_tag(seq: int, sent_ns: int, mac: str, start_ns: int | None = None) -> str:
+    start = "" if start_ns is None else f" start={int(start_ns)}"
+    return f"{TAG_PREFIX} seq={seq} sent={sent_ns}{start} mac={mac}"
+
+
+def _fields(tag: str) -> tuple[int, int, str, int | None] | None:
+    """(seq, sent_ns, mac, start_ns or None) of a well-formed tag, else None."""
+    m = _TAG.match(tag) if isinstance(tag, str) else None
+    if not m:
+        return None
+    return int(m.group(1)), int(m.group(2)), m.group(4), None if m.group(3) is None else int(m.group(3))
 
 
 def parse_tag(tag: str) -> tuple[int, int, str] | None:
     """(seq, sent_ns, mac) of a well-formed tag, else None."""
-    m = _TAG.match(tag) if isinstance(tag, str) else None
-    return (int(m.group(1)), int(m.group(2)), m.group(3)) if m else None
+    f = _fields(tag)
+    return None if f is None else f[:3]
+
+
+def tag_start(tag: str) -> int | None:
+    """The ``start`` [ns] a well-formed tag carries, else None (no start, or not a tag).  Read it
+    only from a message whose tag was verified: the MAC covers it."""
+    f = _fields(tag)
+    return None if f is None else f[3]
 
 
 class Signer:
@@ -137,10 +160,12 @@ class Signer:
         self._pkey = purpose_key(key, purpose)
         self._seq = initial_seq() if seq_start is None else int(seq_start)
 
-    def sign(self, stamp_ns: int, names: Sequence[str], arrays: Sequence[Sequence[float]], sent_ns: int) -> str:
+    def sign(self, stamp_ns: int, names: Sequence[str], arrays: Sequence[Sequence[float]], sent_ns: int,
+             start_ns: int | None = None) -> str:
+        """The tag of this content (start_ns: the run's start it announces, see the module doc)."""
         self._seq += 1
         return format_tag(self._seq, sent_ns, mac_hex(self._pkey, self.purpose, stamp_ns, self._seq, sent_ns,
-                                                      names, arrays))
+                                                      names, arrays, start_ns), start_ns)
 
 
 @dataclass
@@ -201,12 +226,12 @@ class Verifier:
     def _judge(self, tag, stamp_ns, names, arrays, now_ns) -> str | None:
         if not tag:
             return "unsigned: no authentication tag"
-        parsed = parse_tag(tag)
+        parsed = _fields(tag)
         if parsed is None:
-            return "malformed: tag is not 'fes-auth1 seq=<n> sent=<ns> mac=<hex>'"
-        seq, sent, mac = parsed
+            return "malformed: tag is not 'fes-auth1 seq=<n> sent=<ns> [start=<ns> ]mac=<hex>'"
+        seq, sent, mac, start = parsed
         try:
-            expected = mac_hex(self._pkey, self.purpose, stamp_ns, seq, sent, names, arrays)
+            expected = mac_hex(self._pkey, self.purpose, stamp_ns, seq, sent, names, arrays, start)
         except (struct.error, TypeError, ValueError):
             return "malformed: content cannot be authenticated"
         if not hmac.compare_digest(expected, mac):

@@ -29,7 +29,7 @@ from fes_msgs_py.figure import FIGURE_FRAME_ID, Box, StickFigure
 from fes_msgs_py.imu import ImuSample, sensor_frame_id
 from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
-from fes_msgs_py.signed import split_frame
+from fes_msgs_py.signed import run_start, split_frame
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems
 
 from . import validate as v
@@ -111,6 +111,7 @@ class JointSample:
     rates_rad_s: np.ndarray         # phi_dot [rad/s], shape (3,)
     stamp_ns: int
     moments_nm: np.ndarray | None = None  # joint moments [N m] if the message had effort
+    run_start_ns: int | None = None       # the run's start its signed tag announces (run_start_of)
 
 
 def joint_state_msg(angles_rad: Sequence[float], rates_rad_s: Sequence[float], stamp_ns: int,
@@ -143,7 +144,18 @@ def joint_state_from_msg(msg: JointState) -> JointSample:
     if len(msg.effort):
         mom = np.array(v.array("joint_states.effort", msg.effort, 3, JOINTS,
                                lo=-v.JOINT_MOMENT_MAX_NM, hi=v.JOINT_MOMENT_MAX_NM, unit="N m"))
-    return JointSample(np.array(ang), np.array(rate), time_to_ns(msg.header.stamp), mom)
+    return JointSample(np.array(ang), np.array(rate), time_to_ns(msg.header.stamp), mom, run_start_of(msg))
+
+
+def run_start_of(msg: Any) -> int | None:
+    """The run's start [ns] the message's signed tag announces (``fes_msgs_py.signed.run_start``:
+    the plant's tick-0 stamp), None without one; trusted once the tag is verified."""
+    return run_start(msg.header.frame_id)
+
+
+def with_run_start(decode: Callable[[Any], tuple[Any, int]]) -> Callable[[Any], tuple[Any, int, int | None]]:
+    """A decoder of (value, stamp_ns) made one of (value, stamp_ns, :func:`run_start_of`)."""
+    return lambda msg: (*decode(msg), run_start_of(msg))
 
 
 # -------------------------------------------------------------------------------- shoulder

@@ -12,6 +12,9 @@ sign what they publish with the run's key, exactly as the controller signs
 * **what**: the MAC (purpose = the topic, its own derived key) covers the header stamp (sec and
   nanosec as sent, ``sec * 1e9 + nanosec``), the frame names and every float the decoder reads,
   as IEEE-754 float64 (:func:`content`), so a changed value, stamp or frame fails the check.
+* **the run's start**: the plant's tag also carries ``start=<ns>``, the stamp of its tick 0 (0 in
+  lockstep; in realtime the wall clock of the newest copy of tick 0, :func:`run_start`), so a
+  node counts the run from the copy of tick 0 the plant went on from.
 * **replay**: one :class:`~fes_msgs_py.auth.Verifier` per topic (strictly increasing seq, the
   age of ``sent`` on the receiver's clock): a sniffed message sent again is ``replayed``, an old
   one ``stale``.  The lockstep plant's republished tick is signed anew (a new seq).
@@ -71,14 +74,22 @@ def content(topic: str, msg: Any, frame: str) -> tuple[int, tuple[str, ...], tup
     raise ValueError(f"{topic!r} is not a signed input topic")
 
 
-def sign(signer: auth.Signer, msg: Any, sent_ns: int) -> Any:
+def sign(signer: auth.Signer, msg: Any, sent_ns: int, start_ns: int | None = None) -> Any:
     """msg (built by ``fes_msgs_py.convert``) signed for ``signer.purpose`` (its topic) at the
-    sender's clock sent_ns [ns]: the tag appended to header.frame_id; returns msg."""
+    sender's clock sent_ns [ns], announcing the run's start start_ns [ns] when given (the plant:
+    its tick-0 stamp; ``auth``'s ``start``): the tag appended to header.frame_id; returns msg."""
     frame = msg.header.frame_id
     stamp, names, arrays = content(signer.purpose, msg, frame)
-    tag = signer.sign(stamp, names, arrays, sent_ns)
+    tag = signer.sign(stamp, names, arrays, sent_ns, start_ns)
     msg.header.frame_id = f"{frame} {tag}" if frame else tag
     return msg
+
+
+def run_start(frame_id: Any) -> int | None:
+    """The run's start [ns] a signed message's tag announces (``auth.tag_start``), None for an
+    unsigned message or a tag without one.  Trust it only once the message passed :func:`problem`
+    (the MAC covers it); a sensor driver that cannot sign leaves the start to the receiver."""
+    return auth.tag_start(split_frame(frame_id)[1])
 
 
 def problem(verifier: auth.Verifier, msg: Any, now_ns: int) -> str | None:

@@ -48,20 +48,29 @@ def check_rate_hz(rate_hz: float) -> None:
 
 
 class RunStart:
-    """The run's start as a node sees it: the stamp [ns] of the first measurement it times.
+    """The run's start as a node sees it: the stamp [ns] that run time 0 has.
 
-    :meth:`seconds` gives the run time [s] of a stamp: ``tick_seconds(stamp_ns - start_ns)``,
-    the start being the first stamp ever given.  Lockstep stamps start at 0 (plant time), so
-    the run time is ``tick_seconds(stamp_ns)``, bit for bit; realtime stamps are wall clock
-    (ROS time), and a pattern (open_loop's, the arm's reference) still starts at its
-    beginning with the first measurement.  A node restarted mid-run starts its run again.
+    :meth:`seconds` gives the run time [s] of a stamp: ``tick_seconds(stamp_ns - start_ns)``.
+    The start is the one the message announces (``start_ns``: the plant's signed tag carries its
+    tick-0 stamp, ``fes_msgs_py.signed.run_start``) - the newest announced is kept, so a
+    realtime plant that restamps a republished tick 0 moves it - else the first stamp ever
+    given.  Lockstep stamps start at 0 (plant time), so the run time is ``tick_seconds(stamp_ns)``,
+    bit for bit; realtime stamps are wall clock (ROS time), and a pattern (open_loop's, the
+    arm's reference) still starts at its beginning with the first measurement.  A node
+    restarted mid-run without an announced start starts its run again.
     """
 
     def __init__(self) -> None:
         self.start_ns: int | None = None
 
-    def seconds(self, stamp_ns: int) -> float:
-        """Run time [s] of stamp_ns [ns] (the first call sets the start: 0.0)."""
-        if self.start_ns is None:
+    def run_ns(self, stamp_ns: int, start_ns: int | None = None) -> int:
+        """Run time [ns] of stamp_ns [ns] (start_ns: the start it announces; see the class doc)."""
+        if start_ns is not None:
+            self.start_ns = int(start_ns)
+        elif self.start_ns is None:
             self.start_ns = int(stamp_ns)
-        return tick_seconds(stamp_ns - self.start_ns)
+        return int(stamp_ns) - self.start_ns
+
+    def seconds(self, stamp_ns: int, start_ns: int | None = None) -> float:
+        """Run time [s] of stamp_ns [ns] (the first call without a start sets it: 0.0)."""
+        return tick_seconds(self.run_ns(stamp_ns, start_ns))

@@ -50,9 +50,10 @@ class PlantLoop:
 
     Tick k is at plant time t_k = ``tick_ns(k, rate_hz)``; its stamp (:attr:`stamp_ns`, the
     key inputs are matched by) is ``stamp_epoch_ns + t_k``: plant time in lockstep (epoch 0,
-    sim time), ROS time in realtime (:meth:`start_stamps`: the wall clock when tick 0 is first
-    published; plant time stands still during the start handshake, so the stamps trail the
-    wall clock by its length).  The per-tick log is in plant time (``t_ns``, and
+    sim time), ROS time in realtime (:meth:`start_stamps`: the wall clock as tick 0 is published,
+    and again as it is republished - plant time stands still during the start handshake, and
+    restamping each copy of tick 0 keeps the stamps on the wall clock; an answer to an earlier
+    copy is stale, and the run goes on from the copy answered).  The per-tick log is in plant time (``t_ns``, and
     ``input_stamp_ns`` minus the epoch); ``stats()['stamp_epoch_ns']`` gives the epoch.
 
     Tick k: :meth:`state` gives the output at t_k to publish, :meth:`published` marks it sent
@@ -158,16 +159,20 @@ class PlantLoop:
 
     def start_stamps(self, wall_ns: int) -> None:
         """realtime: stamp tick k with wall_ns + t_k (wall_ns: the wall clock [ns] as tick 0 is
-        first published); before anything is published only."""
-        if self.mode != "realtime" or self._published_any:
-            raise RuntimeError("start_stamps: realtime only, before tick 0 is published")
+        published or republished); while the run is at tick 0 only, with a start after the last."""
+        if self.mode != "realtime" or self.k != 0 or self.started_wall_ns is not None:
+            raise RuntimeError("start_stamps: realtime only, while tick 0 is not answered")
+        if self._published_any and wall_ns <= self.stamp_epoch_ns:
+            raise RuntimeError(f"start_stamps: {wall_ns} ns is not after the last start {self.stamp_epoch_ns} ns")
         self.stamp_epoch_ns = int(wall_ns)
 
     def published(self, now_ns: int) -> None:
+        known = self.stamp_ns in self._published
+        if known or (self._published_any and self.k == 0):     # tick 0 again: restamped in realtime
+            self.republished += 1
         self._last_publish_ns = now_ns
         self._published_any = True
-        if self.stamp_ns in self._published:
-            self.republished += 1
+        if known:
             return
         self._published[self.stamp_ns] = [now_ns, self.k, False]
         while len(self._published) > PUBLISH_WINDOW_TICKS:
@@ -213,7 +218,7 @@ class PlantLoop:
                 self.latency_expired += 1       # published, but older than the window
             return
         sent, k, timed = entry
-        if timed or stamp == self.stamp_epoch_ns:
+        if timed or k == 0:
             return
         entry[2] = True
         latency = now_ns - sent
@@ -261,15 +266,21 @@ class PlantLoop:
     def sorted_out(self, stamp_ns: int, unsigned_applied: bool = False) -> bool:
         """A flood's message sorted out from its header alone (``convert.raw_header``), before it is
         deserialized or its tag computed: True (counted) for a ``stimulation/applied`` without a
-        tag (unsigned, as :meth:`on_applied` would reject it) and, in lockstep once tick 0 is
-        published, for any input not stamped with the current tick (stale, as :meth:`_accept`
-        would count it, not decoded: a malformed one is then counted stale, not rejected; realtime
-        holds the newest applied whatever its stamp)."""
+        tag (unsigned, as :meth:`on_applied` would reject it); in both modes for any input before
+        tick 0 is published (nothing was asked yet, so nothing can answer: stale, as
+        :meth:`_accept` would count it - a flood that came before the graph was connected was
+        decoded in full and its backlog starved the plant's timers, fes-launch then named it
+        hung); and in lockstep for any input not stamped with the current tick (stale, not
+        decoded: a malformed one is then counted stale, not rejected; realtime holds the newest
+        applied whatever its stamp)."""
         if unsigned_applied:
             self.applied_rejected += 1
             self.applied_last_rejection = "unsigned: no authentication tag"
             return True
-        if self.mode == "lockstep" and self._published_any and not self.answers_tick(stamp_ns):
+        if not self._published_any:
+            self.stale += 1
+            return True
+        if self.mode == "lockstep" and not self.answers_tick(stamp_ns):
             self.stale += 1
             return True
         return False

@@ -1,7 +1,8 @@
 """Plant node (console script ``fes-plant-node``): the direct dynamic model in the graph.
 
 Publishes, stamped t_k (lockstep: plant time since the start of the run, int ns; realtime: ROS
-time, the wall clock when tick 0 was first published + plant time, ``PlantLoop.stamp_ns``):
+time, the wall clock when the answered copy of tick 0 was published + plant time,
+``PlantLoop.stamp_ns``; the signed tags carry that start, ``fes_msgs_py.timebase.RunStart``):
 ``/clock`` (lockstep only, before everything else), ``joint_states``, ``shoulder_state``,
 ``plant/ground_reaction`` (torque.z = COP x * F_y), ``plant/seat_reaction``, ``plant/muscles``
 (the nine muscle groups of params.MUSCLE_GROUPS), ``plant/stick_figure`` (at a viewer rate:
@@ -21,7 +22,8 @@ Modes (parameter ``mode``):
 * ``lockstep``: publish t_k, wait for ``handle_wrench`` and ``stimulation/applied`` stamped t_k,
   integrate, repeat - as fast as the graph answers; a tick nobody answered within
   ``republish_s`` is published again (the other nodes answer a repeated stamp identically).
-* ``realtime``: tick 0 is a lockstep handshake (so the graph is connected), then a wall-clock
+* ``realtime``: tick 0 is a lockstep handshake (so the graph is connected; each copy restamped with
+  the wall clock, so the stamps do not trail it by the handshake), then a wall-clock
   timer at ``rate_hz`` integrates with whatever arrived (missing inputs held, counted as
   deadline misses) and publishes the next state - after a late timer callback the state of
   every caught-up tick, each stamped t_k; publish -> applied latency is measured.
@@ -192,9 +194,10 @@ class PlantNode(Node):
         self._publish_observables(o, t)
 
     def _signed(self, topic: str, msg):
-        """msg signed for topic if the graph consumes it (a republished tick gets a new seq)."""
+        """msg signed for topic if the graph consumes it (a republished tick gets a new seq), with
+        the run's start (the stamp of tick 0) the nodes count their run time from."""
         signer = self._signers.get(topic)
-        return msg if signer is None else signed.sign(signer, msg, self._signing_clock_ns())
+        return msg if signer is None else signed.sign(signer, msg, self._signing_clock_ns(), self.loop.stamp_epoch_ns)
 
     def _publish_observables(self, o, t: int) -> None:
         """plant/* for the recorder and viewers: built only while one is matched (``wanted``)."""
@@ -277,22 +280,31 @@ class PlantNode(Node):
             return
         waiting = self.loop.mode == "lockstep" or self.loop.k == 0
         if waiting and not self.loop.finished and self.loop.waiting_s(now) > self.params["republish_s"]:
+            if self.loop.mode == "realtime":       # tick 0 restamped: the stamps stay on the wall clock
+                self.loop.start_stamps(max(time.time_ns(), self.loop.stamp_epoch_ns + 1))
             self._publish_state()
 
     def _graph_connected(self) -> bool:
-        """Every needed subscriber and input publisher is matched (DDS-matched counts of the
-        plant's own writers and readers, not the graph cache: a node the graph lists may not be
-        matched yet)."""
+        """Every needed subscriber and input publisher is matched (:meth:`_graph_missing`)."""
+        return not self._graph_missing()
+
+    def _graph_missing(self) -> list[str]:
+        """What tick 0 still waits for ("joint_states subscribers 1/2", "the recording"): DDS-matched
+        counts of the plant's own writers and readers, not the graph cache (a node the graph lists
+        may not be matched yet); empty once the graph is connected."""
         p = self.params
         js, sh = self._state_topics
         wrench, applied = self._plant_subs
-        if (self._pubs[js].get_subscription_count() < p["min_joint_states_subscribers"]
-                or self._pubs[sh].get_subscription_count() < p["min_shoulder_state_subscribers"]
-                or any(self._pubs[i].get_subscription_count() < p["min_imu_subscribers"] for i in self._imu_topics)
-                or wrench.get_publisher_count() < p["min_handle_wrench_publishers"]
-                or applied.get_publisher_count() < p["min_applied_publishers"]):
-            return False
-        return not p["wait_for_recorder"] or self._recorder_ready()
+        counts = [(f"{js} subscribers", self._pubs[js].get_subscription_count(), p["min_joint_states_subscribers"]),
+                  (f"{sh} subscribers", self._pubs[sh].get_subscription_count(), p["min_shoulder_state_subscribers"]),
+                  *((f"{i} subscribers", self._pubs[i].get_subscription_count(), p["min_imu_subscribers"])
+                    for i in self._imu_topics),
+                  ("handle_wrench publishers", wrench.get_publisher_count(), p["min_handle_wrench_publishers"]),
+                  ("stimulation/applied publishers", applied.get_publisher_count(), p["min_applied_publishers"])]
+        missing = [f"{what} {n}/{want}" for what, n, want in counts if n < want]
+        if not missing and p["wait_for_recorder"] and not self._recorder_ready():
+            missing.append("the recording")
+        return missing
 
     def _recorder_ready(self) -> bool:
         """The recording is connected both ways (fes-launch's handshake subscription exists)
@@ -313,9 +325,11 @@ class PlantNode(Node):
         state = "finished" if s["finished"] else ("running" if self._plant_started else "waiting for the graph")
         values = {k: ("-" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in s.items()}
         values["state"] = state
+        values["graph_waiting_for"] = "-" if self._plant_started else ", ".join(self._graph_missing()) or "-"
         level = convert.DIAG_WARN if (s["deadline_misses"] or s["applied_rejected"] or s["inputs_rejected"]
                                       or s["device_timeouts"]) else convert.DIAG_OK
-        msg = (f"{state}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
+        head = state if values["graph_waiting_for"] == "-" else f"{state} ({values['graph_waiting_for']})"
+        msg = (f"{head}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
                f"latency p50/p99/max {fmt_ms(s['latency_p50_ms'])}/{fmt_ms(s['latency_p99_ms'])}/"
                f"{fmt_ms(s['latency_max_ms'])} ms; rejected applied {s['applied_rejected']}, "
                f"other inputs {s['inputs_rejected']}; device timeouts {s['device_timeouts']}")

@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from fes_launch.processes import script_argv
+from fes_msgs_py.signed import run_start
 from fes_msgs_py.timebase import starts_period
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -105,6 +106,11 @@ def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode:
         assert counts[topic] == pub[topic] > 0 and early[topic] == 0, (topic, counts[topic], pub[topic])
     t_ns = [int(t) + stats["stamp_epoch_ns"] for t in cols["t_ns"]]     # the ticks' stamps
     assert (stats["stamp_epoch_ns"] == 0) == (mode == "lockstep")
+    # realtime: each copy of tick 0 the plant republished is restamped (its tag announces it as the
+    # start); the ones before the copy answered are in the bag, and answered too, but not ticks
+    starts = {_stamp(m): run_start(m.header.frame_id) for _, m in msgs["/joint_states"]}
+    copies = {s for s, start in starts.items() if s == start and s != stats["stamp_epoch_ns"]}
+    assert len(copies) == (0 if mode == "lockstep" else stats["republished"]), (copies, stats["republished"])
     if mode == "lockstep":
         # applied: one per command, plus the driver's zeros (activation, watchdog before the
         # first command - these may be early - and at stop)
@@ -114,19 +120,19 @@ def _check_recorded_run(bag: Path, summary: dict, cols: dict, stats: dict, mode:
         # queues) and answers in flight at the wall-clock stop are never published (the bag holds
         # all that was, above); answers carry tick stamps, and most ticks are answered
         for topic in ("/handle_wrench", "/stimulation/command"):
-            answered = {_stamp(m) for _, m in msgs[topic]}
+            answered = {_stamp(m) for _, m in msgs[topic]} - copies
             assert answered <= set(t_ns) and len(answered) >= 0.5 * len(t_ns), (topic, len(answered), len(t_ns))
         assert counts["/stimulation/applied"] > 0
     # the stick figure at its viewer rate, on the ticks plant time decides, nothing lost
     figure_ticks = [t for k, t in enumerate(t_ns) if starts_period(k, stats["rate_hz"], STICK_FIGURE_PERIOD_NS)]
     figures = msgs["/plant/stick_figure"]
     assert pub["/plant/stick_figure"] == len(figures) <= len(figure_ticks) + stats["republished"]
-    assert sorted({_stamp(m.markers[0]) for _, m in figures}) == figure_ticks
+    assert sorted({_stamp(m.markers[0]) for _, m in figures} - copies) == figure_ticks
     per_figure = round(STICK_FIGURE_PERIOD_NS * stats["rate_hz"] / 1e9)    # 40 ms: 4 ticks at 100 Hz, 2 at 50
     assert len(figure_ticks) == len(range(0, ticks, per_figure))
     # every tick's state is in the bag, stamped t_k (realtime: caught-up ticks too)
-    assert sorted({_stamp(m) for _, m in msgs["/joint_states"]}) == t_ns
-    assert {_stamp(m) for _, m in msgs["/shoulder_state"]} == set(t_ns)
+    assert sorted({_stamp(m) for _, m in msgs["/joint_states"]} - copies) == t_ns
+    assert {_stamp(m) for _, m in msgs["/shoulder_state"]} - copies == set(t_ns)
     if mode == "lockstep":      # every tick answered (the plant waited for it)
         for topic in ("/handle_wrench", "/stimulation/command"):
             assert {_stamp(m) for _, m in msgs[topic]} == set(t_ns), topic

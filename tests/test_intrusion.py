@@ -247,7 +247,9 @@ def test_second_clock_publisher_fails_closed(launch, rclpy_context, tmp_path):
     ticks = tmp_path / "ticks.npz"
     proc = launch("--mode", "lockstep", "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", str(duration),
                   "--tick-log", str(ticks), "--log-dir", str(tmp_path / "run"), "--rt", "off")
-    wait_for(lambda: "running: t = " in proc.output(), 120.0, "the lockstep ticks", {"fes-launch": proc})
+    # ticking: "running" alone can still be tick 0 unanswered (seen under load: 0 ticks, 3 republishes)
+    wait_for(lambda: re.search(r"running: t = [0-9.]+ s, [1-9][0-9]* ticks", proc.output()) is not None, 120.0,
+             "the lockstep ticks", {"fes-launch": proc})
     with Stranger(rclpy_context, "rogue", T.CLOCK, T.CLOCK, ahead) as rogue:
         wait_for(lambda: "intrusion on" in proc.output() or not proc.running(), 60.0, "fes-launch's intrusion report",
                  {"fes-launch": proc})

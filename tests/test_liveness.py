@@ -398,15 +398,16 @@ def test_plant_sorts_out_a_flood_from_the_header_as_the_full_path_would_count_it
     from fes_plant_node.loop import PlantLoop
 
     loop = PlantLoop("lockstep", 50.0, 1.0)
-    assert not loop.sorted_out(0)                       # nothing published yet: decoded, as before
+    assert loop.sorted_out(0) and loop.stale == 1       # nothing published yet: nothing can answer
     loop.published(0)
-    assert loop.sorted_out(20 * MS) and loop.stale == 1              # not the current tick
+    assert loop.sorted_out(20 * MS) and loop.stale == 2              # not the current tick
     assert not loop.sorted_out(0)                                    # the current tick: decoded
     assert loop.sorted_out(0, unsigned_applied=True) and loop.applied_rejected == 1
     assert loop.applied_last_rejection.startswith("unsigned")
     rt = PlantLoop("realtime", 50.0, 1.0)
+    assert rt.sorted_out(0) and rt.stale == 1                        # before tick 0: in realtime too
     rt.published(0)
-    assert not rt.sorted_out(20 * MS) and rt.stale == 0              # realtime holds any applied
+    assert not rt.sorted_out(20 * MS) and rt.stale == 1              # realtime holds any applied
 
 
 def test_driver_counts_an_unsigned_command_sorted_out_from_its_header(tmp_path):
@@ -445,7 +446,8 @@ def test_a_lockstep_run_under_a_flood_is_bit_identical_with_the_default_hang_tim
     code = proc.wait(180)
     flood.send_signal(signal.SIGINT)
     flood.wait(30)
-    assert code == 0, proc.output()[-3000:]
+    # the flood's own end too: a flood that died or stalled leaves the plant short of its writers
+    assert code == 0, proc.output()[-3000:] + f"\n----- flood (rc {flood.returncode}) -----\n" + flood.output()[-1500:]
     sent = json.loads([ln for ln in flood.output().splitlines() if ln.startswith("{")][-1])["sent"]
     cols, stats = read_plant_log(str(ticks))
     trace = run(make_strategy("pdmr", rate_hz=RATE_HZ), RunConfig(duration, RATE_HZ))
