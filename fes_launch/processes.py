@@ -49,10 +49,17 @@ DOMAIN_ID_MIN = 1
 DOMAIN_ID_MAX = 101
 
 
+#: The Fast DDS profile of the graph's processes (faster discovery; the file says why) and the
+#: variable Fast DDS reads it from.  :func:`ros_env` sets it unless the environment names a profile.
+FASTDDS_PROFILE = Path(__file__).with_name("fastdds_profile.xml")
+FASTDDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
 def ros_env(domain_id: int, base: Mapping[str, str] | None = None,
             extra: Mapping[str, str] | None = None,
             log_dir: str | os.PathLike | None = None) -> dict[str, str]:
-    """Environment for a ROS 2 child isolated on ``domain_id`` with localhost-only discovery.
+    """Environment for a ROS 2 child isolated on ``domain_id`` with localhost-only discovery (and the
+    graph's Fast DDS profile, :data:`FASTDDS_PROFILE`, unless ``base`` names another).
 
     base: starting environment (default ``os.environ``); extra: entries added last;
     log_dir: value of ROS_LOG_DIR (rcl's log files), default left as in ``base``.
@@ -64,6 +71,7 @@ def ros_env(domain_id: int, base: Mapping[str, str] | None = None,
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_STATIC_PEERS"] = ""
+    env.setdefault(FASTDDS_PROFILE_ENV, str(FASTDDS_PROFILE))
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p and p != sys.prefix]
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
     env["PYTHONUNBUFFERED"] = "1"

@@ -26,7 +26,7 @@ if str(ROOT) not in sys.path:
 
 from fes_graph.realtime import RT_ENV  # noqa: E402
 from fes_launch.launch import launched_children  # noqa: E402
-from fes_launch.processes import (DOMAIN_ID_MAX, DOMAIN_ID_MIN, DomainLease,  # noqa: E402
+from fes_launch.processes import (DOMAIN_ID_MAX, DOMAIN_ID_MIN, FASTDDS_PROFILE_ENV, DomainLease,  # noqa: E402
                                ManagedProcess, ProcessGroup, pid_alive, ros_env, script_argv)
 
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
@@ -115,7 +115,7 @@ def ros_domain(monkeypatch, tmp_path, request):
     lease = DomainLease(preferred=preferred)
     iso = RosIsolation(lease.domain_id, tmp_path)
     for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
-                "AMENT_PREFIX_PATH"):
+                "AMENT_PREFIX_PATH", FASTDDS_PROFILE_ENV):
         monkeypatch.setenv(key, iso.env[key])
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
     try:

@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from fes_launch.processes import (DomainLease, ManagedProcess, ProcessGroup, python_module_argv,
-                               ros_env, wait_for_output)
+from fes_launch.processes import (FASTDDS_PROFILE, FASTDDS_PROFILE_ENV, DomainLease, ManagedProcess, ProcessGroup,
+                               python_module_argv, ros_env, wait_for_output)
 
 
 def _py(code: str) -> list[str]:
@@ -25,6 +25,22 @@ def test_ros_env_isolates():
     assert "ROS_LOCALHOST_ONLY" not in env and env["PYTHONPATH"].endswith("/x")
     with pytest.raises(ValueError, match="domain_id"):
         ros_env(-1)
+
+
+def test_ros_env_gives_the_graph_s_fast_dds_profile_unless_one_is_named(tmp_path):
+    """The shipped profile repeats the discovery announcement every 0.5 s (Fast DDS: 3 s), which
+    took fes-launch's graph up from 4.4-4.6 s to 2.1-2.8 s (docs/GRAPH.md); a user's own profile
+    is kept.  The file is what Fast DDS parses: one default participant profile."""
+    import xml.etree.ElementTree as ET
+
+    assert ros_env(42, base={})[FASTDDS_PROFILE_ENV] == str(FASTDDS_PROFILE) and FASTDDS_PROFILE.is_file()
+    own = tmp_path / "mine.xml"
+    assert ros_env(42, base={FASTDDS_PROFILE_ENV: str(own)})[FASTDDS_PROFILE_ENV] == str(own)
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    (participant,) = ET.parse(FASTDDS_PROFILE).getroot().findall("p:participant", ns)
+    assert participant.get("is_default_profile") == "true"
+    lease = participant.find("p:rtps/p:builtin/p:discovery_config/p:leaseAnnouncement", ns)
+    assert int(lease.find("p:sec", ns).text) + int(lease.find("p:nanosec", ns).text) * 1e-9 == 0.5
 
 
 def test_sigint_stops_cleanly_and_env_reaches_child(tmp_path):

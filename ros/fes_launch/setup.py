@@ -6,7 +6,7 @@ setup(
     version='0.1.0',
     description='fes-launch: the node graph as supervised processes; launch/standing_up.launch.py.',
     packages=['fes_launch'],
-    package_data={},
+    package_data={'fes_launch': ['fastdds_profile.xml']},
     data_files=[('share/ament_index/resource_index/packages', ['resource/fes_launch']), ('share/fes_launch', ['package.xml']), ('share/fes_launch/launch', ['launch/standing_up.launch.py'])],
     install_requires=['setuptools'],
     zip_safe=True,
