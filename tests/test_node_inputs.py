@@ -454,7 +454,8 @@ def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_co
     key_file = new_key_file(tmp_path / "k")
     plant = PlantNode(context=rclpy_context, parameter_overrides=[
         Parameter("auth_key_file", value=str(key_file)),
-        Parameter("min_joint_states_subscribers", value=5)])          # never starts: inputs only
+        Parameter("min_joint_states_subscribers", value=0),           # tick 0 out at once, then it
+        Parameter("min_shoulder_state_subscribers", value=0)])        # waits: inputs of tick 0 only
     sender = Node("stranger", context=rclpy_context)
     pub = sender.create_publisher(c.WrenchStamped, T.HANDLE_WRENCH, qos_for(T.HANDLE_WRENCH))
     ex = SingleThreadedExecutor(context=rclpy_context)
@@ -468,7 +469,7 @@ def test_plant_node_counts_and_ignores_malformed_handle_wrench_over_dds(rclpy_co
         return cond()
 
     try:
-        assert spin_until(lambda: pub.get_subscription_count() >= 1, 10.0)
+        assert spin_until(lambda: pub.get_subscription_count() >= 1 and plant._plant_started, 10.0)
         bad = [_wrench(0, fy=NAN), _wrench(0, fy=-INF), _wrench(0, fy=2e4), _wrench(0, tz=NAN)]
         for msg in bad:
             pub.publish(msg)
