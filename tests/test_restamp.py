@@ -236,9 +236,10 @@ class Watcher:
 def test_realtime_stamps_stay_on_the_wall_clock_after_republished_tick_0(launch, rclpy_context, tmp_path):
     """The controller is stopped (SIGSTOP) before tick 0, so the plant republishes it twice
     (0.5 s apart); resumed, the controller answers the queued copies: the run goes on from the
-    newest, its stamps on the wall clock within a tick (they trailed by the whole handshake,
-    1 s here, before the restamp), and open_loop's pattern is timed from that copy (the
-    commands equal the in-process pattern at every tick's run time)."""
+    newest, its stamps on the wall clock within a tick of that copy's answer (the time the
+    graph took to answer it: a few ms, 50 ms under the parallel suite; before the restamp they
+    trailed by the whole handshake, 1 s here, on top), and open_loop's pattern is timed from that
+    copy (the commands equal the in-process pattern at every tick's run time)."""
     from fes_launch.launch import launched_children
     from fes_plant_node.tick_log import read_plant_log
 
@@ -280,6 +281,10 @@ def test_realtime_stamps_stay_on_the_wall_clock_after_republished_tick_0(launch,
     trail_ms = np.array([(wall - stamp) / 1e6 for wall, stamp in ticks])
     copies = sorted({stamp for _, stamp, start in watcher.joints if stamp == start})
     handshake_ms = (copies[-1] - copies[0]) / 1e6
+    # the answer to the copy the run went on from: its arrival here to tick 1's (the plant publishes
+    # tick 1 when tick 0's inputs are in, and ticks on from there: the stamps trail by this - a tick)
+    seen = {stamp: wall for wall, stamp, _ in reversed(watcher.joints)}
+    answer_ms = (seen[epoch + tick_ns(1, rate_hz)] - seen[epoch]) / 1e6
     ref = ControllerCore(OpenLoop())
     want = {epoch + tick_ns(k, rate_hz): ref.on_joints(_joints(tick_ns(k, rate_hz), 0)).pulse_width_us
             for k in range(stats["ticks"] + 1)}
@@ -287,11 +292,12 @@ def test_realtime_stamps_stay_on_the_wall_clock_after_republished_tick_0(launch,
     wrong = [s for s, pw in got.items() if pw != want[s]]
     sys_msg = (f"\nrealtime, controller stopped for tick 0: {len(copies)} copies of tick 0 over {handshake_ms:.0f} ms "
                f"(plant republished {stats['republished']}), then {stats['ticks']} ticks; stamps trail the "
-               f"watcher's wall clock by median {np.median(trail_ms):.2f} ms, p90 {np.percentile(trail_ms, 90):.2f} ms; "
+               f"watcher's wall clock by median {np.median(trail_ms):.2f} ms, p90 {np.percentile(trail_ms, 90):.2f} ms "
+               f"(the last copy answered in {answer_ms:.1f} ms); "
                f"{len(got)} commands compared with the in-process pattern, {len(wrong)} differ\n")
     sys.stderr.write(sys_msg)
     assert len(copies) >= 3 and stats["republished"] >= 2 and handshake_ms >= 900.0
     assert epoch in copies                                             # the run went on from a copy
-    assert len(ticks) > 0.8 * stats["ticks"] and abs(np.median(trail_ms)) < tick_ms, sys_msg
+    assert len(ticks) > 0.8 * stats["ticks"] and -tick_ms < np.median(trail_ms) < answer_ms + tick_ms, sys_msg
     assert len(got) > 0.8 * stats["ticks"] and not wrong, sys_msg
     assert any(pw[0] > 0 for pw in got.values())                     # the ramp (from 1 s) is in the 3 s
