@@ -7,7 +7,7 @@ any topic.  Authority is therefore carried in the messages themselves (``docs/SA
   characters, mode 0600); the nodes that need it get its path as parameter ``auth_key_file``.
   :func:`load_key` refuses a missing, malformed or group/world-readable file.
 * Every message that can make stimulation happen carries a **tag**
-  ``"fes-auth1 seq=<n> sent=<ns> mac=<64 hex>"`` (in ``header.frame_id`` of the JointState
+  ``"fes-auth1 seq=<n> sent=<ns> [start=<ns> ]mac=<64 hex>"`` (in ``header.frame_id`` of the JointState
   topics, in the payload of ``fes/stimulator_control``):
 
   - ``seq``: the sender's sequence number, strictly increasing.  A sender starts at its wall

@@ -6,7 +6,7 @@ sign what they publish with the run's key, exactly as the controller signs
 ``stimulation/command`` (``docs/SAFETY.md``, "Signed inputs"):
 
 * **where**: ``header.frame_id`` = the contract's frame, one space, the tag
-  (``"ankle fes-auth1 seq=<n> sent=<ns> mac=<hex>"``); a topic without a frame (``joint_states``)
+  (``"ankle fes-auth1 seq=<n> sent=<ns> [start=<ns> ]mac=<hex>"``); a topic without a frame (``joint_states``)
   carries the tag alone.  :func:`split_frame` gives (frame, tag) back; an unsigned message's
   frame_id is its frame.
 * **what**: the MAC (purpose = the topic, its own derived key) covers the header stamp (sec and
