@@ -246,7 +246,9 @@ def test_fake_sensor_driver_signs_with_the_run_key_or_not_at_all(rclpy_context, 
     driver = FakeSensorsNode(context=rclpy_context, parameter_overrides=overrides)
     listener = Node("listener", context=rclpy_context)
     topics = (T.JOINT_STATES, T.SHOULDER_STATE, T.HANDLE_WRENCH)
-    verifiers = {t: auth.Verifier(auth.load_key(key_file), t, 0.25, 0.5) for t in topics}
+    # the signature is the subject, not the age: the receiver here is this (busy) test process,
+    # which was not scheduled for 3.2 s once under two busy loops ("stale: sent 3.259 s ago")
+    verifiers = {t: auth.Verifier(auth.load_key(key_file), t, 60.0, 60.0) for t in topics}
     results: dict[str, list] = {t: [] for t in topics}
     for t in topics:
         listener.create_subscription(T.msg_type(t), t, lambda m, t=t: results[t].append(
