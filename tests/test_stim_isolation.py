@@ -46,4 +46,6 @@ def test_processes_are_killed_when_a_test_fails(pytester, tmp_path):
     assert "output of stubborn" in res.stderr.str() + res.stdout.str()
     pid = int(pidfile.read_text())
     assert not _alive(pid)
-    assert time.monotonic() - t0 < 15
+    # stopped, not waited out: the stubborn child ignores SIGINT and sleeps 60 s (the inner run took
+    # 15.1 s once beside two busy loops, the escalation's SIGTERM timeout included)
+    assert time.monotonic() - t0 < 55
