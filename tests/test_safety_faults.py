@@ -115,7 +115,9 @@ def test_driver_sigkill_apart_from_launcher_device_stops_within_timeout(ros_doma
     assert procs["plant"].running()                      # it finished the run without the driver
 
 
-def test_controller_sigkill_driver_ramps_down(ros_domain, tmp_path):
+@pytest.mark.realtime     # the ramp is seen only by a plant that keeps its ticks: in the parallel part
+def test_controller_sigkill_driver_ramps_down(ros_domain, tmp_path):     # a starved one (109 of 171
+    # ticks missed) zeroed by its device timeout (a step) and then died of its patient's hip past -pi
     launch, procs, cols, stats, t_kill = run_and_kill(ros_domain, tmp_path, "controller", signal.SIGKILL, 1.2)
     k_kill = int(tick_of(stats, t_kill))
     pw = cols["applied_pw_us"]
