@@ -71,8 +71,8 @@ class EstimatorCore:
         for s in older:
             del self._pending[s]
         run_ns = self.run.run_ns(stamp, start)
-        if self._last is not None and (stamp == self._last[0] or run_ns <= self._last_run_ns):
-            self.repeated += 1              # the same tick again (or tick 0 restamped)
+        if self._last is not None and run_ns <= self._last_run_ns:
+            self.repeated += 1              # the same tick again (its stamp, or tick 0 restamped)
             self._last = (stamp, self._last[1])
             return self._last[1], stamp, start
         est = self.estimator.step(tuple(got[s] for s in SEGMENTS), stamp)

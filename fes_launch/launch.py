@@ -109,7 +109,8 @@ from fes_graph.spin import DEFAULT_EXECUTOR, EXECUTOR_ENV, EXECUTORS, StopSignal
 from fes_launch.config import check_params_file
 from fes_launch.executables import package_of, program_argv, ros_executable
 from fes_launch.keep_awake import KEEP_AWAKE, KeepAwake
-from fes_launch.processes import FASTDDS_PROFILE, FASTDDS_PROFILE_ENV, DomainLease, ManagedProcess, ProcessGroup, ros_env
+from fes_launch.processes import (FASTDDS_PROFILE_ENV, DomainLease, ManagedProcess, ProcessGroup, fastdds_profile,
+                                  ros_env)
 from fes_launch.rundir import prepare_log_dir
 from fes_launch.stall import STALL_TIMEOUT_S, StallWatch, stalled_input
 from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected, recording_gaps,
@@ -514,10 +515,10 @@ class Launch:
     def child_env(self) -> dict[str, str]:
         """What fes-launch adds to every node's environment beyond ROS's own variables: the run
         directory (run records), the executor, the --rt mode and CPUs, the Fast DDS profile (the
-        shell's, else the graph's: ``fes_launch.processes.FASTDDS_PROFILE``) and, with --record,
+        shell's, else the graph's: ``fes_launch.processes.fastdds_profile``) and, with --record,
         the recorder's node name."""
         env = {RUN_DIR_ENV: str(self.run_dir), EXECUTOR_ENV: self.args.executor, RT_ENV: self.args.rt,
-               FASTDDS_PROFILE_ENV: os.environ.get(FASTDDS_PROFILE_ENV, str(FASTDDS_PROFILE))}
+               FASTDDS_PROFILE_ENV: fastdds_profile(os.environ)}
         if self.cpus:
             env[CPU_AFFINITY_ENV] = ",".join(map(str, self.cpus))
         if self.args.record:     # the nodes count what they publish before they matched the recorder

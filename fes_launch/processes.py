@@ -55,6 +55,11 @@ FASTDDS_PROFILE = Path(__file__).with_name("fastdds_profile.xml")
 FASTDDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 
+def fastdds_profile(env: Mapping[str, str]) -> str:
+    """The Fast DDS profile a process of the graph gets: the one env names, else :data:`FASTDDS_PROFILE`."""
+    return env.get(FASTDDS_PROFILE_ENV, str(FASTDDS_PROFILE))
+
+
 def ros_env(domain_id: int, base: Mapping[str, str] | None = None,
             extra: Mapping[str, str] | None = None,
             log_dir: str | os.PathLike | None = None) -> dict[str, str]:
@@ -71,7 +76,7 @@ def ros_env(domain_id: int, base: Mapping[str, str] | None = None,
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["ROS_STATIC_PEERS"] = ""
-    env.setdefault(FASTDDS_PROFILE_ENV, str(FASTDDS_PROFILE))
+    env[FASTDDS_PROFILE_ENV] = fastdds_profile(env)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p and p != sys.prefix]
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
     env["PYTHONUNBUFFERED"] = "1"
