@@ -72,7 +72,9 @@ the controller's ``strategy`` of the file is run (e.g. ``fes-tune``'s ``best.yam
 ``--strategy`` that differs from it is refused (exit 2).
 
 Exit codes: 0 done (whatever the patient did: a run in which the patient did not stand up is a
-result, printed in the summary as "did NOT stand up", not a fault of the graph); 1 a fault (a
+result, printed in the summary as "did NOT stand up", not a fault of the graph; so is a run the
+plant ended early because the patient fell out of the model's range, printed as "the run ended
+early" with the joint and the value); 1 a fault (a
 node died, was killed, hung or stopped before the plant finished, a lockstep graph stalled, the
 graph did not come up;
 named on stderr) or another error; 2 bad options or configuration (nothing started); 3 with
@@ -912,6 +914,9 @@ class Launch:
                          "graph": stats}
         if not stats["finished"]:
             print(f"{PROG}: partial run: the plant stopped at t = {stats['t_s']:.3f} s of {self.args.duration:g} s")
+        elif stats.get("ended_early"):
+            print(f"{PROG}: the run ended early at t = {stats['t_s']:.3f} s of {self.args.duration:g} s: "
+                  f"{stats['ended_early']}")
         if stats["ticks"] >= 2:
             arrays = run_arrays_from_log(cols, self.patient.params, wall_s=stats["wall_s"] or 0.0)
             metrics = compute_metrics(arrays, self.args.strategy)

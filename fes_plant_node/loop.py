@@ -20,15 +20,16 @@ import numpy as np
 
 from fes_msgs_py import auth
 from fes_msgs_py.channels import N_CHANNELS
+from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.plausible import Plausibility
 from fes_msgs_py.signed import HANDLE_WRENCH
 from fes_msgs_py.shoulder import ShoulderLoad
 from fes_msgs_py.stimulation import StimulationCommand, zero_command
 from fes_msgs_py.timebase import check_rate_hz, tick_ns, tick_seconds
-from fes_msgs_py.validate import bounded
+from fes_msgs_py.validate import JOINT_ANGLE_MAX_RAD, JOINT_RATE_MAX_RAD_S, bounded
 from fes_plant_node.integrator import DEFAULT_SCHEME, step_for_tick
 from fes_plant_node.params import PlantParams
-from fes_plant_node.plant import Plant, PlantOutput
+from fes_plant_node.plant import Plant, PlantOutput, SimulationDiverged
 from fes_plant_node.latency import LatencyHistogram
 from fes_plant_node.tick_log import CHUNK_ROWS, TickLog
 from fes_stimulator.limits import DeviceLimits
@@ -124,6 +125,7 @@ class PlantLoop:
         self.stamp_epoch_ns = 0              # the stamp of tick 0 [ns] (start_stamps)
         self.out: PlantOutput = self.plant.output()
         self.finished = False
+        self.ended_early = ""                # why the run ended before its duration ('' if it did not)
         # stamp -> [wall ns of the state publish, tick k, timed?]: the newest PUBLISH_WINDOW_TICKS
         self._published: OrderedDict[int, list] = OrderedDict()
         self._published_any = False
@@ -338,13 +340,24 @@ class PlantLoop:
         self._log(self.out, load, applied, miss_l, miss_a)
         self._load = {s: v for s, v in self._load.items() if s > t}
         self._applied = {s: v for s, v in self._applied.items() if s > t}
-        self.out = self.plant.step(applied.pulse_width_us, applied.frequency_hz, load, self.tick_s)
+        try:
+            out = self.plant.step(applied.pulse_width_us, applied.frequency_hz, load, self.tick_s)
+            early = beyond_contract(out)
+        except SimulationDiverged as exc:
+            early = str(exc)
+        if early:
+            self._finish(now_ns, early)
+            return None
+        self.out = out
         self.k += 1
         if self.total_ticks and self.k >= self.total_ticks:
-            self.finished = True
-            self.finished_wall_ns = now_ns
+            self._finish(now_ns)
             return None
         return self.out
+
+    def _finish(self, now_ns: int, early: str = "") -> None:
+        """The run is over (``early``: why before its duration); nothing more advances."""
+        self.finished, self.finished_wall_ns, self.ended_early = True, now_ns, early
 
     def _log(self, o: PlantOutput, load: ShoulderLoad, applied: StimulationCommand, miss_l: bool,
              miss_a: bool) -> None:
@@ -373,7 +386,7 @@ class PlantLoop:
         n = self.log.rows
         rtf = (n - 1) * self.tick_s / wall if wall and n > 1 else None
         return {"mode": self.mode, "rate_hz": self.rate_hz, "ticks": n, "ticks_total": self.total_ticks,
-                "t_s": tick_seconds(self.t_ns), "finished": self.finished,
+                "t_s": tick_seconds(self.t_ns), "finished": self.finished, "ended_early": self.ended_early or None,
                 "deadline_misses": self.deadline_misses, "missed_handle_wrench": self.misses_load,
                 "missed_applied": self.misses_applied,
                 "deadline_miss_fraction": self.deadline_misses / n if n else 0.0,
@@ -400,3 +413,15 @@ class PlantLoop:
         (tmp file + rename); the spool is removed."""
         self.log.write_npz(path, self.stats())
         self.log.close()
+
+
+def beyond_contract(o: PlantOutput) -> str:
+    """Why o's joint state is outside what ``joint_states`` carries (|phi| <= pi rad, |phi_dot| <=
+    100 rad/s, ``fes_msgs_py.validate``), naming the joint and the value; '' if it is inside."""
+    for what, values, limit, unit in (("phi", o.joint_angle_rad, JOINT_ANGLE_MAX_RAD, "rad"),
+                                      ("phi_dot", o.joint_rate_rad_s, JOINT_RATE_MAX_RAD_S, "rad/s")):
+        for joint, value in zip(JOINTS, values):
+            if not abs(value) <= limit:
+                return (f"the state left the model's range at t = {o.t_s:.3f} s: {joint} {what} = "
+                        f"{value:.4f} {unit}, beyond +-{limit:.4g} {unit} (the patient fell)")
+    return ""

@@ -36,7 +36,10 @@ Run alone::
         -p log_path:=/tmp/plant.npz
 
 At exit (SIGINT/SIGTERM) or when ``duration_s`` is reached it writes the per-tick log to
-``log_path`` (NPZ, see ``PlantLoop.write_log``) and prints its statistics.
+``log_path`` (NPZ, see ``PlantLoop.write_log``) and prints its statistics.  A run the plant
+ends early (the integration diverged, or a joint left |phi| <= pi: the patient fell;
+``PlantLoop``) is finished there: the same log and statistics, its ``/diagnostics`` ERROR
+"finished early (why)".
 """
 from __future__ import annotations
 
@@ -329,6 +332,8 @@ class PlantNode(Node):
         level = convert.DIAG_WARN if (s["deadline_misses"] or s["applied_rejected"] or s["inputs_rejected"]
                                       or s["device_timeouts"]) else convert.DIAG_OK
         head = state if values["graph_waiting_for"] == "-" else f"{state} ({values['graph_waiting_for']})"
+        if s["ended_early"]:                 # diverged, or fell out of the model's range
+            level, head = convert.DIAG_ERROR, f"{state} early ({s['ended_early']})"
         msg = (f"{head}: t = {s['t_s']:.3f} s, {s['ticks']} ticks, {s['deadline_misses']} deadline misses, "
                f"latency p50/p99/max {fmt_ms(s['latency_p50_ms'])}/{fmt_ms(s['latency_p99_ms'])}/"
                f"{fmt_ms(s['latency_max_ms'])} ms; rejected applied {s['applied_rejected']}, "

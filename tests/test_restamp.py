@@ -189,9 +189,13 @@ def test_the_report_counts_the_run_from_the_announced_start():
 
 # ------------------------------------------------------------------------------ a live graph
 class Watcher:
-    """A node on the graph's domain that records (receive wall time, stamp, start) of every
+    """A node on the graph's domain that records (send wall time, stamp, start) of every
     joint_states and the pulse widths of every stimulation/command; its joint_states reader
-    (made by :meth:`start`) is the one subscriber ``--wait-for-subscribers 1`` holds tick 0 for."""
+    (made by :meth:`start`) is the one subscriber ``--wait-for-subscribers 1`` holds tick 0 for.
+
+    The send time is the middleware's source timestamp: the plant's own wall clock as its writer
+    sent the message, not this process's arrival time (a pytest worker starved beside two busy
+    loops and the graph's SCHED_FIFO nodes took 190 ms to read a tick: that measured the watcher)."""
 
     def __init__(self, ctx) -> None:
         import rclpy
@@ -217,8 +221,8 @@ class Watcher:
         self.node.create_subscription(c.JointState, T.STIM_COMMAND, self._on_command, qos_for(T.STIM_COMMAND))
         self.thread.start()
 
-    def _on_joints(self, msg) -> None:
-        self.joints.append((time.time_ns(), c.time_to_ns(msg.header.stamp), c.run_start_of(msg)))
+    def _on_joints(self, msg, info) -> None:
+        self.joints.append((info["source_timestamp"], c.time_to_ns(msg.header.stamp), c.run_start_of(msg)))
 
     def _on_command(self, msg) -> None:
         cmd = c.stim_command_from_msg(msg, check=False)
@@ -237,8 +241,9 @@ def test_realtime_stamps_stay_on_the_wall_clock_after_republished_tick_0(launch,
     """The controller is stopped (SIGSTOP) before tick 0, so the plant republishes it twice
     (0.5 s apart); resumed, the controller answers the queued copies: the run goes on from the
     newest, its stamps on the wall clock within a tick of that copy's answer (the time the
-    graph took to answer it: a few ms, 50 ms under the parallel suite; before the restamp they
-    trailed by the whole handshake, 1 s here, on top), and open_loop's pattern is timed from that
+    graph took to answer it, 10-50 ms; before the restamp they trailed by the whole handshake,
+    1 s here, on top) - the wall clock of the plant's own sends (``Watcher``) - and open_loop's
+    pattern is timed from that
     copy (the commands equal the in-process pattern at every tick's run time)."""
     from fes_launch.launch import launched_children
     from fes_plant_node.tick_log import read_plant_log
@@ -281,8 +286,8 @@ def test_realtime_stamps_stay_on_the_wall_clock_after_republished_tick_0(launch,
     trail_ms = np.array([(wall - stamp) / 1e6 for wall, stamp in ticks])
     copies = sorted({stamp for _, stamp, start in watcher.joints if stamp == start})
     handshake_ms = (copies[-1] - copies[0]) / 1e6
-    # the answer to the copy the run went on from: its arrival here to tick 1's (the plant publishes
-    # tick 1 when tick 0's inputs are in, and ticks on from there: the stamps trail by this - a tick)
+    # the answer to the copy the run went on from: its send to tick 1's (the plant publishes tick 1
+    # when tick 0's inputs are in, and ticks on from there: the stamps trail by this - a tick)
     seen = {stamp: wall for wall, stamp, _ in reversed(watcher.joints)}
     answer_ms = (seen[epoch + tick_ns(1, rate_hz)] - seen[epoch]) / 1e6
     ref = ControllerCore(OpenLoop())
@@ -292,7 +297,7 @@ def test_realtime_stamps_stay_on_the_wall_clock_after_republished_tick_0(launch,
     wrong = [s for s, pw in got.items() if pw != want[s]]
     sys_msg = (f"\nrealtime, controller stopped for tick 0: {len(copies)} copies of tick 0 over {handshake_ms:.0f} ms "
                f"(plant republished {stats['republished']}), then {stats['ticks']} ticks; stamps trail the "
-               f"watcher's wall clock by median {np.median(trail_ms):.2f} ms, p90 {np.percentile(trail_ms, 90):.2f} ms "
+               f"plant's send times by median {np.median(trail_ms):.2f} ms, p90 {np.percentile(trail_ms, 90):.2f} ms "
                f"(the last copy answered in {answer_ms:.1f} ms); "
                f"{len(got)} commands compared with the in-process pattern, {len(wrong)} differ\n")
     sys.stderr.write(sys_msg)

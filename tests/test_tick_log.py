@@ -144,11 +144,16 @@ def test_plant_loop_memory_stays_flat_over_10x_more_ticks(tmp_path):
     retain no more memory."""
     loop = _loop(log_dir=str(tmp_path), log_chunk_rows=256)
     k = [0]
+    hip0 = loop.out.joint_angle_rad[2]
 
     def tick() -> None:
         wall = k[0] * 10 * MS
         loop.published(wall)
-        loop.on_load(ShoulderLoad(), loop.stamp_ns, wall + MS)
+        # the arms hold the trunk (a PD shoulder moment [N m]): unheld, the seated trunk tips
+        # forward from round-off and folds out of the model's range after 10.5 s, ending the run
+        o = loop.out
+        hold = 200.0 * (o.joint_angle_rad[2] - hip0) + 20.0 * o.joint_rate_rad_s[2]
+        loop.on_load(ShoulderLoad(0.0, 0.0, hold), loop.stamp_ns, wall + MS)
         loop.on_applied(stimulation_command([0.0] * 5, [0.0] * 5, loop.stamp_ns), wall + 2 * MS)
         loop.advance(wall + 3 * MS)
         k[0] += 1
