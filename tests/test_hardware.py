@@ -133,6 +133,7 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from fes_graph.realtime import PRIORITIES
     from fes_launch.processes import script_argv
     from fes_msgs_py import auth, signed
     from fes_msgs_py import topics as T
@@ -140,7 +141,9 @@ def test_best_effort_wall_stamped_joint_states_reach_the_controller(ros_domain, 
 
     ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
                                        "-p", "strategy:=open_loop", "-p", "use_sim_time:=false",
-                                       "-p", f"auth_key_file:={ros_domain.key_file}"), name="controller")
+                                       "-p", f"auth_key_file:={ros_domain.key_file}",
+                                       # as fes-launch schedules it: not starved past its stamp window
+                                       "-p", f"rt_priority:={PRIORITIES['controller']}"), name="controller")
     node = rclpy.create_node("fake_driver", context=rclpy_context)
     ex = SingleThreadedExecutor(context=rclpy_context)
     ex.add_node(node)

@@ -379,9 +379,11 @@ def _run_inputs(probe: _Probe, valid_msg, cases, topic: str, t0: float) -> None:
         probe.spin_until(lambda: False, 0.04)
         valid.append(now_stamp())
         probe.publish(valid_msg(valid[-1]))
-    assert probe.spin_until(lambda: set(valid) <= set(probe.answers), 5.0), probe.proc.output()[-3000:]
+    # readiness waits: they end as soon as the answers are in (the bound only ends a failure)
+    assert probe.spin_until(lambda: set(valid) <= set(probe.answers), 60.0), \
+        (probe.diags[-1] if probe.diags else "no diagnostics", probe.proc.output()[-3000:])
     assert probe.spin_until(lambda: probe.diags and probe.diags[-1].values.get(f"{topic}_rejected") == str(len(cases)),
-                            5.0), probe.diags[-1] if probe.diags else "no diagnostics"
+                            60.0), probe.diags[-1] if probe.diags else "no diagnostics"
     d = probe.diags[-1]
     assert d.level == 1 and f"{len(cases)} {topic} rejected" in d.message, d
     assert {r: int(d.values[f"{topic}_rejected_{r}"]) for r in REASONS} == {r: sent.get(r, 0) for r in REASONS}
@@ -408,15 +410,20 @@ def test_controller_and_arm_model_processes_survive_malformed_input(ros_domain, 
     from fes_launch.processes import script_argv
     from fes_msgs_py import topics as T
     from fes_msgs_py.auth import load_key, new_key_file
+    from fes_graph.realtime import PRIORITIES
 
     common = ["-p", "use_sim_time:=false", "-p", "diagnostics_period_s:=0.2",
               "-p", "sensor_timeout_s:=30.0"]                     # the level shows rejections, not silence
     key = new_key_file(tmp_path / "k")
     common += ["-p", f"auth_key_file:={key}"]
+    # scheduled as fes-launch schedules them (SCHED_FIFO where allowed, else a warning and the
+    # default): at SCHED_OTHER beside two busy loops and the other workers' FIFO graphs, a node
+    # was starved for more than its 1-s stamp window, and refused the valid inputs as stale
     ctl = ros_domain.start(script_argv("fes-controller-node", "fes_controller_node.node", "--ros-args",
-                                       "-p", "strategy:=pdmr", "-p", "rate_hz:=50", *common), name="controller")
-    arm = ros_domain.start(script_argv("fes-arm-model-node", "arm_model_node.node", "--ros-args", *common),
-                           name="arm_model")
+                                       "-p", "strategy:=pdmr", "-p", "rate_hz:=50", *common,
+                                       "-p", f"rt_priority:={PRIORITIES['controller']}"), name="controller")
+    arm = ros_domain.start(script_argv("fes-arm-model-node", "arm_model_node.node", "--ros-args", *common,
+                                       "-p", f"rt_priority:={PRIORITIES['arm']}"), name="arm_model")
     t0 = time.monotonic()
     probes = [_Probe(rclpy_context, ctl, T.JOINT_STATES, c.JointState, T.STIM_COMMAND, c.JointState, "controller",
                      load_key(key)),
