@@ -114,6 +114,7 @@ from fes_launch.keep_awake import KEEP_AWAKE, KeepAwake
 from fes_launch.processes import (FASTDDS_PROFILE_ENV, DomainLease, ManagedProcess, ProcessGroup, fastdds_profile,
                                   ros_env)
 from fes_launch.rundir import prepare_log_dir
+from fes_launch.shm import SHM_DIR, clean_dead_segments
 from fes_launch.stall import STALL_TIMEOUT_S, StallWatch, stalled_input
 from fes_launch.recording import (RECORDER_NODE, RECORDING, ready_when_matched, recording_connected, recording_gaps,
                                  recording_summary)
@@ -572,6 +573,10 @@ class Launch:
               f"ROS_DOMAIN_ID {self.domain_id}, discovery {a.discovery}"
               + (f" + static peers {';'.join(a.static_peer)}" if a.static_peer else "")
               + f", logs in {self.run_dir}", flush=True)
+        dead, freed = clean_dead_segments()
+        if dead:
+            print(f"{PROG}: removed {dead} shared-memory segments ({freed / 1e6:.1f} MB) that killed DDS "
+                  f"participants left in {SHM_DIR} (fes_launch.shm)", flush=True)
         if self.rt_missing:
             print(f"{PROG}: warning: --rt auto: real-time scheduling not available, missing "
                   f"{'; '.join(self.rt_missing)}: the graph runs on the default scheduler "

@@ -91,12 +91,23 @@ def test_realtime_run_reports_deadline_misses_and_latency(launch, tmp_path):
 
 
 def test_launch_names_a_node_that_dies_and_exits_nonzero(launch):
+    """... and, first, removes the shared memory a killed participant left (fes_launch.shm)."""
+    from fes_launch.shm import MIN_AGE_S, SHM_DIR
+    planted = os.path.join(SHM_DIR, f"fastrtps_{os.urandom(8).hex()}")
+    with open(planted, "wb") as f:
+        f.write(b"\0" * 4096)
+    open(planted + "_el", "wb").close()                      # nobody holds it: its owner died
+    past = time.time() - MIN_AGE_S - 1
+    os.utime(planted + "_el", (past, past))
     proc = launch("--mode", "lockstep", "--strategy", "none", "--duration", "120")
     deadline = time.monotonic() + 40.0
     while "graph up" not in proc.output():
         assert proc.running(), proc.output()[-3000:]
         assert time.monotonic() < deadline, f"graph not up:\n{proc.output()[-3000:]}"
         time.sleep(0.1)
+    assert re.search(r"removed [1-9]\d* shared-memory segments \(\d+\.\d MB\) that killed DDS participants",
+                     proc.output()), proc.output()[-3000:]
+    assert not os.path.exists(planted) and not os.path.exists(planted + "_el")
     children = launched_children(proc.output())
     assert set(children) == {"plant", "arm", "controller", "stimulator"}
     os.killpg(children["controller"], signal.SIGKILL)
