@@ -268,8 +268,17 @@ def test_keepalive_only_while_fresh_commands_arrive(fake, backend_for):
     assert wait_for(lambda: any(u.why == "host silent" for u in fake.updates), 2.5)
     silent = next(u for u in fake.updates if u.why == "host silent")
     after_ms = 1000 * (silent.t - t_last)
-    print(f"\nrehastim2: host silent -> device stopped itself {after_ms:.0f} ms after the last command")
-    assert 1000 <= after_ms <= 1000 + 200 + 150
+    # the device's own timeout, on its own clock: 1 s after the last frame it received
+    last_rx = max(t for t, _, _ in fake.packets if t <= silent.t)
+    timeout_ms = 1000 * (silent.t - last_rx)
+    print(f"\nrehastim2: host silent -> device stopped itself {after_ms:.0f} ms after the last command, "
+          f"{timeout_ms:.0f} ms after the last frame")
+    assert 1000 <= timeout_ms <= 1000 + 150
+    # the safety requirement: keep-alives end within keepalive_s (0.2 s) of the last command, so the
+    # device stops by itself within its timeout after that. It may stop earlier: a keep-alive the
+    # starved backend did not send within the freshness window is not sent at all (953 ms after the
+    # last command beside two busy loops, the last keep-alive 47 ms before it)
+    assert after_ms <= 1000 + 200 + 150
 
 
 @pytest.mark.parametrize("mute", ["no answer at all", "answers Init, then no acknowledgement"])
