@@ -78,11 +78,13 @@ def test_record_sigint_no_loss_rosbags_decodes(ros_domain, rclpy_context, tmp_pa
     cfg.write_text(json.dumps({"seed": 7, "strategy": "chrelms", "gains": [1.0, 2.0]}))
     out = tmp_path / "rec.mcap"
     proc = _start_recorder(ros_domain, out, "--metadata", "operator=test",
-                           "--metadata-file", str(cfg))
+                           "--metadata-file", str(cfg), "--ready-when-matched", "joint_states=1", "handle_wrench=1")
     node, ex = _node(rclpy_context, "test_pub")
     pj, pw = _publishers(node)
-    assert _spin_until(ex, lambda: pj.get_subscription_count() and pw.get_subscription_count(),
-                       10), "recorder never subscribed"
+    # matched both ways: the writers see the recorder's readers, and the readers the writers (one
+    # side only lost each topic's first message beside two busy loops: 299 of 300 recorded)
+    assert _spin_until(ex, lambda: pj.get_subscription_count() and pw.get_subscription_count()
+                       and "fes-record: ready" in proc.output(), 60), f"recorder never matched: {proc.output()}"
     n = 300
     for i in range(n):
         js, w = _msgs(i)

@@ -146,6 +146,10 @@ def test_sniffed_reset_estop_replayed_to_a_restarted_driver_is_refused_still_lat
         probe.diags.clear()
         proc2 = start_driver(ros_domain, "watchdog_s:=5.0", *INSTANT, name="stim2")
         probe.wait_connected(proc2)
+        # the old instance's last /diagnostics may still be queued here (a starved test process):
+        # wait for the new instance's nonce, then it is the newest
+        assert probe.spin_until(lambda: any(d.values.get("control_nonce") not in (None, "", first_nonce)
+                                            for d in probe.diags), 30.0, proc2), probe.diags[-3:]
         assert probe.nonce() != first_nonce
         t_replay = time.monotonic()
         answer = probe.control("reset_estop", text=sniffed)       # the nonce is judged before the age
