@@ -280,8 +280,18 @@ def _stop_heard(launch, rclpy_context, tmp_path, mode: str, duration: str, kill)
     from fes_msgs_py import topics as T
     from test_intrusion import Stranger, _fall_to_zero
 
-    heard: list[float] = []                  # total pulse width [us] of each stimulation/applied, in order
-    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position)))):
+    from fes_msgs_py.qos import subscription_qos
+
+    # total pulse width [us] of each stimulation/applied, in order, through a reader 1000 deep: with
+    # the graph's depth 10, the observer (this process, starved beside two busy loops) lost the older
+    # messages of a burst and heard a lagging tail of pre-kill values as a rise, or a ramp without
+    # its middle as a step
+    heard: list[float] = []
+    observer = Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda _m: None)
+    observer.node.create_subscription(T.msg_type(T.STIM_APPLIED), T.STIM_APPLIED,
+                                      lambda msg: heard.append(float(sum(msg.position))),
+                                      subscription_qos(T.STIM_APPLIED, False, depth=1000))
+    with observer:
         proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", duration,
                       "--log-dir", str(tmp_path / "run"))
         _wait_for(proc, "graph up", 120.0)
