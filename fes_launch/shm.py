@@ -40,10 +40,11 @@ def clean_dead_segments(shm_dir: str = SHM_DIR, min_age_s: float = MIN_AGE_S,
             continue
         lock = os.path.join(shm_dir, name)
         try:
-            young = now - os.stat(lock).st_mtime < min_age_s
+            if now - os.stat(lock).st_mtime < min_age_s:
+                continue
         except OSError:
             continue
-        fd = None if young else dead_owners_lock(lock)
+        fd = dead_owners_lock(lock)
         if fd is None:
             continue
         try:

@@ -43,10 +43,11 @@ class Stranger:
     """A node of its own name on the graph's domain, spun in a thread: each message of ``listen``
     answered by ``answer(msg)`` (a message or None) on ``topic`` (None: only listens); ``every_s``: the last one
     answered again at that period; ``flood``: (period [s], make(i)) publishes make(0), make(1), ...
-    blind, from the start (so that something reaches a node that discovery matched late)."""
+    blind, from the start (so that something reaches a node that discovery matched late);
+    ``listen_qos``: the reader's QoS (default the graph's, depth 10)."""
 
     def __init__(self, ctx, name: str, listen: str, topic: str | None, answer, pub_qos=None,
-                 every_s: float | None = None, flood=None) -> None:
+                 every_s: float | None = None, flood=None, listen_qos=None) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -57,7 +58,7 @@ class Stranger:
         self.sent = 0
         self.heard = 0                      # messages of `listen` received
         self._answer = answer
-        self.node.create_subscription(T.msg_type(listen), listen, self._hear, qos_for(listen))
+        self.node.create_subscription(T.msg_type(listen), listen, self._hear, listen_qos or qos_for(listen))
         for state in {T.JOINT_STATES, T.SHOULDER_STATE} - {listen}:     # counted by --wait-for-subscribers
             self.node.create_subscription(T.msg_type(state), state, lambda _m: None, qos_for(state))
         self.last = None                    # the last message heard (every_s: answered again on a timer)

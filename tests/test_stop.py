@@ -287,11 +287,8 @@ def _stop_heard(launch, rclpy_context, tmp_path, mode: str, duration: str, kill)
     # messages of a burst and heard a lagging tail of pre-kill values as a rise, or a ramp without
     # its middle as a step
     heard: list[float] = []
-    observer = Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda _m: None)
-    observer.node.create_subscription(T.msg_type(T.STIM_APPLIED), T.STIM_APPLIED,
-                                      lambda msg: heard.append(float(sum(msg.position))),
-                                      subscription_qos(T.STIM_APPLIED, False, depth=1000))
-    with observer:
+    with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position))),
+                  listen_qos=subscription_qos(T.STIM_APPLIED, False, depth=1000)):
         proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", duration,
                       "--log-dir", str(tmp_path / "run"))
         _wait_for(proc, "graph up", 120.0)
