@@ -57,7 +57,8 @@ class ControllerCore:
         stamps = StampCheck.of(policy)   # one plant time base
         joints_ok = None if plausibility is None else JointStatesPlausible(plausibility)
         load_ok = None if plausibility is None else HandleLoadPlausible(plausibility)
-        self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns, joints_ok)
+        self.joints_in = InputGuard("joint_states", _joint_stamp, stamps, policy, start_steady_ns, joints_ok,
+                                    sent_of=_joint_sent)
         self.load_in = InputGuard("handle_wrench", _load_stamp, stamps, policy, start_steady_ns, load_ok)
 
     def on_joints_input(self, item: Any, clock_ns: int, steady_ns: int) -> StimulationCommand | None:
@@ -130,6 +131,10 @@ class ControllerCore:
 
 def _joint_stamp(sample: Any) -> int:
     return int(sample.stamp_ns)
+
+
+def _joint_sent(sample: Any) -> int | None:
+    return None if sample.sent_ns is None else int(sample.sent_ns)
 
 
 def _load_stamp(item: tuple[ShoulderLoad, int]) -> int:

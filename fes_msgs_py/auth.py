@@ -145,6 +145,13 @@ def parse_tag(tag: str) -> tuple[int, int, str] | None:
     return None if f is None else f[:3]
 
 
+def tag_sent(tag: str) -> int | None:
+    """The ``sent`` [ns] a well-formed tag carries, else None (not a tag).  Read it only from a
+    message whose tag was verified (or whose publisher is trusted by name): the MAC covers it."""
+    f = _fields(tag)
+    return None if f is None else f[1]
+
+
 def tag_start(tag: str) -> int | None:
     """The ``start`` [ns] a well-formed tag carries, else None (no start, or not a tag).  Read it
     only from a message whose tag was verified: the MAC covers it."""

@@ -29,7 +29,7 @@ from fes_msgs_py.figure import FIGURE_FRAME_ID, Box, StickFigure
 from fes_msgs_py.imu import ImuSample, sensor_frame_id
 from fes_msgs_py.joints import JOINTS
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
-from fes_msgs_py.signed import run_start, split_frame
+from fes_msgs_py.signed import run_start, sent, split_frame
 from fes_msgs_py.stimulation import StimulationCommand, structural_problems
 
 from . import validate as v
@@ -112,6 +112,7 @@ class JointSample:
     stamp_ns: int
     moments_nm: np.ndarray | None = None  # joint moments [N m] if the message had effort
     run_start_ns: int | None = None       # the run's start its signed tag announces (run_start_of)
+    sent_ns: int | None = None            # the sender's clock when it signed (sent_of), None: unsigned
 
 
 def joint_state_msg(angles_rad: Sequence[float], rates_rad_s: Sequence[float], stamp_ns: int,
@@ -144,13 +145,20 @@ def joint_state_from_msg(msg: JointState) -> JointSample:
     if len(msg.effort):
         mom = np.array(v.array("joint_states.effort", msg.effort, 3, JOINTS,
                                lo=-v.JOINT_MOMENT_MAX_NM, hi=v.JOINT_MOMENT_MAX_NM, unit="N m"))
-    return JointSample(np.array(ang), np.array(rate), time_to_ns(msg.header.stamp), mom, run_start_of(msg))
+    return JointSample(np.array(ang), np.array(rate), time_to_ns(msg.header.stamp), mom, run_start_of(msg),
+                       sent_of(msg))
 
 
 def run_start_of(msg: Any) -> int | None:
     """The run's start [ns] the message's signed tag announces (``fes_msgs_py.signed.run_start``:
     the plant's tick-0 stamp), None without one; trusted once the tag is verified."""
     return run_start(msg.header.frame_id)
+
+
+def sent_of(msg: Any) -> int | None:
+    """The sender's clock [ns] when it signed, from the message's tag (``fes_msgs_py.signed.sent``),
+    None without one; trusted once the tag is verified (or its publisher is trusted by name)."""
+    return sent(msg.header.frame_id)
 
 
 def with_run_start(decode: Callable[[Any], tuple[Any, int]]) -> Callable[[Any], tuple[Any, int, int | None]]:

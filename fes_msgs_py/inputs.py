@@ -63,6 +63,33 @@ class InputPolicy:
                 raise ValueError(f"InputPolicy.{name} must be > 0 s, got {value!r}")
 
 
+class Lowest:
+    """The smallest offset [ns] accepted in one time base (a realtime ahead reference of
+    :class:`StampCheck`), re-learned from a run of agreeing refusals (:meth:`refused`)."""
+
+    def __init__(self, max_ahead_ns: int) -> None:
+        self.max_ahead_ns = max_ahead_ns
+        self.value: int | None = None
+        self._run: list[int] = []                 # offsets refused as ahead since the last accepted
+
+    def accepted(self, offset_ns: int) -> None:
+        self._run.clear()
+        if self.value is None or offset_ns < self.value:
+            self.value = offset_ns
+
+    def refused(self, offset_ns: int) -> None:
+        """:data:`RELEARN_AHEAD_RUN` refused in a row, no accepted one between them, whose offsets
+        agree within ``max_stamp_ahead_s``, mean the reference was learned from a late message
+        (a first sample delivered 0.14 s late made every prompt one after it 0.139 s "ahead",
+        refused for good: 2467 of 2473 on CI): it is re-learned from them (their smallest).  A
+        lone spoofed stamp, or a burst the sender's own accepted stamps interrupt, moves nothing."""
+        self._run.append(offset_ns)
+        if len(self._run) >= RELEARN_AHEAD_RUN:
+            if max(self._run) - min(self._run) <= self.max_ahead_ns:
+                self.value = min(self._run)
+            self._run.clear()
+
+
 class StampCheck:
     """Is a well-formed stamp [ns] plausible against the node clock [ns]?
 
@@ -81,9 +108,16 @@ class StampCheck:
       sender's lag, so the smallest one seen is the least delayed message: a delayed message
       never moves this reference, and the plant's stamps, whose lag only grows (the handshake),
       are never ahead of it.  An accepted stamp ahead of it lowers it (a sender's clock running
-      fast is followed), by at most ``max_stamp_ahead_s`` per accepted message.
+      fast is followed), by at most ``max_stamp_ahead_s`` per accepted message.  That reference
+      holds the receiver's delays: one starved when it read its first message learns it late,
+      and the prompt ones after look ahead (:class:`Lowest` re-learns it from 10 of them: 0.2 s
+      without a command at 50 Hz).  So a realtime input whose tag says when its sender signed it
+      (``sent_ns``: the graph's own senders) is judged in the sender's clock instead: ``sent_ns -
+      smallest lag accepted``, a lag ``sent_ns - stamp_ns`` being what the sender took from
+      stamping to signing, with no transport or receiver delay in it.
 
-    Before the first accepted stamp every stamp is accepted (realtime: nothing to compare with).
+    Before the first accepted stamp every stamp is accepted (realtime: nothing to compare with;
+    a tagged input before the first tagged one is accepted: judged against the wall clock).
     One check may serve several topics of the same sender's time base (the controller's
     joint_states and handle_wrench).
     """
@@ -93,8 +127,8 @@ class StampCheck:
         self.max_ahead_ns = round(max_ahead_s * NS_PER_S)
         self.sim_time = sim_time
         self._offset_ns: int | None = None        # realtime: clock_ns - stamp_ns of the last accepted
-        self._min_offset_ns: int | None = None    # realtime: the smallest clock_ns - stamp_ns accepted
-        self._ahead_run: list[int] = []           # realtime: offsets refused as ahead since the last accepted
+        self._wall = Lowest(self.max_ahead_ns)    # realtime: the smallest clock_ns - stamp_ns accepted
+        self._sent = Lowest(self.max_ahead_ns)    # realtime: the smallest sent_ns - stamp_ns accepted
 
     @classmethod
     def of(cls, policy: InputPolicy) -> "StampCheck":
@@ -107,25 +141,33 @@ class StampCheck:
             return clock_ns
         return None if self._offset_ns is None else clock_ns - self._offset_ns
 
-    def latest_ns(self, clock_ns: int) -> int | None:
-        """The newest stamp [ns] the sender can have sent by now (the ahead reference); None while
-        realtime has no offset yet."""
+    def _base(self, clock_ns: int, sent_ns: int | None) -> tuple[Lowest, int]:
+        """(the realtime ahead reference, the clock [ns] it is in) for an input sent at sent_ns."""
+        if sent_ns is not None and self._sent.value is not None:
+            return self._sent, sent_ns
+        return self._wall, clock_ns
+
+    def latest_ns(self, clock_ns: int, sent_ns: int | None = None) -> int | None:
+        """The newest stamp [ns] the sender can have sent by now (the ahead reference; None while
+        realtime has none yet); sent_ns: the input's tag's sent time [ns], None if it has none."""
         if self.sim_time:
             return clock_ns
-        return None if self._min_offset_ns is None else clock_ns - self._min_offset_ns
+        ref, now = self._base(clock_ns, sent_ns)
+        return None if ref.value is None else now - ref.value
 
-    def ahead_ns(self, stamp_ns: int, clock_ns: int) -> int:
+    def ahead_ns(self, stamp_ns: int, clock_ns: int, sent_ns: int | None = None) -> int:
         """[ns] stamp_ns lies ahead of :meth:`latest_ns` (<= 0: not ahead; 0 without a reference)."""
-        latest = self.latest_ns(clock_ns)
+        latest = self.latest_ns(clock_ns, sent_ns)
         return 0 if latest is None else stamp_ns - latest
 
-    def ahead_problem(self, stamp_ns: int, clock_ns: int) -> str | None:
+    def ahead_problem(self, stamp_ns: int, clock_ns: int, sent_ns: int | None = None) -> str | None:
         """One-line reason why stamp_ns is further ahead than ``max_stamp_ahead_s``, or None."""
-        ahead = self.ahead_ns(stamp_ns, clock_ns)
+        ahead = self.ahead_ns(stamp_ns, clock_ns, sent_ns)
         if ahead <= self.max_ahead_ns:
             return None
         latest = stamp_ns - ahead
-        basis = "the sim clock" if self.sim_time else "wall clock - smallest accepted offset"
+        basis = ("the sim clock" if self.sim_time else "its tag's sent time - smallest accepted lag"
+                 if self._base(clock_ns, sent_ns)[0] is self._sent else "wall clock - smallest accepted offset")
         return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {ahead / NS_PER_S:.6g} s ahead of the newest possible "
                 f"{latest / NS_PER_S:.9f} s ({basis}; max_stamp_ahead_s {self.max_ahead_ns / NS_PER_S:g})")
 
@@ -138,32 +180,24 @@ class StampCheck:
         return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {(expected - stamp_ns) / NS_PER_S:.6g} s behind the "
                 f"expected {expected / NS_PER_S:.9f} s ({basis}; max_stamp_skew_s {self.max_skew_ns / NS_PER_S:g})")
 
-    def refused_ahead(self, stamp_ns: int, clock_ns: int) -> None:
-        """Record a stamp refused as ahead (realtime).  :data:`RELEARN_AHEAD_RUN` refused in a row,
-        no accepted one between them, whose offsets agree within ``max_stamp_ahead_s``, mean the
-        reference was learned from a late message (a first sample delivered 0.14 s late made
-        every prompt one after it 0.139 s "ahead", refused for good: 2467 of 2473 on CI): the
-        reference is re-learned from them (the smallest offset of the run).  A lone spoofed
-        stamp, or a burst the sender's own accepted stamps interrupt, moves nothing."""
-        if self.sim_time:
-            return
-        self._ahead_run.append(clock_ns - stamp_ns)
-        if len(self._ahead_run) >= RELEARN_AHEAD_RUN:
-            if max(self._ahead_run) - min(self._ahead_run) <= self.max_ahead_ns:
-                self._min_offset_ns = min(self._ahead_run)
-            self._ahead_run.clear()
+    def refused_ahead(self, stamp_ns: int, clock_ns: int, sent_ns: int | None = None) -> None:
+        """Record a stamp refused as ahead (realtime): in the reference that refused it (:meth:`Lowest.refused`)."""
+        if not self.sim_time:
+            ref, now = self._base(clock_ns, sent_ns)
+            ref.refused(now - stamp_ns)
 
-    def accepted(self, stamp_ns: int, clock_ns: int) -> None:
-        """Record an accepted stamp (realtime: it re-learns the offset, and lowers the smallest one)."""
-        self._ahead_run.clear()
+    def accepted(self, stamp_ns: int, clock_ns: int, sent_ns: int | None = None) -> None:
+        """Record an accepted stamp (realtime: it re-learns the offset, and lowers the smallest
+        offset and, tagged, the smallest lag)."""
         if not self.sim_time:
             self._offset_ns = clock_ns - stamp_ns
-            if self._min_offset_ns is None or self._offset_ns < self._min_offset_ns:
-                self._min_offset_ns = self._offset_ns
+            self._wall.accepted(self._offset_ns)
+            if sent_ns is not None:
+                self._sent.accepted(sent_ns - stamp_ns)
 
 
-#: Stamps refused as ahead in a row (no accepted one between them) that re-learn the realtime
-#: ahead reference when their offsets agree (:meth:`StampCheck.refused_ahead`): 0.1 s at 100 Hz.
+#: Stamps refused as ahead in a row (no accepted one between them) that re-learn a realtime
+#: ahead reference when their offsets agree (:meth:`Lowest.refused`): 0.1 s at 100 Hz.
 RELEARN_AHEAD_RUN = 10
 
 #: Most inputs an :class:`InputGuard` holds ahead of the sim clock (5 ticks at 100 Hz fit in
@@ -184,7 +218,8 @@ class InputGuard:
     """One input topic of a node core: accept or reject, count per reason, time the silence.
 
     topic: name in messages and /diagnostics keys; stamp_of: the stamp [ns] of an accepted
-    decoded value; start_steady_ns: the node's start [steady ns] (the sensor timeout runs from
+    decoded value; sent_of: its tag's sent time [ns] or None (:class:`StampCheck`; None: the
+    topic's decoder reads none); start_steady_ns: the node's start [steady ns] (the sensor timeout runs from
     it until the first valid input).
 
     Sim time (lockstep): a well-formed input stamped ahead of the sim clock, but by no more than
@@ -195,9 +230,11 @@ class InputGuard:
     """
 
     def __init__(self, topic: str, stamp_of: Callable[[Any], int], stamps: StampCheck,
-                 policy: InputPolicy, start_steady_ns: int, plausible: "PlausibleCheck | None" = None) -> None:
+                 policy: InputPolicy, start_steady_ns: int, plausible: "PlausibleCheck | None" = None,
+                 sent_of: Callable[[Any], int | None] | None = None) -> None:
         self.topic = topic
         self._stamp_of = stamp_of
+        self._sent_of = sent_of
         self._plausible = plausible
         self.stamps = stamps
         self.timeout_ns = round(policy.sensor_timeout_s * NS_PER_S)
@@ -217,9 +254,10 @@ class InputGuard:
             self._reject(item.reason, str(item), steady_ns)
             return False
         stamp = self._stamp_of(item)
-        problem = self.stamps.ahead_problem(stamp, clock_ns)
+        sent = None if self._sent_of is None else self._sent_of(item)
+        problem = self.stamps.ahead_problem(stamp, clock_ns, sent)
         if problem is not None:
-            self.stamps.refused_ahead(stamp, clock_ns)
+            self.stamps.refused_ahead(stamp, clock_ns, sent)
             self._reject("stamp_ahead", problem, steady_ns)
             return False
         if self.stamps.sim_time and self.stamps.ahead_ns(stamp, clock_ns) > 0:
@@ -238,7 +276,7 @@ class InputGuard:
         if problem is not None:
             self._reject("implausible", problem, steady_ns)
             return False
-        self._accept(item, stamp, clock_ns, steady_ns)
+        self._accept(item, stamp, clock_ns, steady_ns, sent)
         return True
 
     def release(self, clock_ns: int, steady_ns: int) -> list[Any]:
@@ -258,8 +296,8 @@ class InputGuard:
     def _implausible(self, item: Any) -> str | None:
         return None if self._plausible is None else self._plausible.problem(item)
 
-    def _accept(self, item: Any, stamp: int, clock_ns: int, steady_ns: int) -> None:
-        self.stamps.accepted(stamp, clock_ns)
+    def _accept(self, item: Any, stamp: int, clock_ns: int, steady_ns: int, sent: int | None = None) -> None:
+        self.stamps.accepted(stamp, clock_ns, sent)
         if self._plausible is not None:
             self._plausible.accepted(item)
         self._last_valid_ns = steady_ns

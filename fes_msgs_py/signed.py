@@ -85,6 +85,12 @@ def sign(signer: auth.Signer, msg: Any, sent_ns: int, start_ns: int | None = Non
     return msg
 
 
+def sent(frame_id: Any) -> int | None:
+    """The sender's clock [ns] when it signed, as a message's tag says (``auth.tag_sent``), None
+    for an unsigned message; trusted as :func:`run_start` is."""
+    return auth.tag_sent(split_frame(frame_id)[1])
+
+
 def run_start(frame_id: Any) -> int | None:
     """The run's start [ns] a signed message's tag announces (``auth.tag_start``), None for an
     unsigned message or a tag without one.  Trust it only once the message passed :func:`problem`

@@ -105,9 +105,9 @@ def test_launch_names_a_node_that_dies_and_exits_nonzero(launch):
         assert proc.running(), proc.output()[-3000:]
         assert time.monotonic() < deadline, f"graph not up:\n{proc.output()[-3000:]}"
         time.sleep(0.1)
-    assert re.search(r"removed [1-9]\d* shared-memory segments \(\d+\.\d MB\) that killed DDS participants",
-                     proc.output()), proc.output()[-3000:]
-    assert not os.path.exists(planted) and not os.path.exists(planted + "_el")
+    # gone once a graph is up; /dev/shm is shared by the suite's parallel launches, so the
+    # launch that removed it (and says "removed N shared-memory segments") may be another one
+    assert not os.path.exists(planted) and not os.path.exists(planted + "_el"), proc.output()[-3000:]
     children = launched_children(proc.output())
     assert set(children) == {"plant", "arm", "controller", "stimulator"}
     os.killpg(children["controller"], signal.SIGKILL)

@@ -524,3 +524,34 @@ def test_a_late_first_sample_does_not_lock_the_ahead_check_closed():
     check.accepted(now + 9 * ms, now + 10 * ms)                        # the sender's next: the run is broken
     assert check.ahead_problem(now + 20 * ms, now + 21 * ms) is None
     assert check.ahead_problem(now + 930 * ms, now + 30 * ms) is not None
+
+
+def test_a_late_first_sample_refuses_no_signed_joint_states_after_it():
+    """Realtime, the controller starved when it read its first joint_states (accepted 140 ms after
+    its stamp, then every one at once): judged against the wall clock less that 140 ms, each prompt
+    one was "ahead" and RELEARN_AHEAD_RUN of them refused (CI beside two busy loops: 10, no
+    command for 0.2 s).  Signed, each is judged against the sent time its own tag says: none is
+    refused, and the first prompt one re-learns the reference for an unsigned sender on the same
+    time base.  A signed stamp 0.9 s ahead of its own sent time is still refused."""
+    from fes_msgs_py import topics as T
+    ms = 1_000_000
+    core, _ = _controller(sim_time=False)
+    signer = auth.Signer(b"k" * 32, T.JOINT_STATES)
+    wall = 1_797_892_824_000 * ms
+
+    def joints(stamp_ns: int, sent_ns: int | None):
+        msg = c.joint_state_msg([0.1, 1.2, -1.3], [0.0, 0.5, 0.2], stamp_ns)
+        return c.joint_state_from_msg(msg if sent_ns is None else signed.sign(signer, msg, sent_ns))
+
+    core.on_joints_input(joints(wall - 140 * ms, wall - 139 * ms), wall, 0)        # the late first one
+    for k in range(1, 60):                                             # prompt ones, 10 ms apart, 1 ms latency
+        now = wall + k * 10 * ms
+        core.on_joints_input(joints(now - ms, now - ms + 200_000), now, k)
+    assert core.joints_in.rejected["stamp_ahead"] == 0 and core.answered == 60
+    now = wall + 700 * ms
+    core.on_joints_input(joints(now - ms, None), now, 70)             # an unsigned one, prompt: accepted
+    assert core.joints_in.rejected["stamp_ahead"] == 0 and core.answered == 61
+    core.on_joints_input(joints(now + 900 * ms, now + 9 * ms), now + 10 * ms, 71)   # ahead of its own sent
+    assert "(its tag's sent time - smallest accepted lag;" in core.joints_in.last_rejection
+    core.on_joints_input(joints(now + 950 * ms, None), now + 20 * ms, 72)           # ahead of the reference
+    assert core.joints_in.rejected["stamp_ahead"] == 2 and core.answered == 61

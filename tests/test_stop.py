@@ -285,10 +285,11 @@ def _stop_heard(launch, rclpy_context, tmp_path, mode: str, duration: str, kill)
     # total pulse width [us] of each stimulation/applied, in order, through a reader 1000 deep: with
     # the graph's depth 10, the observer (this process, starved beside two busy loops) lost the older
     # messages of a burst and heard a lagging tail of pre-kill values as a rise, or a ramp without
-    # its middle as a step
+    # its middle as a step.  Which were sent after the kill is judged by their DDS source timestamps,
+    # not by how many this process had read when it killed (it read the queued pre-kill ones later)
     heard: list[float] = []
     with Stranger(rclpy_context, "observer", T.STIM_APPLIED, None, lambda msg: heard.append(float(sum(msg.position))),
-                  listen_qos=subscription_qos(T.STIM_APPLIED, False, depth=1000)):
+                  listen_qos=subscription_qos(T.STIM_APPLIED, False, depth=1000)) as observer:
         proc = launch("--mode", mode, "--strategy", "pdmr", "--rate-hz", str(RATE_HZ), "--duration", duration,
                       "--log-dir", str(tmp_path / "run"))
         _wait_for(proc, "graph up", 120.0)
@@ -296,9 +297,11 @@ def _stop_heard(launch, rclpy_context, tmp_path, mode: str, duration: str, kill)
         while sum(1 for total in heard if total > 0) < 10:        # into PDMR's stimulation, heard here
             assert proc.running() and time.monotonic() < deadline, proc.output()[-3000:]
             time.sleep(0.005)
-        killed_at = len(heard)
+        killed_ns = time.time_ns()           # [ns, system clock, as the source timestamps]
         result = kill(proc)
         time.sleep(0.2)                      # the last messages in flight
+    sent_ns = np.array(observer.heard_source_ns[:len(heard)])
+    killed_at = int(np.searchsorted(sent_ns, killed_ns))       # the first one sent after the kill
     after = np.array(heard[max(killed_at - 1, 0):])
     peak, zero_from = _fall_to_zero(after)
     assert zero_from < after.size, f"stimulation never reached zero after the kill: {after[-30:]}"
