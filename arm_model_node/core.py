@@ -8,7 +8,7 @@ from typing import Any
 
 from arm_model_node.arm import ArmModel
 from arm_model_node.reference import MinJerkReference, ReferenceParams
-from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
+from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status, tagged_sent
 from fes_msgs_py.seated import SeatedPose
 from fes_msgs_py.shoulder import ShoulderLoad, ShoulderState
 from fes_msgs_py.timebase import RunStart
@@ -43,18 +43,18 @@ class ArmCore:
         self.run = RunStart()           # the reference's time counts from the first stamp answered
         policy = policy or InputPolicy()
         self.shoulder_in = InputGuard("shoulder_state", _stamp, StampCheck.of(policy),
-                                      policy, start_steady_ns)
+                                      policy, start_steady_ns, sent_of=tagged_sent)
 
     def on_shoulder_input(self, item: Any, clock_ns: int, steady_ns: int) -> tuple[ShoulderLoad, int] | None:
         """item: a decoded shoulder_state ((ShoulderState, stamp_ns, announced run start [ns] or
-        None): ``convert.with_run_start``) or its InputError; clock_ns:
+        None, the tag's sent time [ns] or None): ``convert.with_tag_times``) or its InputError; clock_ns:
         the node clock [ns], steady_ns: the steady clock [ns].  The load to publish, or None."""
-        return self.on_shoulder(*item) if self.shoulder_in.admit(item, clock_ns, steady_ns) else None
+        return self.on_shoulder(*item[:3]) if self.shoulder_in.admit(item, clock_ns, steady_ns) else None
 
     def on_clock(self, clock_ns: int, steady_ns: int) -> list[tuple[ShoulderLoad, int]]:
         """The sim clock reached clock_ns [ns] (lockstep ``/clock``): the shoulder states held
         ahead of it (``InputGuard.release``) answered; the loads to publish."""
-        return [self.on_shoulder(*item) for item in self.shoulder_in.release(clock_ns, steady_ns)]
+        return [self.on_shoulder(*item[:3]) for item in self.shoulder_in.release(clock_ns, steady_ns)]
 
     def status(self, steady_ns: int) -> tuple[int, str, dict[str, object]]:
         """/diagnostics (level, message, values): the input guard's and the answer counts."""

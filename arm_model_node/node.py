@@ -56,7 +56,7 @@ from fes_graph.trust import TRUST_PARAMS, InputTrust
 
 _DEFAULTS = ArmParams()
 #: shoulder_state decoded with the run's start the plant's tag announces (fes_msgs_py.timebase.RunStart)
-_SHOULDER = convert.with_run_start(convert.shoulder_state_from_msg)
+_SHOULDER = convert.with_tag_times(convert.shoulder_state_from_msg)
 PARAMETERS: tuple[Param, ...] = tuple(
     Param(f.name, getattr(_DEFAULTS, f.name), f"ArmParams.{f.name} (see arm_model_node/arm.py)",
           choices=VELOCITY_INPUTS) if f.name == "velocity_input" else

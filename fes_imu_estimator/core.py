@@ -17,7 +17,7 @@ from typing import Any
 
 from fes_imu_estimator.estimator import Estimate, SegmentAngleEstimator
 from fes_msgs_py.imu import SEGMENTS, ImuSample
-from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status
+from fes_msgs_py.inputs import InputGuard, InputPolicy, StampCheck, combined_status, tagged_sent
 from fes_msgs_py.timebase import RunStart
 
 #: an estimate, its stamp [ns] and the run's start [ns] its samples announced (None: none)
@@ -32,7 +32,8 @@ class EstimatorCore:
         self.estimator = estimator
         policy = policy or InputPolicy()
         stamps = StampCheck.of(policy)     # one sender, one time base
-        self.inputs = {seg: InputGuard(f"imu_{seg}", _stamp, stamps, policy, start_steady_ns) for seg in SEGMENTS}
+        self.inputs = {seg: InputGuard(f"imu_{seg}", _stamp, stamps, policy, start_steady_ns, sent_of=tagged_sent)
+                       for seg in SEGMENTS}
         self._pending: dict[int, dict[str, ImuSample]] = {}
         self._last: tuple[int, Estimate] | None = None
         self._last_run_ns = 0            # the run time [ns] of the last estimated stamp
@@ -43,17 +44,17 @@ class EstimatorCore:
         self.incomplete_dropped = 0
 
     def on_imu_input(self, segment: str, item: Any, clock_ns: int, steady_ns: int) -> Answer | None:
-        """item: a decoded imu/<segment> ((ImuSample, stamp_ns, announced run start [ns] or None):
-        ``convert.with_run_start``) or its InputError; clock_ns: node
+        """item: a decoded imu/<segment> ((ImuSample, stamp_ns, announced run start [ns] or None,
+        the tag's sent time [ns] or None): ``convert.with_tag_times``) or its InputError; clock_ns: node
         clock [ns], steady_ns: steady clock [ns].  The estimate to publish (with its stamp), or None."""
         if not self.inputs[segment].admit(item, clock_ns, steady_ns):
             return None
-        return self._on_sample(segment, *item)
+        return self._on_sample(segment, *item[:3])
 
     def on_clock(self, clock_ns: int, steady_ns: int) -> list[Answer]:
         """The sim clock reached clock_ns [ns] (lockstep ``/clock``): the samples held ahead of it
         (``InputGuard.release``) go through; the estimates to publish."""
-        out = [self._on_sample(seg, *item) for seg, guard in self.inputs.items()
+        out = [self._on_sample(seg, *item[:3]) for seg, guard in self.inputs.items()
                for item in guard.release(clock_ns, steady_ns)]
         return [answer for answer in out if answer is not None]
 

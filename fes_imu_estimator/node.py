@@ -89,7 +89,7 @@ class ImuEstimatorNode(Node):
     def _callback(self, segment: str):
         def on_imu(msg) -> None:
             item = self.trust.checked(T.IMU_TOPICS[segment],
-                                      convert.with_run_start(lambda m: convert.imu_from_msg(m, segment)), msg)
+                                      convert.with_tag_times(lambda m: convert.imu_from_msg(m, segment)), msg)
             self._send(self.core.on_imu_input(segment, item, *clocks(self)))
         return on_imu
 

@@ -161,9 +161,11 @@ def sent_of(msg: Any) -> int | None:
     return sent(msg.header.frame_id)
 
 
-def with_run_start(decode: Callable[[Any], tuple[Any, int]]) -> Callable[[Any], tuple[Any, int, int | None]]:
-    """A decoder of (value, stamp_ns) made one of (value, stamp_ns, :func:`run_start_of`)."""
-    return lambda msg: (*decode(msg), run_start_of(msg))
+def with_tag_times(decode: Callable[[Any], tuple[Any, int]]
+                   ) -> Callable[[Any], tuple[Any, int, int | None, int | None]]:
+    """A decoder of (value, stamp_ns) made one of (value, stamp_ns, :func:`run_start_of`,
+    :func:`sent_of`)."""
+    return lambda msg: (*decode(msg), run_start_of(msg), sent_of(msg))
 
 
 # -------------------------------------------------------------------------------- shoulder

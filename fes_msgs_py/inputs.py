@@ -196,6 +196,13 @@ class StampCheck:
                 self._sent.accepted(sent_ns - stamp_ns)
 
 
+def tagged_sent(item: tuple[Any, ...]) -> int | None:
+    """An :class:`InputGuard`'s ``sent_of`` for items decoded as ``(value, stamp_ns, run start,
+    sent_ns)`` (``fes_msgs_py.convert.with_tag_times``): the sent time [ns], None without one
+    (also for an item decoded without its tag, ``(value, stamp_ns)``)."""
+    return None if len(item) < 4 or item[3] is None else int(item[3])
+
+
 #: Stamps refused as ahead in a row (no accepted one between them) that re-learn a realtime
 #: ahead reference when their offsets agree (:meth:`Lowest.refused`): 0.1 s at 100 Hz.
 RELEARN_AHEAD_RUN = 10

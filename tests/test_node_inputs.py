@@ -526,32 +526,49 @@ def test_a_late_first_sample_does_not_lock_the_ahead_check_closed():
     assert check.ahead_problem(now + 930 * ms, now + 30 * ms) is not None
 
 
-def test_a_late_first_sample_refuses_no_signed_joint_states_after_it():
-    """Realtime, the controller starved when it read its first joint_states (accepted 140 ms after
-    its stamp, then every one at once): judged against the wall clock less that 140 ms, each prompt
-    one was "ahead" and RELEARN_AHEAD_RUN of them refused (CI beside two busy loops: 10, no
-    command for 0.2 s).  Signed, each is judged against the sent time its own tag says: none is
-    refused, and the first prompt one re-learns the reference for an unsigned sender on the same
-    time base.  A signed stamp 0.9 s ahead of its own sent time is still refused."""
+def _tagged_input(node: str):
+    """(guard, answered(), feed(stamp_ns, sent_ns or None unsigned, clock_ns, steady_ns)) of a
+    realtime controller's joint_states or arm model's shoulder_state, decoded as its node does."""
     from fes_msgs_py import topics as T
+    if node == "controller":
+        core, _ = _controller(sim_time=False)
+        topic, decode = T.JOINT_STATES, c.joint_state_from_msg
+        make = lambda stamp: c.joint_state_msg([0.1, 1.2, -1.3], [0.0, 0.5, 0.2], stamp)    # noqa: E731
+        on, guard, answered = core.on_joints_input, core.joints_in, lambda: core.answered
+    else:
+        arm = ArmCore(ArmModel(ArmParams(), MinJerkReference()), InputPolicy(sim_time=False))
+        topic, decode, make = T.SHOULDER_STATE, c.with_tag_times(c.shoulder_state_from_msg), _shoulder
+        on, guard, answered = arm.on_shoulder_input, arm.shoulder_in, lambda: arm.answered
+    signer = auth.Signer(b"k" * 32, topic)
+
+    def feed(stamp_ns: int, sent_ns: int | None, clock_ns: int, steady_ns: int) -> None:
+        msg = make(stamp_ns)
+        on(c.decoded(decode, msg if sent_ns is None else signed.sign(signer, msg, sent_ns)), clock_ns, steady_ns)
+    return guard, answered, feed
+
+
+@pytest.mark.parametrize("node", ["controller", "arm_model"])
+def test_a_late_first_sample_refuses_no_signed_input_after_it(node):
+    """Realtime, the node starved when it read its first input (accepted 140 ms after its stamp,
+    then every one at once): judged against the wall clock less that 140 ms, each prompt one was
+    "ahead" and RELEARN_AHEAD_RUN of them refused (the controller on CI beside two busy loops: 10,
+    no command for 0.2 s).  Signed, each is judged in its sender's clock (its tag's sent time less
+    the smallest lag from stamping to signing): none is refused, and the first prompt one
+    re-learns the wall-clock reference for an unsigned sender on the same time base.  A signed
+    stamp 0.9 s ahead of its own sent time is still refused (one whose stamps and sent times lie
+    on different time bases: test_controller_and_arm_model_processes_survive_malformed_input)."""
     ms = 1_000_000
-    core, _ = _controller(sim_time=False)
-    signer = auth.Signer(b"k" * 32, T.JOINT_STATES)
+    guard, answered, feed = _tagged_input(node)
     wall = 1_797_892_824_000 * ms
-
-    def joints(stamp_ns: int, sent_ns: int | None):
-        msg = c.joint_state_msg([0.1, 1.2, -1.3], [0.0, 0.5, 0.2], stamp_ns)
-        return c.joint_state_from_msg(msg if sent_ns is None else signed.sign(signer, msg, sent_ns))
-
-    core.on_joints_input(joints(wall - 140 * ms, wall - 139 * ms), wall, 0)        # the late first one
+    feed(wall - 140 * ms, wall - 139 * ms, wall, 0)                    # the late first one
     for k in range(1, 60):                                             # prompt ones, 10 ms apart, 1 ms latency
         now = wall + k * 10 * ms
-        core.on_joints_input(joints(now - ms, now - ms + 200_000), now, k)
-    assert core.joints_in.rejected["stamp_ahead"] == 0 and core.answered == 60
+        feed(now - ms, now - ms + 200_000, now, k)
+    assert guard.rejected["stamp_ahead"] == 0 and answered() == 60
     now = wall + 700 * ms
-    core.on_joints_input(joints(now - ms, None), now, 70)             # an unsigned one, prompt: accepted
-    assert core.joints_in.rejected["stamp_ahead"] == 0 and core.answered == 61
-    core.on_joints_input(joints(now + 900 * ms, now + 9 * ms), now + 10 * ms, 71)   # ahead of its own sent
-    assert "(its tag's sent time - smallest accepted lag;" in core.joints_in.last_rejection
-    core.on_joints_input(joints(now + 950 * ms, None), now + 20 * ms, 72)           # ahead of the reference
-    assert core.joints_in.rejected["stamp_ahead"] == 2 and core.answered == 61
+    feed(now - ms, None, now, 70)                                      # an unsigned one, prompt: accepted
+    assert guard.rejected["stamp_ahead"] == 0 and answered() == 61
+    feed(now + 900 * ms, now + 9 * ms, now + 10 * ms, 71)              # ahead of its own sent time
+    assert "(its tag's sent time - smallest accepted lag;" in guard.last_rejection
+    feed(now + 950 * ms, None, now + 20 * ms, 72)                      # ahead of the wall-clock reference
+    assert guard.rejected["stamp_ahead"] == 2 and answered() == 61
