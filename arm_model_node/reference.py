@@ -85,14 +85,14 @@ class ReferenceParams:
     lean_end_s: float = 1.2
     #: Rise phase start [s]: shoulder leaves the lean pose (MODEL.md [assumed]).
     rise_start_s: float = 1.2
-    #: Rise phase end [s]: shoulder at the standing position (MODEL.md [assumed]; a 1.4 s rise,
+    #: Rise phase end [s]: shoulder at the standing position (MODEL.md [assumed]; a 1.7 s rise,
     #: chosen by `fes-study pose`, docs/POSE.md).
-    rise_end_s: float = 2.6
+    rise_end_s: float = 2.9
     #: Trunk return start [s]: trunk leaves lean_angle_rad (MODEL.md [assumed]).
     trunk_return_start_s: float = 1.4
     #: Trunk return end [s]: trunk at standing_trunk_rad, 0.1 s after the shoulder arrives
     #: (MODEL.md [assumed]; docs/POSE.md).
-    trunk_return_end_s: float = 2.7
+    trunk_return_end_s: float = 3.0
     #: Forward trunk lean theta3 at the end of the lean phase [rad]: MODEL.md [assumed, revised]
     #: about 35 deg (30-40) with hip flexion <= 125 deg; the trunk overshoots the reference by
     #: 6-7 deg, so the reference's 25 deg is an achieved lean of 31-32 deg and an achieved hip

@@ -21,7 +21,7 @@ gyro rates (``fes_msgs_py.joints.joint_from_segment``: the paper's signs); the s
 the chain's forward kinematics with the estimated angles.
 
 Gains: k_p = 2 /s puts the crossover (gyro above, accelerometer below) at 0.32 Hz, under the
-rise (1.4 s) so the accelerometer's noise and the unmodelled part of the segment acceleration
+rise (1.7 s) so the accelerometer's noise and the unmodelled part of the segment acceleration
 are averaged over about 0.5 s; k_i = 1 /s^2 gives the error dynamics s^2 + k_p s + k_i a damping
 ratio of 1 (no overshoot) and removes a constant gyro bias (left alone it would cost b / k_p:
 0.25 deg for a 0.5 deg/s bias).  Known errors: ``docs/SENSORS.md``.

@@ -25,7 +25,7 @@ from fes_sim.cases import run_all
 #: The arm model's y-deviation normaliser [m], y-velocity normaliser [m/s], x-velocity
 #: normaliser [m/s] (ArmParams) and the reference's rise duration [s] from 1.2 s (ReferenceParams).
 GRID = {"y_deviation_norm_m": (0.05, 0.10, 0.20), "y_velocity_norm_m_s": (0.5, 1.0),
-        "x_velocity_norm_m_s": (0.15, 0.30), "rise_duration_s": (1.4, 2.0)}
+        "x_velocity_norm_m_s": (0.15, 0.30), "rise_duration_s": (1.4, 1.7, 2.0)}
 ARM_AXES = ("y_deviation_norm_m", "y_velocity_norm_m_s", "x_velocity_norm_m_s")
 RISE_START_S = 1.2
 

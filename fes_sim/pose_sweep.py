@@ -1,24 +1,28 @@
-"""`fes-study pose --out DIR`: the sweep that chooses the seated pose, the reference and the arm
-model's assumed velocity normalisers.
+"""`fes-study pose --out DIR`: the sweep that chooses the seated pose, the reference (its lean and
+the rise's duration) and the arm model's assumed velocity normalisers.
 
 MODEL.md [assumed, revised] leaves these to choose within documented ranges: the seated shank
 inclination (feet placed back, 10-20 deg), the trunk lean (30-40 deg, hip flexion <= 125 deg),
 and the arm model's input normalisers (MODEL.md "Assumed arm-model parameters move the
 physiology": the x-velocity normaliser 0.10-0.30 m/s, the trunk-velocity normaliser
-0.5-1.0 rad/s; the 82 N / 330 N / 78 N m limits are the paper's and stay).  The rise (1.4 s
-from 1.2 s) and the trunk's return (from 1.4 s) are the earlier sweep's choice (docs/POSE.md)
-and stay fixed: a coarse grid of GRID (36 points, 72 runs) that finishes in a few minutes on
-two shared cores.  This sweep runs arm-only and PDMR at every point and judges each point by
-the targets of TARGETS; it never looks at one metric alone.
+0.5-1.0 rad/s; the 82 N / 330 N / 78 N m limits are the paper's and stay) and the rise's
+duration from 1.2 s (MODEL.md: "timed so that the body COM is over the base of support before
+seat-off", the exact values by a documented sweep; 1.4 s was the earlier sweep's choice, made
+with the x-velocity normaliser at 0.30 m/s).  The lean's timing (to 1.2 s) and the trunk's return
+(from 1.4 s to 0.1 s after the shoulder arrives) stay the earlier sweep's: a coarse grid of GRID
+(108 points, 216 runs) that finishes in a few minutes on two shared cores.  This sweep runs
+arm-only and PDMR at every point and judges each point by the targets of TARGETS; it never
+looks at one metric alone.
 
 Rule (applied by `choose`, stated before the result): a point is admissible when the hip
 flexion *achieved* in both runs (not the reference's) stays <= MAX_HIP_FLEXION_DEG and arm-only
 stands with the knee flexed >= 15 deg (Fig. 5).  Among admissible points, the one that meets the
 most targets wins; ties go to the point nearest the earlier defaults (CENTRE: shank 15 deg,
-lean 35 deg, 0.30 m/s, 1.0 rad/s; each axis scaled by its width).  Without an admissible point the
-rule says so and the table shows why.  The defaults of `SeatParams.seated_shank_deg`,
-`ReferenceParams.lean_angle_rad` and the two `ArmParams` normalisers are that point
-(docs/POSE.md has the table and the choice).
+lean 35 deg, 0.30 m/s, 1.0 rad/s, a 1.4-s rise; each axis scaled by its width).  Without an
+admissible point the rule says so and the table shows why.  The defaults of
+`SeatParams.seated_shank_deg`, `ReferenceParams.lean_angle_rad`, `ReferenceParams.rise_end_s` and
+`trunk_return_end_s` and the two `ArmParams` normalisers are that point (docs/POSE.md has the
+table and the choice).
 
 Writes DIR/pose_sweep.json (every point: case, metrics of both runs, targets met) and
 DIR/pose_sweep.md (the table), DIR/runs.jsonl (the runs as they finish).  Progress on stderr.
@@ -35,20 +39,21 @@ from fes_sim.cases import run_all
 
 #: Seated shank inclination [deg] (MODEL.md: 10-20), trunk lean [deg] (MODEL.md 30-40, and 25:
 #: the trunk overshoots its reference by 6-7 deg, so 30 already exceeds 125 deg achieved), the
-#: arm model's x-velocity normaliser [m/s] and trunk-velocity normaliser [rad/s].
+#: arm model's x-velocity normaliser [m/s] and trunk-velocity normaliser [rad/s], the rise's
+#: duration [s] from LEAN_END_S (slower rises lower the arms' peak and let the body hang further back).
 GRID = {"seated_shank_deg": (15.0, 20.0), "lean_deg": (25.0, 30.0, 35.0),
-        "x_velocity_norm_m_s": (0.10, 0.15, 0.30), "trunk_velocity_norm_rad_s": (0.5, 1.0)}
+        "x_velocity_norm_m_s": (0.10, 0.15, 0.30), "trunk_velocity_norm_rad_s": (0.5, 1.0),
+        "rise_duration_s": (1.4, 1.7, 2.0)}
 #: The tie-break's point, the earlier defaults (change the assumptions as little as the targets
 #: allow), and the width each axis is scaled by.
 CENTRE = {"seated_shank_deg": (15.0, 10.0), "lean_deg": (35.0, 10.0), "x_velocity_norm_m_s": (0.30, 0.2),
-          "trunk_velocity_norm_rad_s": (1.0, 0.5)}
+          "trunk_velocity_norm_rad_s": (1.0, 0.5), "rise_duration_s": (1.4, 0.6)}
 #: "Below arm-only's" for the peak arm force: at most this fraction of it (two runs both at the
 #: 330 N limit are no reduction) [-].
 PEAK_BELOW = 0.95
 #: The fixed timing (the earlier sweep's choice): lean ends and the rise starts at 1.2 s, the
-#: rise lasts 1.4 s, the trunk returns from 1.4 s to 0.1 s after the shoulder arrives.
+#: trunk returns from 1.4 s to 0.1 s after the shoulder arrives.
 LEAN_END_S = 1.2
-RISE_DURATION_S = 1.4
 TRUNK_RETURN_START_S = 1.4
 MAX_HIP_FLEXION_DEG = 125.0
 ARM_ONLY_KNEE_MIN_DEG = 15.0
@@ -94,7 +99,7 @@ def points() -> list[dict]:
 
 def case_for(point: dict, strategy: str) -> dict:
     """The study case (fes_sim.cases.run_case) of a grid point."""
-    rise_end = LEAN_END_S + RISE_DURATION_S
+    rise_end = LEAN_END_S + point["rise_duration_s"]
     return {"id": f"pose_{strategy}_" + "_".join(f"{v:g}" for v in point.values()), "strategy": strategy,
             "seated_shank_deg": point["seated_shank_deg"], "arm": {k: point[k] for k in ARM_AXES},
             "reference": {"lean_deg": point["lean_deg"], "lean_end_s": LEAN_END_S, "rise_start_s": LEAN_END_S,
@@ -130,7 +135,7 @@ def choose(rows: list[dict]) -> dict:
 
 def markdown(rows: list[dict], chosen: dict | None) -> str:
     """The sweep table, one row a point, the chosen one in bold."""
-    head = ("| shank [deg] | lean [deg] | x-vel. norm. [m/s] | trunk-vel. norm. [rad/s] | adm. | targets | PDMR "
+    head = ("| shank [deg] | lean [deg] | x-vel. norm. [m/s] | trunk-vel. norm. [rad/s] | rise [s] | adm. | targets | PDMR "
             "peak / arm-only [N] | legs rising | RMS [cm] | COM behind heel [cm] | ankle max [deg] | hip flex. max "
             "PDMR / arm-only [deg] | final a/k/h [deg] | arm-only knee [deg] |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -138,7 +143,7 @@ def markdown(rows: list[dict], chosen: dict | None) -> str:
         p, m, n = r["point"], r["pdmr"], r["none"]
         f = m["final_angles_deg"]
         cells = [f"{p['seated_shank_deg']:g}", f"{p['lean_deg']:g}", f"{p['x_velocity_norm_m_s']:g}",
-                 f"{p['trunk_velocity_norm_rad_s']:g}", "yes" if r["admissible"] else "no",
+                 f"{p['trunk_velocity_norm_rad_s']:g}", f"{p['rise_duration_s']:g}", "yes" if r["admissible"] else "no",
                  f"{r['met']}/{len(TARGETS)}",
                  f"{m['arm_force_peak_n']:.0f} / {n['arm_force_peak_n']:.0f}",
                  f"{100 * (m['legs_body_weight_fraction_rising'] or 0):.0f} %",

@@ -214,9 +214,9 @@ def test_body_com_of_known_poses():
 
 # ---- the pose sweep's rule ----------------------------------------------------------------
 
-def _row(shank, lean, x_vel, trunk_vel, met, hip_flexion=(120.0, 124.0), arm_only_knee=35.0):
+def _row(shank, lean, x_vel, trunk_vel, met, hip_flexion=(120.0, 124.0), arm_only_knee=35.0, rise=1.4):
     point = {"seated_shank_deg": shank, "lean_deg": lean, "x_velocity_norm_m_s": x_vel,
-             "trunk_velocity_norm_rad_s": trunk_vel}
+             "trunk_velocity_norm_rad_s": trunk_vel, "rise_duration_s": rise}
     pdmr = {"hip_flexion_max_deg": hip_flexion[0]}
     none = {"hip_flexion_max_deg": hip_flexion[1], "stood_up": True, "final_angles_deg": {"knee": arm_only_knee}}
     return {"point": point, "admissible": pose_sweep.admissible(pdmr, none), "met": met}
@@ -225,9 +225,10 @@ def _row(shank, lean, x_vel, trunk_vel, met, hip_flexion=(120.0, 124.0), arm_onl
 def test_sweep_rule_judges_the_achieved_hip_flexion_then_most_targets_then_the_earlier_defaults():
     rows = [_row(20.0, 35.0, 0.3, 1.0, 8, hip_flexion=(132.0, 136.0)),   # most targets, flexion achieved 136: out
             _row(15.0, 25.0, 0.1, 1.0, 7, arm_only_knee=12.0),            # arm-only stands too straight: out
-            _row(15.0, 25.0, 0.1, 0.5, 7), _row(20.0, 25.0, 0.15, 1.0, 7), _row(20.0, 25.0, 0.3, 1.0, 6)]
-    assert [r["admissible"] for r in rows] == [False, False, True, True, True]
-    assert pose_sweep.choose(rows) is rows[3]            # 7 targets, nearest (15, 35, 0.30, 1.0)
+            _row(15.0, 25.0, 0.1, 0.5, 7), _row(20.0, 25.0, 0.15, 1.0, 7), _row(20.0, 25.0, 0.3, 1.0, 6),
+            _row(20.0, 25.0, 0.15, 1.0, 7, rise=2.0)]
+    assert [r["admissible"] for r in rows] == [False, False, True, True, True, True]
+    assert pose_sweep.choose(rows) is rows[3]            # 7 targets, nearest (15, 35, 0.30, 1.0, 1.4 s)
     with pytest.raises(ValueError):
         pose_sweep.choose(rows[:2])
 
@@ -237,11 +238,11 @@ def test_sweep_grid_stays_within_the_documented_ranges_and_the_defaults_are_its_
     assert len(grid) == np.prod([len(v) for v in pose_sweep.GRID.values()])
     assert all(10.0 <= p["seated_shank_deg"] <= 20.0 and 25.0 <= p["lean_deg"] <= 40.0
                and 0.10 <= p["x_velocity_norm_m_s"] <= 0.30 and 0.5 <= p["trunk_velocity_norm_rad_s"] <= 1.0
-               for p in grid)
+               and 1.4 <= p["rise_duration_s"] <= 2.0 for p in grid)
     from arm_model_node.arm import ArmParams
     from arm_model_node.reference import ReferenceParams
     chosen = {"seated_shank_deg": 20.0, "lean_deg": 25.0, "x_velocity_norm_m_s": 0.15,
-              "trunk_velocity_norm_rad_s": 1.0}                                   # docs/POSE.md
+              "trunk_velocity_norm_rad_s": 1.0, "rise_duration_s": 1.7}           # docs/POSE.md
     assert chosen in grid
     defaults = pose_sweep.case_for(chosen, "pdmr")
     ref, arm = ReferenceParams(), ArmParams()

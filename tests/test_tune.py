@@ -120,7 +120,7 @@ def test_the_standing_switch_option_reaches_pdmr_and_compiled_equals_python():
     """hold_when_standing with a tuned standing_hip_fraction: the compiled and the Python PDMR
     give the same run to the bit, and the switch changes the run (it was not ignored)."""
     options = {"hold_when_standing": True, "standing_hip_fraction": 0.7}
-    cfg = RunConfig(2.5, 100.0)
+    cfg = RunConfig(3.0, 100.0)      # into standing (the 1.7 s rise ends at 2.9 s; to 2.5 s: 7 us of difference)
     fast, slow = (run(make_strategy("pdmr", compiled=c, **options), cfg) for c in (True, False))
     assert np.array_equal(fast.applied_pw_us, slow.applied_pw_us)
     assert np.array_equal(fast.series(lambda o: o.state), slow.series(lambda o: o.state))
@@ -319,7 +319,7 @@ def test_best_yaml_lockstep_graph_equals_fes_sim(launch, tmp_path):
     tick for tick what the in-process runner (fes-sim) applies with the same options."""
     best = _best_yaml(tmp_path, PDMR_TUNED)
     ticks = tmp_path / "ticks.npz"
-    proc = launch("--mode", "lockstep", "--duration", "2.5", "--params-file", str(best), "--tick-log", str(ticks))
+    proc = launch("--mode", "lockstep", "--duration", "3.0", "--params-file", str(best), "--tick-log", str(ticks))
     try:
         code = proc.wait(120.0)
     except subprocess.TimeoutExpired:
@@ -327,9 +327,9 @@ def test_best_yaml_lockstep_graph_equals_fes_sim(launch, tmp_path):
     assert code == 0, proc.output()[-3000:]
     assert "strategy pdmr" in proc.output()
     options = dict(PDMR_TUNED)
-    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", 2.5, options=options)
-    assert n == 250 and all(d == 0.0 for d in worst.values()), worst
-    default = np.array(run(make_strategy("pdmr"), RunConfig(2.5)).applied_pw_us)
+    stats, n, worst, applied = differences_from_runner(str(ticks), "pdmr", 3.0, options=options)
+    assert n == 300 and all(d == 0.0 for d in worst.values()), worst
+    default = np.array(run(make_strategy("pdmr"), RunConfig(3.0)).applied_pw_us)
     assert np.max(np.abs(applied - default)) > 10.0       # [us]: the file's options were applied
 
 
