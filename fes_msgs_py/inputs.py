@@ -65,10 +65,12 @@ class InputPolicy:
 
 class Lowest:
     """The smallest offset [ns] accepted in one time base (a realtime ahead reference of
-    :class:`StampCheck`), re-learned from a run of agreeing refusals (:meth:`refused`)."""
+    :class:`StampCheck`), re-learned from a run of agreeing refusals (:meth:`refused`); basis:
+    what the reference is, as a refusal names it."""
 
-    def __init__(self, max_ahead_ns: int) -> None:
+    def __init__(self, max_ahead_ns: int, basis: str) -> None:
         self.max_ahead_ns = max_ahead_ns
+        self.basis = basis
         self.value: int | None = None
         self._run: list[int] = []                 # offsets refused as ahead since the last accepted
 
@@ -127,8 +129,9 @@ class StampCheck:
         self.max_ahead_ns = round(max_ahead_s * NS_PER_S)
         self.sim_time = sim_time
         self._offset_ns: int | None = None        # realtime: clock_ns - stamp_ns of the last accepted
-        self._wall = Lowest(self.max_ahead_ns)    # realtime: the smallest clock_ns - stamp_ns accepted
-        self._sent = Lowest(self.max_ahead_ns)    # realtime: the smallest sent_ns - stamp_ns accepted
+        # realtime: the smallest clock_ns - stamp_ns accepted, and the smallest sent_ns - stamp_ns
+        self._wall = Lowest(self.max_ahead_ns, "wall clock - smallest accepted offset")
+        self._sent = Lowest(self.max_ahead_ns, "its tag's sent time - smallest accepted lag")
 
     @classmethod
     def of(cls, policy: InputPolicy) -> "StampCheck":
@@ -166,8 +169,7 @@ class StampCheck:
         if ahead <= self.max_ahead_ns:
             return None
         latest = stamp_ns - ahead
-        basis = ("the sim clock" if self.sim_time else "its tag's sent time - smallest accepted lag"
-                 if self._base(clock_ns, sent_ns)[0] is self._sent else "wall clock - smallest accepted offset")
+        basis = "the sim clock" if self.sim_time else self._base(clock_ns, sent_ns)[0].basis
         return (f"stamp {stamp_ns / NS_PER_S:.9f} s is {ahead / NS_PER_S:.6g} s ahead of the newest possible "
                 f"{latest / NS_PER_S:.9f} s ({basis}; max_stamp_ahead_s {self.max_ahead_ns / NS_PER_S:g})")
 

@@ -56,8 +56,8 @@ class Stranger:
         self.ex.add_node(self.node)
         self.pub = self.node.create_publisher(T.msg_type(topic), topic, pub_qos or qos_for(topic)) if topic else None
         self.sent = 0
-        self.heard = 0                      # messages of `listen` received
-        self.heard_source_ns: list[int] = []  # their DDS source timestamps [ns, the publisher's system clock]
+        self.heard_source_ns: list[int] = []  # per message of `listen` received: its DDS source timestamp
+        #                                       [ns, the publisher's system clock]
         self._answer = answer
         self.node.create_subscription(T.msg_type(listen), listen, self._hear, listen_qos or qos_for(listen))
         for state in {T.JOINT_STATES, T.SHOULDER_STATE} - {listen}:     # counted by --wait-for-subscribers
@@ -71,8 +71,12 @@ class Stranger:
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
 
+    @property
+    def heard(self) -> int:
+        """Messages of `listen` received."""
+        return len(self.heard_source_ns)
+
     def _hear(self, msg, info) -> None:
-        self.heard += 1
         self.heard_source_ns.append(info["source_timestamp"])
         self._on(msg)
 

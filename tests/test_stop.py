@@ -204,17 +204,21 @@ def test_driver_alone_ramps_down_on_sigterm(ros_domain, rclpy_context):
 
 # ------------------------------------------------------------------------ under fes-launch
 def _applied_from_bag(bag) -> tuple[np.ndarray, np.ndarray]:
-    """(log time [ns], total pulse width [us]) of every recorded stimulation/applied."""
+    """(stamp [ns], total pulse width [us]) of every recorded stimulation/applied, in the order
+    the recorder received them.  The stamp (the bag's publish time), not the recorder's receive
+    time, tells what was sent after the signal: a starved recorder receives pre-signal messages
+    late; the controlled stop's messages carry the driver's own clock."""
     from bags.reader import open_bag
     from fes_msgs_py import topics as T
-    rows = [(m.log_time_ns, float(sum(msg.position))) for m, msg in open_bag(bag).decoded(["/" + T.STIM_APPLIED])]
+    rows = [(m.log_time_ns, m.publish_time_ns, float(sum(msg.position)))
+            for m, msg in open_bag(bag).decoded(["/" + T.STIM_APPLIED])]
     rows.sort(key=lambda r: r[0])       # stable: messages of one log time stay in the bag's order
-    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    return np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
 
 
 def _fall(t_ns: np.ndarray, total: np.ndarray, t_signal_ns: int) -> tuple[float, int, bool, float]:
-    """The recorded fall after the signal: (seconds from its peak to the first zero, strict
-    decreases, never rose after the peak, the peak [us]).  The peak: the highest of the first 10
+    """The recorded fall after the signal (t_ns: the messages' stamps): (seconds from its peak to
+    the first zero, strict decreases, never rose after the peak, the peak [us]).  The peak: the highest of the first 10
     messages after the signal (commands in flight when the signal came)."""
     after = np.flatnonzero(t_ns >= t_signal_ns)
     assert after.size > MIN_STEPS, f"only {after.size} applied messages recorded after the signal"
@@ -278,9 +282,8 @@ def _stop_heard(launch, rclpy_context, tmp_path, mode: str, duration: str, kill)
     before the kill, the fall's start in them, the fall to the first final zero, its strict steps)."""
     import numpy as np
     from fes_msgs_py import topics as T
-    from test_intrusion import Stranger, _fall_to_zero
-
     from fes_msgs_py.qos import subscription_qos
+    from test_intrusion import Stranger, _fall_to_zero
 
     # total pulse width [us] of each stimulation/applied, in order, through a reader 1000 deep: with
     # the graph's depth 10, the observer (this process, starved beside two busy loops) lost the older
